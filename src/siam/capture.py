@@ -1,0 +1,432 @@
+"""Read, write and validate the Capture folder: the interface between a robot and modeling.
+
+Layout (paths relative to the folder)::
+
+    capture.json            format, intrinsics, depth scale, frames (pose, time), grasp, robot, object
+    pre/rgb.png  pre/depth.png          post/rgb.png  post/depth.png
+    views/000_rgb.png  views/000_depth.png ...
+    ee_trajectory.csv       t,x,y,z,qw,qx,qy,qz,gripper,force (end-effector in world)
+    gt/                     simulation only: joints.json, labels/*.png, parts/*.obj, object/
+
+Depth PNGs are 16-bit millimetres (0 = invalid); label PNGs are 16-bit ``part id + 1`` (0 =
+background). A real robot writes the same folder without ``gt/``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from siam.errors import CaptureFormatError, ContractError, InvalidInputError, format_problems
+from siam.types import (
+    CameraIntrinsics,
+    Capture,
+    CaptureMeta,
+    EETrajectory,
+    GraspProposal,
+    GraspSource,
+    GroundTruth,
+    GTJoint,
+    GTPart,
+    JointType,
+    RGBDFrame,
+)
+
+FORMAT = "siam-capture"
+FORMAT_VERSION = 1
+DEPTH_SCALE_M = 0.001  # metres per depth PNG unit
+TRAJECTORY_COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "gripper", "force")
+
+
+# --- atomic folders -------------------------------------------------------------------------
+
+
+def write_atomically(out: Path, fill: Callable[[Path], None], overwrite: bool = False) -> Path:
+    """Create ``out`` by filling a temporary sibling folder and renaming it into place.
+
+    A failure leaves no partial ``out``; an existing ``out`` is kept unless ``overwrite`` and the
+    new folder is complete.
+    """
+    out = Path(out)
+    if out.exists() and not overwrite and any(out.iterdir() if out.is_dir() else [out]):
+        raise InvalidInputError(f"{out}: output folder exists and is not empty; pass --overwrite to replace it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        fill(tmp)
+        if out.exists():
+            old = out.with_name(f".{out.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+# --- images ---------------------------------------------------------------------------------
+
+
+def _write_depth(path: Path, depth: np.ndarray) -> None:
+    mm = np.round(depth / DEPTH_SCALE_M)
+    Image.fromarray(np.clip(mm, 0, 65535).astype(np.uint16)).save(path)
+
+
+def _write_labels(path: Path, labels: np.ndarray) -> None:
+    Image.fromarray((labels + 1).astype(np.uint16)).save(path)
+
+
+def _read_png(path: Path, problems: list[str], what: str) -> np.ndarray | None:
+    if not path.is_file():
+        problems.append(f"{what}: file {path} is missing")
+        return None
+    try:
+        with Image.open(path) as im:
+            return np.array(im)
+    except (OSError, ValueError) as exc:
+        problems.append(f"{what}: {path} is not a readable PNG ({exc})")
+        return None
+
+
+# --- writing --------------------------------------------------------------------------------
+
+
+def _frame_entry(frame: RGBDFrame, stem: str) -> dict:
+    return {"rgb": f"{stem}rgb.png", "depth": f"{stem}depth.png", "T_world_cam": frame.T_world_cam.tolist(), "t": frame.t}
+
+
+def write_capture(capture: Capture, folder: Path, ground_truth: GroundTruth | None = None,
+                  object_files: Callable[[Path], None] | None = None, source: str = "") -> None:
+    """Write ``capture`` (and optionally its ground truth) into an existing empty ``folder``.
+
+    Use :func:`write_atomically` around it to get all-or-nothing semantics.
+    """
+    folder = Path(folder)
+    frames = {"pre": capture.pre, "post": capture.post}
+    (folder / "pre").mkdir(parents=True)
+    (folder / "post").mkdir()
+    (folder / "views").mkdir()
+    entries: dict = {}
+    for name, frame in frames.items():
+        Image.fromarray(frame.rgb).save(folder / name / "rgb.png")
+        _write_depth(folder / name / "depth.png", frame.depth)
+        entries[name] = _frame_entry(frame, f"{name}/")
+    entries["views"] = []
+    for i, frame in enumerate(capture.views):
+        Image.fromarray(frame.rgb).save(folder / "views" / f"{i:03d}_rgb.png")
+        _write_depth(folder / "views" / f"{i:03d}_depth.png", frame.depth)
+        entries["views"].append(_frame_entry(frame, f"views/{i:03d}_"))
+    g, meta = capture.grasp, capture.meta
+    doc = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "intrinsics": capture.pre.K.to_dict(),
+        "depth_scale_m": DEPTH_SCALE_M,
+        "frames": entries,
+        "grasp": {"point": g.point.tolist(), "approach": g.approach.tolist(), "pull": g.pull.tolist(),
+                  "source": g.source.value, "score": g.score, "part": g.part},
+        "grasp_source": g.source.value,
+        "robot": {"name": meta.robot, "camera": "wrist, eye-in-hand"},
+        "object": {"name": meta.object_name},
+        "moved": meta.moved,
+        "moved_reason": meta.moved_reason,
+        "seed": meta.seed,
+        "depth_noise": meta.depth_noise,
+        "sim": meta.sim,
+        "trajectory": "ee_trajectory.csv",
+    }
+    (folder / "capture.json").write_text(json.dumps(doc, indent=2))
+    tr = capture.trajectory
+    with open(folder / "ee_trajectory.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(TRAJECTORY_COLUMNS)
+        for row in zip(tr.t, tr.positions, tr.quaternions, tr.gripper, tr.force):
+            w.writerow([f"{row[0]:.4f}", *(f"{v:.6f}" for v in row[1]), *(f"{v:.6f}" for v in row[2]),
+                        f"{row[3]:.4f}", f"{row[4]:.4f}"])
+    if ground_truth is not None:
+        _write_ground_truth(folder / "gt", capture, ground_truth, object_files, source)
+
+
+def _write_ground_truth(gt_dir: Path, capture: Capture, gt: GroundTruth, object_files, source: str) -> None:
+    (gt_dir / "labels" / "views").mkdir(parents=True)
+    (gt_dir / "parts").mkdir()
+    labels = {}
+    for name, frame in (("pre", capture.pre), ("post", capture.post)):
+        if frame.labels is not None:
+            _write_labels(gt_dir / "labels" / f"{name}.png", frame.labels)
+            labels[name] = f"gt/labels/{name}.png"
+    labels["views"] = []
+    for i, frame in enumerate(capture.views):
+        if frame.labels is not None:
+            _write_labels(gt_dir / "labels" / "views" / f"{i:03d}.png", frame.labels)
+            labels["views"].append(f"gt/labels/views/{i:03d}.png")
+    meshes = {}
+    for part_id, mesh in gt.meshes.items():
+        rel = f"gt/parts/{part_id}_{gt.parts[part_id].name}.obj"
+        mesh.export(gt_dir.parent / rel)
+        meshes[str(part_id)] = rel
+    if object_files is not None:
+        object_files(gt_dir / "object")
+    moved = gt.moved_part
+    doc = {
+        "source": source,
+        "T_world_object": gt.T_world_object.tolist(),
+        "parts": [{"id": p.id, "name": p.name, "links": p.links} for p in gt.parts],
+        "joints": [{
+            "name": j.name, "part": j.part, "part_name": gt.parts[j.part].name, "parent_part": j.parent_part,
+            "type": j.type.value, "axis": j.axis.tolist(), "origin": j.origin.tolist(),
+            "lower": j.lower, "upper": j.upper, "state_before": j.state_before, "state_after": j.state_after,
+        } for j in gt.joints],
+        "moved_part": moved,
+        "moved_part_name": gt.parts[moved].name if moved is not None else None,
+        "frame": "world (robot base), pre-interaction state; axis/origin: joint axis and a point on it",
+        "labels": labels,
+        "meshes": meshes,
+        "object_files": "gt/object/" if object_files is not None else None,
+    }
+    (gt_dir / "joints.json").write_text(json.dumps(doc, indent=2))
+
+
+# --- reading and validation -----------------------------------------------------------------
+
+
+def _load_json(path: Path) -> dict:
+    if not path.is_file():
+        raise CaptureFormatError(f"{path}: file is missing")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CaptureFormatError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(doc, dict):
+        raise CaptureFormatError(f"{path}: expected a JSON object, got {type(doc).__name__}")
+    return doc
+
+
+def _field(doc: dict, key: str, problems: list[str], where: str, kind=None):
+    if key not in doc:
+        problems.append(f"{where}.{key}: field is missing")
+        return None
+    value = doc[key]
+    if kind is not None and not isinstance(value, kind):
+        problems.append(f"{where}.{key}: expected {getattr(kind, '__name__', kind)}, got {type(value).__name__}")
+        return None
+    return value
+
+
+def _read_frame(folder: Path, entry, K: CameraIntrinsics, depth_scale: float, where: str,
+                problems: list[str], labels_path: Path | None) -> RGBDFrame | None:
+    if not isinstance(entry, dict):
+        problems.append(f"{where}: expected an object with rgb, depth, T_world_cam, t; got {type(entry).__name__}")
+        return None
+    rgb_rel = _field(entry, "rgb", problems, where, str)
+    depth_rel = _field(entry, "depth", problems, where, str)
+    pose = _field(entry, "T_world_cam", problems, where, list)
+    t = _field(entry, "t", problems, where, (int, float))
+    rgb = _read_png(folder / rgb_rel, problems, f"{where}.rgb") if rgb_rel else None
+    depth = _read_png(folder / depth_rel, problems, f"{where}.depth") if depth_rel else None
+    labels = _read_png(labels_path, problems, f"{where} labels") if labels_path is not None else None
+    if rgb is None or depth is None or pose is None or t is None:
+        return None
+    n_before = len(problems)
+    if rgb.ndim == 3 and rgb.shape[2] == 4:
+        rgb = rgb[..., :3]
+    if rgb.shape[:2] != (K.height, K.width) or rgb.ndim != 3:
+        problems.append(f"{where}.rgb: expected {K.height}x{K.width}x3 (from intrinsics), got {rgb.shape}")
+    if depth.shape != (K.height, K.width):
+        problems.append(f"{where}.depth: expected {K.height}x{K.width} (from intrinsics), got {depth.shape}")
+    if depth.dtype.kind not in "ui" or depth.dtype.itemsize < 2:
+        problems.append(f"{where}.depth: expected a 16-bit PNG in depth units, got dtype {depth.dtype}")
+    if labels is not None and labels.shape != (K.height, K.width):
+        problems.append(f"{where} labels: expected {K.height}x{K.width}, got {labels.shape}")
+    if len(problems) > n_before:
+        return None
+    try:
+        return RGBDFrame(
+            rgb=np.ascontiguousarray(rgb.astype(np.uint8)), depth=(depth.astype(np.float32) * depth_scale),
+            T_world_cam=np.asarray(pose, dtype=np.float64), K=K, t=float(t),
+            labels=None if labels is None else labels.astype(np.int32) - 1,
+        )
+    except ContractError as exc:
+        problems.append(f"{where}: {exc}")
+    except ValueError as exc:
+        problems.append(f"{where}.T_world_cam: expected a 4x4 matrix ({exc})")
+    return None
+
+
+def read_capture(folder: Path, with_labels: bool = False) -> Capture:
+    """Read and validate a capture folder; every problem found is listed in one error.
+
+    Args:
+        folder: the capture folder.
+        with_labels: attach ground-truth labels from ``gt/`` to the frames (simulation only).
+
+    Raises:
+        CaptureFormatError: a file is missing, unreadable, or inconsistent with capture.json.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise CaptureFormatError(f"{folder}: capture folder does not exist")
+    doc = _load_json(folder / "capture.json")
+    where = f"{folder / 'capture.json'}"
+    problems: list[str] = []
+    if doc.get("format") != FORMAT:
+        problems.append(f"format: expected {FORMAT!r}, got {doc.get('format')!r}")
+    if doc.get("format_version") != FORMAT_VERSION:
+        problems.append(f"format_version: expected {FORMAT_VERSION}, got {doc.get('format_version')!r}")
+    K = None
+    intr = _field(doc, "intrinsics", problems, "capture", dict)
+    if intr is not None:
+        try:
+            K = CameraIntrinsics(**{k: intr.get(k) for k in ("width", "height", "fx", "fy", "cx", "cy")})
+        except (ContractError, TypeError) as exc:
+            problems.append(f"intrinsics: {exc}")
+    depth_scale = _field(doc, "depth_scale_m", problems, "capture", (int, float))
+    if depth_scale is not None and not depth_scale > 0:
+        problems.append(f"depth_scale_m: expected > 0, got {depth_scale}")
+    frames = _field(doc, "frames", problems, "capture", dict) or {}
+    labels_doc = {}
+    if with_labels:
+        gt_doc = _load_json(folder / "gt" / "joints.json")
+        labels_doc = gt_doc.get("labels", {})
+
+    def label_path(key: str, i: int | None = None) -> Path | None:
+        if not with_labels:
+            return None
+        if i is None:
+            rel = labels_doc.get(key)
+        else:
+            listed = labels_doc.get("views") or []
+            rel = listed[i] if i < len(listed) else None
+        if rel is None:
+            problems.append(f"gt/joints.json labels: no label image for {key}{'' if i is None else f'[{i}]'}")
+            return None
+        return folder / rel
+
+    pre = post = None
+    views: list[RGBDFrame] = []
+    if K is not None and depth_scale:
+        for key in ("pre", "post"):
+            if key not in frames:
+                problems.append(f"frames.{key}: entry is missing")
+        if "pre" in frames:
+            pre = _read_frame(folder, frames["pre"], K, depth_scale, "frames.pre", problems, label_path("pre"))
+        if "post" in frames:
+            post = _read_frame(folder, frames["post"], K, depth_scale, "frames.post", problems, label_path("post"))
+        for i, entry in enumerate(frames.get("views", [])):
+            v = _read_frame(folder, entry, K, depth_scale, f"frames.views[{i}]", problems, label_path("views", i))
+            if v is not None:
+                views.append(v)
+    grasp = _read_grasp(doc, problems)
+    trajectory = _read_trajectory(folder / str(doc.get("trajectory", "ee_trajectory.csv")), problems)
+    meta = None
+    moved = _field(doc, "moved", problems, "capture", bool)
+    reason = _field(doc, "moved_reason", problems, "capture", str)
+    robot = (doc.get("robot") or {}).get("name")
+    obj = (doc.get("object") or {}).get("name")
+    if robot is None:
+        problems.append("robot.name: field is missing")
+    if moved is not None and reason is not None and robot is not None and grasp is not None:
+        meta = CaptureMeta(robot=robot, object_name=str(obj), grasp_source=grasp.source, moved=moved,
+                           moved_reason=reason, seed=doc.get("seed"), depth_noise=bool(doc.get("depth_noise", True)),
+                           sim=bool(doc.get("sim", False)), format_version=int(doc.get("format_version", 0)))
+    if problems:
+        raise CaptureFormatError(format_problems(where, problems))
+    try:
+        return Capture(pre=pre, post=post, views=views, trajectory=trajectory, grasp=grasp, meta=meta)
+    except ContractError as exc:
+        raise CaptureFormatError(f"{where}: {exc}") from exc
+
+
+def validate_capture(folder: Path) -> list[str]:
+    """Problems with a capture folder (empty when it is valid)."""
+    try:
+        read_capture(folder, with_labels=(Path(folder) / "gt").is_dir())
+        if (Path(folder) / "gt").is_dir():
+            read_ground_truth(folder, load_meshes=False)
+    except CaptureFormatError as exc:
+        return [str(exc)]
+    return []
+
+
+def _read_grasp(doc: dict, problems: list[str]) -> GraspProposal | None:
+    g = _field(doc, "grasp", problems, "capture", dict)
+    if g is None:
+        return None
+    try:
+        return GraspProposal(
+            point=np.asarray(g["point"], float), approach=np.asarray(g["approach"], float),
+            pull=np.asarray(g["pull"], float), source=GraspSource(g["source"]),
+            score=float(g.get("score", 1.0)), part=g.get("part"),
+        )
+    except KeyError as exc:
+        problems.append(f"grasp.{exc.args[0]}: field is missing")
+    except ValueError as exc:
+        problems.append(f"grasp: {exc}")
+    except ContractError as exc:
+        problems.append(f"grasp: {exc}")
+    return None
+
+
+def _read_trajectory(path: Path, problems: list[str]) -> EETrajectory | None:
+    if not path.is_file():
+        problems.append(f"trajectory: file {path} is missing")
+        return None
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or tuple(rows[0]) != TRAJECTORY_COLUMNS:
+        problems.append(f"{path}: expected header {','.join(TRAJECTORY_COLUMNS)}, got {','.join(rows[0]) if rows else 'an empty file'}")
+        return None
+    try:
+        data = np.array([[float(v) for v in r] for r in rows[1:]], dtype=np.float64).reshape(-1, len(TRAJECTORY_COLUMNS))
+    except ValueError as exc:
+        problems.append(f"{path}: every row must hold {len(TRAJECTORY_COLUMNS)} numbers ({exc})")
+        return None
+    try:
+        return EETrajectory(t=data[:, 0], positions=data[:, 1:4], quaternions=data[:, 4:8], gripper=data[:, 8], force=data[:, 9])
+    except ContractError as exc:
+        problems.append(str(exc))
+        return None
+
+
+def read_ground_truth(folder: Path, load_meshes: bool = True) -> GroundTruth:
+    """Read ``gt/joints.json`` (and the per-part meshes) of a simulated capture."""
+    import trimesh
+
+    path = Path(folder) / "gt" / "joints.json"
+    doc = _load_json(path)
+    problems: list[str] = []
+    try:
+        parts = [GTPart(int(p["id"]), str(p["name"]), list(p["links"])) for p in doc["parts"]]
+        joints = [GTJoint(
+            name=j["name"], part=int(j["part"]), type=JointType(j["type"]), axis=np.asarray(j["axis"], float),
+            origin=np.asarray(j["origin"], float), lower=float(j["lower"]), upper=float(j["upper"]),
+            state_before=float(j["state_before"]), state_after=float(j["state_after"]),
+            parent_part=int(j.get("parent_part", 0)),
+        ) for j in doc["joints"]]
+        meshes = {}
+        if load_meshes:
+            for key, rel in doc.get("meshes", {}).items():
+                mesh_path = Path(folder) / rel
+                if not mesh_path.is_file():
+                    problems.append(f"meshes.{key}: file {mesh_path} is missing")
+                    continue
+                meshes[int(key)] = trimesh.load(mesh_path, force="mesh", process=False)
+        if problems:
+            raise CaptureFormatError(format_problems(str(path), problems))
+        return GroundTruth(parts=parts, joints=joints, moved_part=doc.get("moved_part"),
+                           T_world_object=np.asarray(doc["T_world_object"], float), meshes=meshes)
+    except KeyError as exc:
+        raise CaptureFormatError(f"{path}: field {exc.args[0]!r} is missing") from exc
+    except (ContractError, ValueError, TypeError) as exc:
+        raise CaptureFormatError(f"{path}: {exc}") from exc

@@ -1,0 +1,1 @@
+"""Metrics, benchmark runners, report tables and figures."""

@@ -1,0 +1,100 @@
+"""Pictures of a capture: pre/post RGB, depth, part labels, views, the trajectory over the first view."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from siam.types import Capture, RGBDFrame  # noqa: E402
+
+
+def project(frame: RGBDFrame, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (N x 2) of world points in ``frame`` and a mask of those in front of it."""
+    T_cam_world = np.linalg.inv(frame.T_world_cam)
+    cam = points_world @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    front = cam[:, 2] > 1e-3
+    z = np.where(front, cam[:, 2], 1.0)
+    uv = np.stack([frame.K.fx * cam[:, 0] / z + frame.K.cx, frame.K.fy * cam[:, 1] / z + frame.K.cy], axis=1)
+    return uv, front
+
+
+def _labels_rgb(labels: np.ndarray) -> np.ndarray:
+    palette = plt.get_cmap("tab10")
+    out = np.full(labels.shape + (3,), 0.15)
+    for pid in np.unique(labels):
+        if pid >= 0:
+            out[labels == pid] = palette(int(pid) % 10)[:3]
+    return out
+
+
+def capture_figures(capture: Capture, folder: Path) -> dict[str, Path]:
+    """Write the capture's pictures into ``folder``; returns name -> path."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {}
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    for ax, frame, title in zip(axes, (capture.pre, capture.post), ("pre-interaction", "post-interaction")):
+        ax.imshow(frame.rgb)
+        ax.set_title(title)
+        ax.axis("off")
+    paths["rgb"] = _save(fig, folder / "rgb_pre_post.png")
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    valid = np.concatenate([capture.pre.depth[capture.pre.depth > 0], capture.post.depth[capture.post.depth > 0]])
+    vmin, vmax = (np.percentile(valid, [1, 99]) if len(valid) else (0, 1))
+    for ax, frame, title in zip(axes, (capture.pre, capture.post), ("pre depth (m)", "post depth (m)")):
+        im = ax.imshow(np.where(frame.depth > 0, frame.depth, np.nan), cmap="viridis", vmin=vmin, vmax=vmax)
+        ax.set_title(title)
+        ax.axis("off")
+    fig.colorbar(im, ax=axes, shrink=0.8)
+    paths["depth"] = _save(fig, folder / "depth_pre_post.png")
+
+    if capture.pre.labels is not None and capture.post.labels is not None:
+        fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+        for ax, frame, title in zip(axes, (capture.pre, capture.post), ("pre part labels", "post part labels")):
+            ax.imshow(_labels_rgb(frame.labels))
+            ax.set_title(title)
+            ax.axis("off")
+        paths["labels"] = _save(fig, folder / "labels_pre_post.png")
+
+    if capture.views:
+        n = len(capture.views)
+        cols = min(4, n)
+        rows = int(np.ceil(n / cols))
+        fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
+        for ax in axes.ravel():
+            ax.axis("off")
+        for ax, (i, frame) in zip(axes.ravel(), enumerate(capture.views)):
+            ax.imshow(frame.rgb)
+            ax.set_title(f"view {i}  t={frame.t:.1f}s", fontsize=8)
+        paths["views"] = _save(fig, folder / "views.png")
+
+    first = capture.views[0] if capture.views else capture.pre
+    tr = capture.trajectory
+    uv, front = project(first, tr.positions)
+    fig, ax = plt.subplots(figsize=(7, 5.4))
+    ax.imshow(first.rgb)
+    sc = ax.scatter(uv[front, 0], uv[front, 1], c=tr.t[front], s=4, cmap="plasma")
+    g_uv, g_front = project(first, capture.grasp.point[None])
+    if g_front[0]:
+        ax.scatter(*g_uv[0], marker="x", s=80, c="cyan", label="grasp point")
+        ax.legend(loc="lower right")
+    ax.set_xlim(0, first.K.width)
+    ax.set_ylim(first.K.height, 0)
+    ax.set_title("end-effector trajectory over the first view (colour = time, s)")
+    ax.axis("off")
+    fig.colorbar(sc, ax=ax, shrink=0.7)
+    paths["trajectory"] = _save(fig, folder / "trajectory.png")
+    return paths
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=90, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -1,0 +1,20 @@
+"""Box: an open-topped container with a lid hinged along its back edge."""
+
+import numpy as np
+
+from siam.objects.asset import Asset, Link
+from siam.objects.furniture import BODY_COLOURS, HANDLE_COLOURS, carcass, pick, top_lid
+
+
+def generate(rng: np.random.Generator) -> Asset:
+    w, d, h = rng.uniform(0.25, 0.45), rng.uniform(0.2, 0.35), rng.uniform(0.12, 0.25)
+    t = rng.uniform(0.008, 0.015)
+    body, handle = pick(rng, BODY_COLOURS), pick(rng, HANDLE_COLOURS)
+    base = Link("base")
+    carcass(base, w, d, h, t, body, top=False)
+    # Close the front too: a box has four walls.
+    from siam.objects.asset import box_between
+
+    base.pieces.append(box_between((d / 2 - t, -w / 2, 0.0), (d / 2, w / 2, h), body))
+    lid, joint = top_lid("lid", "base", d, w, h, t, body, handle, upper=rng.uniform(1.6, 2.2))
+    return Asset("box", "box", [base, lid], [joint])

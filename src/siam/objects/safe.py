@@ -1,0 +1,20 @@
+"""Safe: a thick-walled box with one revolute front door (left or right hinge) and a dial."""
+
+import numpy as np
+
+from siam.objects.asset import Asset, Link, cylinder
+from siam.objects.furniture import BODY_COLOURS, HANDLE_COLOURS, carcass, hinged_door, pick
+
+
+def generate(rng: np.random.Generator) -> Asset:
+    w, d, h = rng.uniform(0.28, 0.42), rng.uniform(0.26, 0.36), rng.uniform(0.26, 0.42)
+    t = rng.uniform(0.025, 0.04)
+    body, handle = pick(rng, BODY_COLOURS[2:5]), pick(rng, HANDLE_COLOURS)
+    base = Link("base")
+    carcass(base, w, d, h, t, body)
+    hinge = pick(rng, ("left", "right"))
+    door, joint = hinged_door("door", "base", d / 2, -w / 2, w / 2, 0.0, h, hinge, body, handle,
+                              pick(rng, ("bar", "knob")), t=0.03, upper=rng.uniform(1.5, 1.9))
+    # A combination dial, centred on the door.
+    door.pieces.append(cylinder((d / 2 + 0.03 + 0.006, 0.0, h * 0.62), 0.022, 0.012, "x", handle))
+    return Asset("safe", "safe", [base, door], [joint])

@@ -1,0 +1,1 @@
+"""MuJoCo simulation: the scene (object + xArm6 + wrist camera), rendering and the interaction."""

@@ -1,0 +1,445 @@
+"""One robot-object interaction: observe, grasp, pull compliantly, release, look around, observe.
+
+Every motion is physical: the arm's joints are position servos tracking an IK solution of a
+Cartesian target, the part moves only through the grasp constraint, and the wrist camera rides
+on the gripper. During the pull the target is kept a few centimetres ahead of the gripper along
+a pull direction that turns towards the direction the handle actually moves, so the handle
+follows the joint's own path even when the proposed direction is off (admittance-style
+compliance). The motion is capped by reading the true joint position: the paper's protocol of
+moving a part by at most 40% of its range, used only to stop the arm, never by modeling.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation, Slerp
+
+from siam.errors import UnreachableError
+from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
+from siam.sim.robot import HOME_Q, IKSolver
+from siam.sim.scene import Scene
+from siam.types import EETrajectory, GraspProposal, RGBDFrame, unit
+
+GRIPPER_CLOSED = 0.85  # drive joint angle with the fingers closed
+PROTOCOL_MAX_FRACTION = 0.4
+
+
+@dataclass(frozen=True)
+class InteractionConfig:
+    """How the arm interacts; the field comments are the CLI help."""
+
+    views: int = 8  # RGB-D views recorded along the interaction
+    target_fraction: tuple[float, float] = (0.25, 0.37)  # fraction of the joint range to move, drawn per run
+    pregrasp_distance: float = 0.10  # m, stand-off before the final approach
+    touch_tolerance: float = 0.02  # m, the grasp engages when the fingertips are this close to the part
+    pull_lead: float = 0.03  # m, how far the compliant target runs ahead of the gripper
+    pull_speed: float = 0.08  # m/s, target speed of the handle during the pull
+    pull_timeout: float = 8.0  # s
+    control_hz: float = 100.0
+    noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
+
+    def __post_init__(self) -> None:
+        lo, hi = self.target_fraction
+        if not 0 < lo <= hi <= PROTOCOL_MAX_FRACTION:
+            raise ValueError(f"target_fraction: expected 0 < lo <= hi <= {PROTOCOL_MAX_FRACTION}, got {self.target_fraction}")
+        if self.views < 0:
+            raise ValueError(f"views: expected >= 0, got {self.views}")
+
+
+@dataclass
+class InteractionResult:
+    pre: RGBDFrame
+    post: RGBDFrame
+    views: list[RGBDFrame]
+    trajectory: EETrajectory
+    grasped_part: int | None
+    moved: bool
+    reason: str
+    states_before: dict[int, float]
+    states_after: dict[int, float]
+    qpos_pre: np.ndarray  # full simulation state at the pre frame, for ground truth
+
+
+def look_at_camera(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``T_world_cam`` (OpenCV axes) at ``eye`` looking at ``target`` with image-up = world-up."""
+    z = unit(target - eye)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x = unit(x if np.linalg.norm(x) > 1e-6 else np.array([0.0, -1.0, 0.0]))
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    T[:3, 3] = eye
+    return T
+
+
+def grasp_orientation(approach: np.ndarray, toward_robot: np.ndarray) -> np.ndarray:
+    """Gripper orientation with +z along ``approach`` and the wrist camera (on -x) above the fingers."""
+    z = unit(approach)
+    up = np.array([0.0, 0.0, 1.0])
+    ref = up if abs(z @ up) < 0.9 else unit(toward_robot)
+    x = -(ref - (ref @ z) * z)
+    x = unit(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+class _Runner:
+    """The control loop: state, recording and motion primitives."""
+
+    def __init__(self, scene: Scene, cfg: InteractionConfig) -> None:
+        self.s, self.cfg = scene, cfg
+        self.m, self.d = scene.model, scene.data
+        self.ik = IKSolver(self.m, scene.arm)
+        self.n_sub = max(1, int(round(1.0 / cfg.control_hz / self.m.opt.timestep)))
+        self.q_cmd = self.d.qpos[scene.arm.qpos].copy()
+        self.grip_cmd = 0.0
+        self.active_eq: int | None = None
+        self.log: dict[str, list] = {k: [] for k in ("t", "pos", "quat", "gripper", "force")}
+        self.snapshots: list[tuple[float, np.ndarray]] = []
+
+    # --- state ----------------------------------------------------------------------------
+    def tcp_pose(self) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self.d.site_xmat[self.s.arm.tcp_site].reshape(3, 3)
+        T[:3, 3] = self.d.site_xpos[self.s.arm.tcp_site]
+        return T
+
+    def grasp_force(self) -> float:
+        if self.active_eq is None:
+            return 0.0
+        d = self.d
+        rows = (d.efc_type[: d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id[: d.nefc] == self.active_eq)
+        return float(np.linalg.norm(d.efc_force[: d.nefc][rows]))
+
+    def tick(self) -> None:
+        arm = self.s.arm
+        self.d.ctrl[arm.actuators] = self.q_cmd
+        self.d.ctrl[arm.gripper_actuator] = self.grip_cmd
+        for _ in range(self.n_sub):
+            mujoco.mj_step(self.m, self.d)
+        T = self.tcp_pose()
+        self.log["t"].append(self.d.time)
+        self.log["pos"].append(T[:3, 3])
+        self.log["quat"].append(Rotation.from_matrix(T[:3, :3]).as_quat(scalar_first=True))
+        self.log["gripper"].append(self.d.qpos[arm.gripper_qpos] / GRIPPER_CLOSED)
+        self.log["force"].append(self.grasp_force())
+        self.snapshots.append((self.d.time, self.d.qpos.copy()))
+
+    # --- motions --------------------------------------------------------------------------
+    def solve(self, T: np.ndarray, what: str, tol: float = 0.01, camera: bool = False) -> np.ndarray:
+        best_q, best_err = None, np.inf
+        for seed in (self.q_cmd, HOME_Q):
+            q, ep, er = self.ik.solve(T, seed, camera=camera)
+            if ep + 0.05 * er < best_err:
+                best_q, best_err, best = q, ep + 0.05 * er, (ep, er)
+            if ep < tol and er < np.radians(5):
+                return q
+        ep, er = best
+        radius = np.linalg.norm(T[:3, 3] - np.array([0.0, 0.0, 0.267]))
+        raise UnreachableError(
+            f"the xArm6 cannot reach the {what} at {np.round(T[:3, 3], 3).tolist()} m "
+            f"({radius:.2f} m from its shoulder; it reaches about 0.70 m): best IK leaves "
+            f"{ep * 1000:.0f} mm and {np.degrees(er):.0f} deg of error"
+        )
+
+    def move_joints(self, q_goal: np.ndarray, duration: float) -> None:
+        q_start = self.q_cmd.copy()
+        n = max(1, int(duration * self.cfg.control_hz))
+        for i in range(1, n + 1):
+            tau = i / n
+            s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+            self.q_cmd = q_start + s * (q_goal - q_start)
+            self.tick()
+
+    def move_cartesian(self, T_goal: np.ndarray, duration: float, what: str) -> None:
+        T_start = self.ik.frame_pose(self.q_cmd)
+        slerp = Slerp([0, 1], Rotation.from_matrix([T_start[:3, :3], T_goal[:3, :3]]))
+        n = max(1, int(duration * self.cfg.control_hz))
+        self.solve(T_goal, what)  # fail early with a clear message
+        for i in range(1, n + 1):
+            tau = i / n
+            s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+            T = np.eye(4)
+            T[:3, :3] = slerp(s).as_matrix()
+            T[:3, 3] = T_start[:3, 3] + s * (T_goal[:3, 3] - T_start[:3, 3])
+            q, _, _ = self.ik.solve(T, self.q_cmd, iters=30)
+            self.q_cmd = q
+            self.tick()
+
+    def hold(self, duration: float) -> None:
+        for _ in range(max(1, int(duration * self.cfg.control_hz))):
+            self.tick()
+
+    def set_gripper(self, closed: bool, duration: float = 0.4) -> None:
+        self.grip_cmd = GRIPPER_CLOSED if closed else 0.0
+        self.hold(duration)
+
+
+def _surface_index(scene: Scene) -> dict[int, tuple[int, cKDTree]]:
+    """Per part: its root body and a KD-tree of surface samples in that body's frame."""
+    index = {}
+    meshes = scene.part_meshes()
+    rng = np.random.default_rng(0)
+    for part, mesh in meshes.items():
+        body = scene.part_body[part]
+        pts = mesh.sample(6000, seed=rng) if len(mesh.faces) else np.asarray(mesh.vertices)
+        R = scene.data.xmat[body].reshape(3, 3)
+        local = (pts - scene.data.xpos[body]) @ R
+        index[part] = (body, cKDTree(np.vstack([local, (np.asarray(mesh.vertices) - scene.data.xpos[body]) @ R])))
+    return index
+
+
+def _touching(scene: Scene, index, p_world: np.ndarray) -> tuple[int | None, float]:
+    best, best_d = None, np.inf
+    for part, (body, tree) in index.items():
+        R = scene.data.xmat[body].reshape(3, 3)
+        dist, _ = tree.query((p_world - scene.data.xpos[body]) @ R)
+        if dist < best_d:
+            best, best_d = part, float(dist)
+    return best, best_d
+
+
+def observation_camera(scene: Scene, ik_check) -> tuple[np.ndarray, np.ndarray]:
+    """A wrist-camera pose that sees the whole object, and the arm joints that reach it.
+
+    Tries a few elevations and distances around the object and keeps the first reachable one.
+    """
+    meshes = scene.part_meshes()
+    pts = np.vstack([m.vertices for m in meshes.values()])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    center = (lo + hi) / 2
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    toward = -center.copy()
+    toward[2] = 0.0
+    toward = unit(toward)
+    tried = []
+    for elev in (35.0, 45.0, 25.0, 55.0):
+        e = np.radians(elev)
+        direction = np.cos(e) * toward + np.sin(e) * np.array([0.0, 0.0, 1.0])
+        dist = _fit_distance(scene.K, corners, center, direction, margin=0.9)
+        for scale in (1.0, 1.1, 1.25):
+            eye = center + dist * scale * direction
+            T_cam = look_at_camera(eye, center)
+            ok, q = ik_check(T_cam)
+            if ok:
+                return T_cam, q
+            tried.append(np.round(eye, 2).tolist())
+    dist = _fit_distance(scene.K, corners, center, toward, margin=0.9)
+    raise UnreachableError(
+        f"no observation pose reachable for {scene.object_name}: the wrist camera must stand "
+        f"about {dist:.2f} m from the object centre {np.round(center, 2).tolist()} to see it whole; "
+        f"tried eye positions {tried[:4]}..."
+    )
+
+
+def _fit_distance(K, corners: np.ndarray, center: np.ndarray, direction: np.ndarray, margin: float) -> float:
+    """Smallest distance along ``direction`` from which every corner projects inside ``margin``
+    of the image (bisection; the visible fraction only grows with distance)."""
+
+    def fits(dist: float) -> bool:
+        T = look_at_camera(center + dist * direction, center)
+        cam = (corners - T[:3, 3]) @ T[:3, :3]
+        if np.any(cam[:, 2] <= 0.05):
+            return False
+        u = np.abs(cam[:, 0] / cam[:, 2] * K.fx)
+        v = np.abs(cam[:, 1] / cam[:, 2] * K.fy)
+        return bool(np.all(u <= margin * K.width / 2) and np.all(v <= margin * K.height / 2))
+
+    lo, hi = 0.05, 5.0
+    for _ in range(40):
+        mid = (lo + hi) / 2
+        lo, hi = (lo, mid) if fits(mid) else (mid, hi)
+    return hi
+
+
+def run_interaction(scene: Scene, grasp_fn, cfg: InteractionConfig, rng: np.random.Generator) -> tuple[InteractionResult, GraspProposal]:
+    """Run the whole interaction.
+
+    Args:
+        scene: the compiled world (object and arm).
+        grasp_fn: ``(scene, pre_frame) -> GraspProposal``, called once the pre frame is taken.
+        cfg: interaction settings.
+        rng: the only source of randomness (noise, target fraction).
+
+    Returns:
+        The recorded frames, trajectory and outcome, and the grasp that was executed.
+    """
+    run = _Runner(scene, cfg)
+    renderer = FrameRenderer(scene)
+    try:
+        return _interact(run, renderer, scene, grasp_fn, cfg, rng)
+    finally:
+        renderer.close()
+
+
+def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg, rng):
+    m, d, arm = scene.model, scene.data, scene.arm
+
+    def ik_check(T_cam_cv):
+        T_gl = opengl_to_opencv(T_cam_cv)  # the conversion is its own inverse
+        for seed in (HOME_Q, np.array([0.0, -0.9, -0.6, 0.0, 1.2, 0.0])):
+            q, ep, er = run.ik.solve(T_gl, seed, camera=True, iters=300)
+            if ep < 0.005 and er < np.radians(2):
+                return True, q
+        return False, None
+
+    T_cam_obs, q_obs = observation_camera(scene, ik_check)
+    d.qpos[arm.qpos] = q_obs
+    run.q_cmd = q_obs.copy()
+    mujoco.mj_forward(m, d)
+    run.hold(0.2)
+    for key in run.log:  # the recording starts at the pre frame
+        run.log[key].clear()
+    run.snapshots.clear()
+    states_before = {p: scene.joint_state(p) for p in scene.part_joint}
+    qpos_pre = d.qpos.copy()
+    pre = renderer.render(0.0, rng, cfg.noise)
+    grasp = grasp_fn(scene, pre)
+    t_start = d.time
+
+    toward_robot = unit(np.array([-grasp.point[0], -grasp.point[1], 0.0]))
+    R_grasp = grasp_orientation(grasp.approach, toward_robot)
+    T_pre = np.eye(4)
+    T_pre[:3, :3] = R_grasp
+    T_pre[:3, 3] = grasp.point - grasp.approach * cfg.pregrasp_distance
+    T_grasp = T_pre.copy()
+    T_grasp[:3, 3] = grasp.point + grasp.approach * 0.004
+    q_pre = run.solve(T_pre, "pre-grasp pose")
+    run.solve(T_grasp, "grasp pose")
+    run.move_joints(q_pre, 1.5)
+    run.move_cartesian(T_grasp, 1.0, "grasp pose")
+    run.set_gripper(True, 0.4)
+
+    index = _surface_index(scene)
+    tcp = run.tcp_pose()[:3, 3]
+    touched, gap = _touching(scene, index, tcp)
+    grasped: int | None = None
+    reason = ""
+    if touched is None or gap > cfg.touch_tolerance:
+        reason = f"the gripper closed {gap * 100:.1f} cm from the nearest object surface; nothing was grasped"
+    elif touched == 0:
+        reason = "the gripper closed on the static base; there is nothing there to move"
+    else:
+        grasped = touched
+    if grasped is not None:
+        eq = scene.grasp_eq[grasped]
+        body = scene.part_body[grasped]
+        # Anchor the ball joint where the fingertips are now, in both bodies' frames.
+        ee = arm.ee_body
+        m.eq_data[eq, 0:3] = (tcp - d.xpos[ee]) @ d.xmat[ee].reshape(3, 3)
+        m.eq_data[eq, 3:6] = (tcp - d.xpos[body]) @ d.xmat[body].reshape(3, 3)
+        d.eq_active[eq] = 1
+        run.active_eq = eq
+        reason = _pull(run, scene, grasped, grasp, cfg, rng)
+        # Stop where the arm is and let the part come to rest in the hand before letting go.
+        run.q_cmd = d.qpos[arm.qpos].copy()
+        run.hold(0.3)
+        d.eq_active[eq] = 0
+        run.active_eq = None
+    run.set_gripper(False, 0.4)
+    T_back = run.ik.frame_pose(run.q_cmd)
+    T_back[:3, 3] = run.tcp_pose()[:3, 3] - grasp.approach * 0.12
+    try:
+        run.move_cartesian(T_back, 0.8, "retreat pose")
+    except UnreachableError:
+        pass  # the joint-space moves below take the arm away anyway
+    # Look at the object from two more viewpoints (multi-view for reconstruction), then return.
+    center = T_cam_obs[:3, 3] + T_cam_obs[:3, 2] * 0.5
+    for yaw in (np.radians(18), -np.radians(18)):
+        Rz = Rotation.from_rotvec([0, 0, yaw]).as_matrix()
+        eye = center + Rz @ (T_cam_obs[:3, 3] - center)
+        ok, q_view = ik_check(look_at_camera(eye, center))
+        if ok:
+            run.move_joints(q_view, 1.0)
+    run.move_joints(q_obs, 1.2)
+    run.hold(0.6)
+    t_end = d.time
+    states_after = {p: scene.joint_state(p) for p in scene.part_joint}
+    post = renderer.render(t_end - t_start, rng, cfg.noise)
+    views = _render_views(run, renderer, cfg, rng, t_start, t_end)
+    # Leave the simulation at the final state (views restored earlier states).
+    if grasped is not None:
+        j = scene.part_joint[grasped]
+        rng_j = m.jnt_range[j][1] - m.jnt_range[j][0] if m.jnt_limited[j] else 2 * np.pi
+        moved_by = states_after[grasped] - states_before[grasped]
+        moved = abs(moved_by) >= 0.01 * rng_j
+        unit_name = "rad" if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else "m"
+        reason = f"{reason}; the part moved {moved_by:+.4f} {unit_name} ({abs(moved_by) / rng_j:.0%} of its range)"
+    else:
+        moved = False
+    log = run.log
+    traj = EETrajectory(
+        t=np.asarray(log["t"]) - t_start if log["t"] else np.zeros(0),
+        positions=np.asarray(log["pos"]).reshape(-1, 3),
+        quaternions=np.asarray(log["quat"]).reshape(-1, 4),
+        gripper=np.asarray(log["gripper"], float),
+        force=np.asarray(log["force"], float),
+    )
+    result = InteractionResult(pre, post, views, traj, grasped, bool(moved), reason, states_before, states_after, qpos_pre)
+    return result, grasp
+
+
+def _pull(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: InteractionConfig, rng) -> str:
+    """Pull compliantly until the part has moved the drawn fraction of its range; say why it stopped."""
+    m = scene.model
+    j = scene.part_joint[part]
+    lo, hi = (m.jnt_range[j] if m.jnt_limited[j] else (-np.pi, np.pi))
+    span = hi - lo
+    q0 = scene.joint_state(part)
+    fraction = rng.uniform(*cfg.target_fraction)
+    goal = fraction * span
+    direction = unit(grasp.pull)
+    R_hold = run.ik.frame_pose(run.q_cmd)[:3, :3]
+    anchor = run.tcp_pose()[:3, 3]  # where the last direction estimate started
+    best_progress, last_gain_t = 0.0, scene.data.time
+    t_begin = scene.data.time
+    lead = 0.0
+    while True:
+        progress = abs(scene.joint_state(part) - q0)
+        if progress >= goal:
+            return f"pulled until the part had moved {fraction:.0%} of its range (protocol cap {PROTOCOL_MAX_FRACTION:.0%})"
+        if progress > best_progress + 1e-4:
+            best_progress, last_gain_t = progress, scene.data.time
+        if scene.data.time - last_gain_t > 1.5:
+            return f"the part stopped moving after {best_progress / span:.0%} of its range"
+        if scene.data.time - t_begin > cfg.pull_timeout:
+            return f"the pull timed out after {cfg.pull_timeout:.0f} s at {best_progress / span:.0%} of its range"
+        tcp = run.tcp_pose()[:3, 3]
+        step = tcp - anchor
+        if np.linalg.norm(step) > 0.01 and step @ direction > 0:
+            # Turn the pull towards where the handle actually went over the last centimetre:
+            # the joint's own path. Chords, not velocities, so servo jitter cannot flip it.
+            direction = unit(0.5 * direction + 0.5 * unit(step))
+            anchor = tcp
+        lead = min(cfg.pull_lead, lead + cfg.pull_speed / cfg.control_hz)
+        T = np.eye(4)
+        T[:3, :3] = R_hold
+        T[:3, 3] = tcp + direction * lead
+        q, ep, _ = run.ik.solve(T, run.q_cmd, iters=30)
+        if ep > 0.02:
+            return f"the arm reached the edge of its workspace after {best_progress / span:.0%} of the range"
+        run.q_cmd = q
+        run.tick()
+
+
+def _render_views(run: _Runner, renderer: FrameRenderer, cfg: InteractionConfig, rng, t_start, t_end) -> list[RGBDFrame]:
+    """Render ``cfg.views`` frames evenly spaced in time over the interaction by restoring the
+    recorded states (rendering depends only on positions), then restore the final state."""
+    if cfg.views == 0 or not run.snapshots:
+        return []
+    d, m = run.d, run.m
+    final_qpos = d.qpos.copy()
+    times = np.array([t for t, _ in run.snapshots])
+    frames = []
+    for k in range(cfg.views):
+        t = t_start + (k + 0.5) / cfg.views * (t_end - t_start)
+        i = int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))
+        d.qpos[:] = run.snapshots[i][1]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        frames.append(renderer.render(times[i] - t_start, rng, cfg.noise))
+    d.qpos[:] = final_qpos
+    mujoco.mj_forward(m, d)
+    return frames

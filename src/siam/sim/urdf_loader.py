@@ -1,0 +1,199 @@
+"""Add a URDF's link tree to a MuJoCo ``MjSpec`` body by body (one loader for robot and objects).
+
+MuJoCo's own URDF import fuses the root into the world, drops visual geoms by default and does
+not resolve ``package://``; building the bodies ourselves keeps visuals, materials, mimic joints
+and link names, and reads any mesh format trimesh reads (the vertices go in as data).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import trimesh
+
+from siam.errors import ObjectFormatError
+
+VISUAL_GROUP = 1
+
+
+@dataclass
+class LoadedTree:
+    """What :func:`add_urdf` created: MuJoCo names keyed by URDF names."""
+
+    bodies: dict[str, str] = field(default_factory=dict)  # link -> body
+    joints: dict[str, str] = field(default_factory=dict)  # movable joint -> mj joint
+    joint_child: dict[str, str] = field(default_factory=dict)  # movable joint -> child link
+    parent_link: dict[str, str] = field(default_factory=dict)  # link -> parent link
+    root: str = ""
+
+
+def _quat_wxyz(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
+    return q
+
+
+def _load_urdf(path: Path, filename_handler: Callable[[str], str] | None):
+    import yourdfpy
+
+    if not path.is_file():
+        raise ObjectFormatError(f"{path}: URDF file does not exist")
+    handler = filename_handler or (lambda fname: _resolve_relative(fname, path.parent))
+    try:
+        return yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False, filename_handler=handler)
+    except Exception as exc:  # yourdfpy raises lxml and its own errors; both mean "does not parse"
+        raise ObjectFormatError(f"{path}: URDF does not parse: {exc}") from exc
+
+
+def _resolve_relative(fname: str, root: Path) -> str:
+    if fname.startswith("package://"):
+        fname = fname[len("package://"):]
+        # package://<pkg>/rest: try the URDF folder itself, then with the package name stripped.
+        for candidate in (root / fname, root / fname.split("/", 1)[-1]):
+            if candidate.exists():
+                return str(candidate)
+        return str(root / fname)
+    if fname.startswith("file://"):
+        fname = fname[len("file://"):]
+    p = Path(fname)
+    return str(p if p.is_absolute() else root / p)
+
+
+def _mesh_data(filename: str, scale, urdf_path: Path) -> trimesh.Trimesh:
+    if not Path(filename).is_file():
+        raise ObjectFormatError(f"{urdf_path}: mesh {filename} referenced by the URDF does not exist")
+    try:
+        mesh = trimesh.load(filename, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many kinds for unreadable files
+        raise ObjectFormatError(f"{urdf_path}: mesh {filename} cannot be read: {exc}") from exc
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ObjectFormatError(f"{urdf_path}: mesh {filename} holds no triangles")
+    if scale is not None:
+        mesh.apply_scale(np.broadcast_to(np.asarray(scale, float), (3,)))
+    return mesh
+
+
+def add_urdf(
+    spec: mujoco.MjSpec,
+    parent: mujoco.MjsBody,
+    urdf_path: Path,
+    prefix: str,
+    T_parent_root: np.ndarray,
+    *,
+    filename_handler: Callable[[str], str] | None = None,
+    joint_damping_min: float = 0.0,
+    gravcomp: bool = False,
+    default_rgba=(0.7, 0.7, 0.7, 1.0),
+) -> LoadedTree:
+    """Add every link of the URDF at ``urdf_path`` below ``parent`` (visual geoms only).
+
+    Args:
+        spec: the scene being built.
+        parent: body the URDF's root link is fixed to.
+        urdf_path: the URDF file; relative mesh paths resolve against its folder.
+        prefix: prepended to every MuJoCo name, to keep several models apart.
+        T_parent_root: pose of the root link in ``parent``'s frame.
+        filename_handler: maps a URDF mesh filename to a path (e.g. for ``package://``).
+        joint_damping_min: lower bound on joint damping (N m s/rad or N s/m).
+        gravcomp: compensate gravity on every body (robots holding themselves up).
+
+    Raises:
+        ObjectFormatError: the file does not parse, a mesh is missing or a joint type is unsupported.
+    """
+    urdf_path = Path(urdf_path)
+    urdf = _load_urdf(urdf_path, filename_handler)
+    robot = urdf.robot
+    links = {link.name: link for link in robot.links}
+    children: dict[str, list] = {}
+    child_links = set()
+    for j in robot.joints:
+        if j.parent not in links or j.child not in links:
+            raise ObjectFormatError(f"{urdf_path}: joint {j.name!r} connects unknown links {j.parent!r} -> {j.child!r}")
+        children.setdefault(j.parent, []).append(j)
+        child_links.add(j.child)
+    roots = [name for name in links if name not in child_links]
+    if len(roots) != 1:
+        raise ObjectFormatError(f"{urdf_path}: expected one root link, got {roots}")
+    materials = {m.name: m for m in robot.materials}
+    tree = LoadedTree(root=roots[0])
+    mesh_count = [0]
+
+    def rgba_of(visual) -> tuple:
+        mat = visual.material
+        if mat is not None and mat.color is None and mat.name in materials:
+            mat = materials[mat.name]
+        if mat is not None and mat.color is not None:
+            return tuple(float(c) for c in mat.color.rgba)
+        return tuple(default_rgba)
+
+    def add_link(body: mujoco.MjsBody, link) -> None:
+        tree.bodies[link.name] = body.name
+        if link.inertial is not None and link.inertial.mass is not None and link.inertial.mass > 0:
+            T = link.inertial.origin if link.inertial.origin is not None else np.eye(4)
+            inertia = np.asarray(link.inertial.inertia if link.inertial.inertia is not None else np.eye(3) * 1e-4)
+            body.mass = float(link.inertial.mass)
+            body.ipos = T[:3, 3]
+            # MuJoCo takes the full inertia tensor in the inertial frame's orientation.
+            I = T[:3, :3] @ inertia @ T[:3, :3].T
+            body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+            body.explicitinertial = True
+        else:
+            body.mass, body.fullinertia, body.explicitinertial = 1e-3, [1e-6, 1e-6, 1e-6, 0, 0, 0], True
+        body.gravcomp = 1.0 if gravcomp else 0.0
+        for k, visual in enumerate(link.visuals):
+            T = visual.origin if visual.origin is not None else np.eye(4)
+            geom_kw = dict(pos=T[:3, 3], quat=_quat_wxyz(T[:3, :3]), rgba=rgba_of(visual), contype=0,
+                           conaffinity=0, group=VISUAL_GROUP, name=f"{prefix}{link.name}_visual_{k}")
+            g = visual.geometry
+            if g.mesh is not None:
+                filename = (filename_handler or (lambda f: _resolve_relative(f, urdf_path.parent)))(g.mesh.filename)
+                mesh = _mesh_data(filename, g.mesh.scale, urdf_path)
+                name = f"{prefix}mesh_{mesh_count[0]}"
+                mesh_count[0] += 1
+                spec.add_mesh(name=name, uservert=mesh.vertices.astype(np.float32).ravel(),
+                              userface=mesh.faces.astype(np.int32).ravel())
+                body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, **geom_kw)
+            elif g.box is not None:
+                body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(g.box.size) / 2, **geom_kw)
+            elif g.cylinder is not None:
+                body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[g.cylinder.radius, g.cylinder.length / 2, 0], **geom_kw)
+            elif g.sphere is not None:
+                body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[g.sphere.radius, 0, 0], **geom_kw)
+        for j in children.get(link.name, []):
+            T = j.origin if j.origin is not None else np.eye(4)
+            child = body.add_body(name=f"{prefix}{j.child}", pos=T[:3, 3], quat=_quat_wxyz(T[:3, :3]))
+            tree.parent_link[j.child] = link.name
+            if j.type in ("revolute", "continuous", "prismatic"):
+                axis = np.asarray(j.axis if j.axis is not None else [1.0, 0, 0], float)
+                if np.linalg.norm(axis) < 1e-9:
+                    raise ObjectFormatError(f"{urdf_path}: joint {j.name!r} has a zero axis")
+                kw = dict(name=f"{prefix}{j.name}", axis=axis / np.linalg.norm(axis),
+                          type=mujoco.mjtJoint.mjJNT_SLIDE if j.type == "prismatic" else mujoco.mjtJoint.mjJNT_HINGE)
+                if j.type != "continuous" and j.limit is not None and j.limit.lower is not None and j.limit.upper is not None:
+                    if j.limit.lower > j.limit.upper:
+                        raise ObjectFormatError(f"{urdf_path}: joint {j.name!r} limits: lower {j.limit.lower} > upper {j.limit.upper}")
+                    kw.update(range=[j.limit.lower, j.limit.upper], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+                else:
+                    kw.update(limited=mujoco.mjtLimited.mjLIMITED_FALSE)
+                damping = j.dynamics.damping if j.dynamics is not None and j.dynamics.damping else 0.0
+                friction = j.dynamics.friction if j.dynamics is not None and j.dynamics.friction else 0.0
+                kw.update(damping=max(float(damping), joint_damping_min), frictionloss=float(friction))
+                child.add_joint(**kw)
+                tree.joints[j.name] = f"{prefix}{j.name}"
+                tree.joint_child[j.name] = j.child
+                if j.mimic is not None:
+                    spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=f"{prefix}{j.name}",
+                                      name2=f"{prefix}{j.mimic.joint}", objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                                      data=[j.mimic.offset or 0.0, j.mimic.multiplier or 1.0] + [0.0] * 10)
+            elif j.type != "fixed":
+                raise ObjectFormatError(f"{urdf_path}: joint {j.name!r} has unsupported type {j.type!r} "
+                                        "(expected fixed, revolute, continuous or prismatic)")
+            add_link(child, links[j.child])
+
+    root_body = parent.add_body(name=f"{prefix}{roots[0]}", pos=T_parent_root[:3, 3], quat=_quat_wxyz(T_parent_root[:3, :3]))
+    add_link(root_body, links[roots[0]])
+    return tree
