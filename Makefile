@@ -4,7 +4,7 @@ PY        := $(VENV)/bin/python
 STAMP     := $(VENV)/.siam-installed
 APT_PKGS  := libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libusb-1.0-0
 BENCH_N   ?= 10
-BENCH_OUT ?= bench/simulate
+BENCH_OUT ?= bench/main
 
 .PHONY: setup demo test bench clean
 
@@ -25,7 +25,7 @@ test: $(STAMP)
 	$(VENV)/bin/pytest
 
 bench: $(STAMP)
-	$(VENV)/bin/siam bench-simulate --per-category $(BENCH_N) --out $(BENCH_OUT)
+	$(VENV)/bin/siam bench --split all --per-category $(BENCH_N) --out $(BENCH_OUT)
 
 clean:
 	rm -rf runs bench .pytest_cache

@@ -48,6 +48,13 @@ TRAJECTORY_COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "gripper", "fo
 # --- atomic folders -------------------------------------------------------------------------
 
 
+def check_output_folder(out: Path, overwrite: bool) -> None:
+    """Refuse to replace a non-empty ``out`` unless ``overwrite``; call before any long work."""
+    out = Path(out)
+    if out.exists() and not overwrite and (not out.is_dir() or any(out.iterdir())):
+        raise InvalidInputError(f"{out}: output folder exists and is not empty; pass --overwrite to replace it")
+
+
 def write_atomically(out: Path, fill: Callable[[Path], None], overwrite: bool = False) -> Path:
     """Create ``out`` by filling a temporary sibling folder and renaming it into place.
 
@@ -55,8 +62,7 @@ def write_atomically(out: Path, fill: Callable[[Path], None], overwrite: bool = 
     new folder is complete.
     """
     out = Path(out)
-    if out.exists() and not overwrite and any(out.iterdir() if out.is_dir() else [out]):
-        raise InvalidInputError(f"{out}: output folder exists and is not empty; pass --overwrite to replace it")
+    check_output_folder(out, overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:

@@ -13,10 +13,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from siam.capture import write_atomically, write_capture
+from siam.capture import check_output_folder, write_atomically, write_capture
 from siam.errors import InvalidInputError
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
+from siam.objects.external import copy_model_files
 from siam.sim.interaction import InteractionConfig, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
@@ -135,6 +136,7 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
     t0 = time.perf_counter()
     if cfg.sources() != 1:
         raise InvalidInputError("simulate: give exactly one of --category, --urdf, --mjcf")
+    check_output_folder(cfg.out, cfg.overwrite)
     K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
     rng = np.random.default_rng(cfg.seed)
     workdir = Path(tempfile.mkdtemp(prefix="siam-object-"))
@@ -179,7 +181,10 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
                           grasp=grasp, meta=meta)
 
         def object_files(dst: Path) -> None:
-            shutil.copytree(workdir if asset is not None else Path(urdf or mjcf).parent, dst)
+            if asset is not None:
+                shutil.copytree(workdir, dst)
+            else:
+                copy_model_files(Path(urdf or mjcf), dst)
 
         def fill(folder: Path) -> None:
             write_capture(capture, folder, gt, object_files, source)

@@ -266,13 +266,13 @@ def write_urdf(asset: Asset, folder: Path) -> Path:
             dynamics=yourdfpy.Dynamics(damping=j.damping, friction=j.friction),
         ))
     robot = yourdfpy.Robot(name=asset.name, links=links, joints=joints, materials=list(materials.values()))
-    urdf = yourdfpy.URDF(robot=robot, load_meshes=False, build_scene_graph=False, mesh_dir=str(folder))
-    if not urdf.validate():
-        raise InvalidInputError(f"generated URDF for {asset.name!r} failed yourdfpy validation")
+    urdf = yourdfpy.URDF(robot=robot, load_meshes=False, build_scene_graph=False)
     path = folder / "object.urdf"
     urdf.write_xml_file(str(path))
-    # Re-load from disk: proves the paths resolve and the file parses.
-    yourdfpy.URDF.load(str(path), load_meshes=True, build_scene_graph=True)
+    # Re-load from disk and validate: proves the relative paths resolve and the file parses.
+    loaded = yourdfpy.URDF.load(str(path), load_meshes=True, build_scene_graph=True)
+    if not loaded.validate():
+        raise InvalidInputError(f"{path}: generated URDF for {asset.name!r} failed yourdfpy validation")
     return path
 
 

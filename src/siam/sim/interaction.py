@@ -26,6 +26,9 @@ from siam.types import EETrajectory, GraspProposal, RGBDFrame, unit
 
 GRIPPER_CLOSED = 0.85  # drive joint angle with the fingers closed
 PROTOCOL_MAX_FRACTION = 0.4
+# Arm postures IK starts from when the current one fails: reaching forward, low, high, over.
+IK_SEEDS = (HOME_Q, np.array([0.0, -0.9, -0.6, 0.0, 1.2, 0.0]), np.array([0.0, 0.3, -1.2, 0.0, 0.9, 0.0]),
+            np.array([0.0, -0.2, -1.8, 0.0, 2.0, 0.0]), np.array([0.0, 0.6, -0.6, 0.0, 1.5, 0.0]))
 
 
 @dataclass(frozen=True)
@@ -130,7 +133,7 @@ class _Runner:
     # --- motions --------------------------------------------------------------------------
     def solve(self, T: np.ndarray, what: str, tol: float = 0.01, camera: bool = False) -> np.ndarray:
         best_q, best_err = None, np.inf
-        for seed in (self.q_cmd, HOME_Q):
+        for seed in (self.q_cmd, *IK_SEEDS):
             q, ep, er = self.ik.solve(T, seed, camera=camera)
             if ep + 0.05 * er < best_err:
                 best_q, best_err, best = q, ep + 0.05 * er, (ep, er)
@@ -279,7 +282,7 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
 
     def ik_check(T_cam_cv):
         T_gl = opengl_to_opencv(T_cam_cv)  # the conversion is its own inverse
-        for seed in (HOME_Q, np.array([0.0, -0.9, -0.6, 0.0, 1.2, 0.0])):
+        for seed in IK_SEEDS:
             q, ep, er = run.ik.solve(T_gl, seed, camera=True, iters=300)
             if ep < 0.005 and er < np.radians(2):
                 return True, q

@@ -43,6 +43,14 @@ def _load_urdf(path: Path, filename_handler: Callable[[str], str] | None):
     if not path.is_file():
         raise ObjectFormatError(f"{path}: URDF file does not exist")
     handler = filename_handler or (lambda fname: _resolve_relative(fname, path.parent))
+    from lxml import etree
+
+    try:  # strictly: yourdfpy silently falls back to a recovering parser on broken XML
+        root = etree.parse(str(path), etree.XMLParser(recover=False)).getroot()
+    except etree.XMLSyntaxError as exc:
+        raise ObjectFormatError(f"{path}: URDF does not parse: {exc}") from exc
+    if root.tag != "robot":
+        raise ObjectFormatError(f"{path}: URDF does not parse: expected a <robot> root element, got <{root.tag}>")
     try:
         return yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False, filename_handler=handler)
     except Exception as exc:  # yourdfpy raises lxml and its own errors; both mean "does not parse"

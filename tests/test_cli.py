@@ -1,0 +1,64 @@
+"""Bad input through the CLI: a named problem, exit code 2, no output folder left behind."""
+
+import numpy as np
+
+from siam.cli import main
+
+
+def run(argv, capsys):
+    code = main(argv)
+    return code, capsys.readouterr().err
+
+
+def test_unknown_category(tmp_path, capsys):
+    code, err = run(["simulate", "--category", "sofa", "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "category" in err and "'sofa'" in err
+    assert not (tmp_path / "o").exists() and list(tmp_path.iterdir()) == []
+
+
+def test_malformed_urdf(tmp_path, capsys):
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='x'><link name='a'></robot")
+    code, err = run(["simulate", "--urdf", str(bad), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "bad.urdf" in err and "does not parse" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_mesh_is_named(tmp_path, capsys):
+    urdf = tmp_path / "m.urdf"
+    urdf.write_text("<robot name='m'><link name='a'><visual><geometry><mesh filename='meshes/gone.obj'/></geometry></visual></link>"
+                    "<link name='b'/><joint name='j' type='revolute'><parent link='a'/><child link='b'/>"
+                    "<limit lower='0' upper='1' effort='1' velocity='1'/></joint></robot>")
+    code, err = run(["simulate", "--urdf", str(urdf), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "gone.obj" in err and "does not exist" in err
+
+
+def test_unreachable_object(tmp_path, capsys):
+    # A 3 m wardrobe: no wrist-camera pose of a floor-mounted xArm6 sees it whole.
+    urdf = tmp_path / "big.urdf"
+    urdf.write_text("<robot name='big'><link name='a'><visual><geometry><box size='1.5 3 3'/></geometry>"
+                    "<origin xyz='0 0 1.5'/></visual></link><link name='b'><visual><geometry><box size='0.02 1.4 2.8'/>"
+                    "</geometry><origin xyz='0 -0.7 0'/></visual></link><joint name='j' type='revolute'><parent link='a'/>"
+                    "<child link='b'/><origin xyz='0.76 1.5 1.5'/><axis xyz='0 0 1'/>"
+                    "<limit lower='0' upper='1.5' effort='1' velocity='1'/></joint></robot>")
+    code, err = run(["simulate", "--urdf", str(urdf), "--out", str(tmp_path / "o"), "--width", "160", "--height", "120"], capsys)
+    assert code == 2 and "cannot reach" in err or "no observation pose reachable" in err, err
+    assert code == 2
+    assert not (tmp_path / "o").exists()
+
+
+def test_existing_output_is_kept(tmp_path, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    code, err = run(["simulate", "--category", "box", "--out", str(out)], capsys)
+    assert code == 2 and "--overwrite" in err
+    assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_unknown_part_lists_movable_parts(tmp_path, capsys):
+    code, err = run(["simulate", "--category", "box", "--part", "handle", "--out", str(tmp_path / "o"),
+                     "--width", "160", "--height", "120", "--views", "0"], capsys)
+    assert code == 2 and "'handle'" in err and "lid" in err
+    assert not (tmp_path / "o").exists()
+    assert np.all([p.name.startswith(".") is False for p in tmp_path.iterdir()])

@@ -1,0 +1,180 @@
+"""Reduced simulated interactions (160x120, two views) on the CPU."""
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from siam.capture import read_capture, read_ground_truth, validate_capture
+from siam.errors import ObjectFormatError
+from siam.pipeline import SimulateConfig, simulate
+from siam.sim.interaction import PROTOCOL_MAX_FRACTION, InteractionConfig, run_interaction
+from siam.sim.render import DepthNoiseConfig, apply_depth_noise, opengl_to_opencv
+from siam.sim.scene import build_scene, random_object_pose
+from siam.types import CameraIntrinsics, GraspProposal, GraspSource, JointType
+
+SMALL = dict(views=2, width=160, height=120)
+
+HINGE_SLIDE_MJCF = """
+<mujoco>
+  <worldbody>
+    <geom name="floor" type="plane" size="2 2 .1"/>
+    <body name="cabinet" pos="0 0 0">
+      <geom type="box" pos="-0.15 0 0.2" size="0.01 0.2 0.2" rgba=".6 .5 .4 1"/>
+      <geom type="box" pos="0 0.19 0.2" size="0.15 0.01 0.2" rgba=".6 .5 .4 1"/>
+      <geom type="box" pos="0 -0.19 0.2" size="0.15 0.01 0.2" rgba=".6 .5 .4 1"/>
+      <geom type="box" pos="0 0 0.39" size="0.15 0.2 0.01" rgba=".6 .5 .4 1"/>
+      <geom type="box" pos="0 0 0.01" size="0.15 0.2 0.01" rgba=".6 .5 .4 1"/>
+      <body name="door" pos="0.16 0.18 0.2">
+        <joint name="door_hinge" type="hinge" axis="0 0 1" range="0 100"/>
+        <geom type="box" pos="0 -0.18 0" size="0.01 0.18 0.18" rgba=".3 .4 .6 1"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+NESTED_URDF = """<?xml version="1.0"?>
+<robot name="lamp_box">
+  <link name="base"><visual><geometry><box size="0.3 0.3 0.2"/></geometry><origin xyz="0 0 0.1"/></visual></link>
+  <link name="plate"><visual><geometry><box size="0.3 0.3 0.01"/></geometry></visual></link>
+  <joint name="plate_fix" type="fixed"><parent link="base"/><child link="plate"/><origin xyz="0 0 0.205"/></joint>
+  <link name="slider"><visual><geometry><box size="0.04 0.25 0.15"/></geometry><origin xyz="0.02 0 0"/></visual>
+    <visual><geometry><cylinder radius="0.01" length="0.1"/></geometry><origin xyz="0.05 0 0" rpy="1.5708 0 0"/></visual></link>
+  <joint name="slide" type="prismatic"><parent link="base"/><child link="slider"/><origin xyz="0.15 0 0.1"/>
+    <axis xyz="1 0 0"/><limit lower="0" upper="0.2" effort="10" velocity="1"/></joint>
+  <link name="dial"><visual><geometry><sphere radius="0.03"/></geometry></visual></link>
+  <joint name="spin" type="continuous"><parent link="plate"/><child link="dial"/><origin xyz="0 0 0.04"/><axis xyz="0 0 1"/></joint>
+</robot>
+"""
+
+
+def check_interaction(result, capture_dir, expected_type):
+    assert result.moved, result.reason
+    assert 0.05 <= result.moved_fraction <= PROTOCOL_MAX_FRACTION
+    cap = read_capture(capture_dir, with_labels=True)
+    gt = read_ground_truth(capture_dir)
+    assert validate_capture(capture_dir) == []
+    assert gt.moved_part is not None
+    joint = gt.joint_of(gt.moved_part)
+    assert joint.type is expected_type
+    assert abs(np.linalg.norm(joint.axis) - 1) < 1e-9
+    np.testing.assert_allclose(cap.pre.T_world_cam, cap.post.T_world_cam, atol=5e-3)
+    assert len(cap.views) == 2 and cap.meta.grasp_source is GraspSource.ORACLE
+    # The part moved only while the gripper held it: force flows through the grasp.
+    assert cap.trajectory.force.max() > 0.5
+    # Labels: background/robot -1 and object part ids only; the moved part is seen before and after.
+    ids = {p.id for p in gt.parts}
+    assert set(np.unique(cap.pre.labels)) <= ids | {-1}
+    assert (cap.pre.labels == gt.moved_part).sum() > 50 and (cap.post.labels == gt.moved_part).sum() > 50
+    # Frames and intrinsics agree: a labelled pixel back-projects onto the ground-truth part surface.
+    ys, xs = np.nonzero((cap.pre.labels == gt.moved_part) & (cap.pre.depth > 0))
+    i = len(ys) // 2
+    z = cap.pre.depth[ys[i], xs[i]]
+    K = cap.pre.K
+    p_cam = np.array([(xs[i] - K.cx) / K.fx * z, (ys[i] - K.cy) / K.fy * z, z])
+    p_world = cap.pre.T_world_cam[:3, :3] @ p_cam + cap.pre.T_world_cam[:3, 3]
+    import trimesh
+
+    _, dist, _ = trimesh.proximity.closest_point(gt.meshes[gt.moved_part], p_world[None])
+    assert dist[0] < 0.01 + 0.005 * z  # depth noise and quantisation
+    return cap, gt
+
+
+def test_prismatic_interaction(small_capture):
+    check_interaction(small_capture, small_capture.capture_dir, JointType.PRISMATIC)
+    cfg = json.loads((small_capture.capture_dir / "config.json").read_text())
+    assert cfg["seed"] == 3 and "git_commit" in cfg
+
+
+def test_revolute_interaction(tmp_path):
+    r = simulate(SimulateConfig(out=tmp_path / "cap", category="safe", seed=1, **SMALL))
+    cap, gt = check_interaction(r, r.capture_dir, JointType.REVOLUTE)
+    joint = gt.joint_of(gt.moved_part)
+    assert abs(joint.axis[2]) > 0.99  # a safe door hinges about a vertical axis
+
+
+def test_same_seed_same_capture(tmp_path, small_capture):
+    again = simulate(SimulateConfig(out=tmp_path / "again", category="storage", seed=3, part="drawer_1_0",
+                                    storage_layout=[["door"], ["drawer"]], **SMALL))
+    a, b = read_capture(small_capture.capture_dir), read_capture(again.capture_dir)
+    np.testing.assert_array_equal(a.post.depth, b.post.depth)
+    np.testing.assert_array_equal(a.views[1].rgb, b.views[1].rgb)
+    np.testing.assert_array_equal(a.trajectory.positions, b.trajectory.positions)
+
+
+def test_external_mjcf_hinge(tmp_path):
+    path = tmp_path / "cabinet.xml"
+    path.write_text(HINGE_SLIDE_MJCF)
+    r = simulate(SimulateConfig(out=tmp_path / "cap", mjcf=path, seed=0, **SMALL))
+    _, gt = check_interaction(r, r.capture_dir, JointType.REVOLUTE)
+    joint = gt.joints[0]
+    assert joint.name == "door_hinge" and np.isclose(joint.upper, np.radians(100))
+    assert (r.capture_dir / "gt" / "object" / "cabinet.xml").is_file()
+
+
+def test_external_urdf_primitives_fixed_and_continuous(tmp_path):
+    path = tmp_path / "obj" / "mobility.urdf"
+    path.parent.mkdir()
+    path.write_text(NESTED_URDF)
+    r = simulate(SimulateConfig(out=tmp_path / "cap", urdf=path, seed=0, part="slider", **SMALL))
+    _, gt = check_interaction(r, r.capture_dir, JointType.PRISMATIC)
+    names = {p.name: p for p in gt.parts}
+    assert names["base"].links == ["base", "plate"]  # fixed joints fuse links into one part
+    types = {j.name: j.type for j in gt.joints}
+    assert types == {"slide": JointType.PRISMATIC, "spin": JointType.REVOLUTE}
+    spin = next(j for j in gt.joints if j.name == "spin")
+    assert spin.parent_part == names["base"].id and np.isclose(spin.upper - spin.lower, 2 * np.pi)
+
+
+def test_a_grasp_on_the_base_records_no_motion(tmp_path):
+    K = CameraIntrinsics.realsense_like(160, 120)
+    path = tmp_path / "cabinet.xml"
+    path.write_text(HINGE_SLIDE_MJCF)
+    T = random_object_pose(np.array([[-0.16, -0.2, 0.0], [0.17, 0.2, 0.4]]), np.random.default_rng(0))
+    scene = build_scene(T, K, mjcf=path)
+    top = T[:3, :3] @ np.array([0.12, 0.0, 0.4]) + T[:3, 3]  # the front of the cabinet top panel
+
+    def grasp_top(s, pre):
+        front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
+        approach = -front + np.array([0.0, 0.0, -1.0])
+        return GraspProposal(point=top, approach=approach / np.linalg.norm(approach), pull=front,
+                             source=GraspSource.USER)
+
+    result, _ = run_interaction(scene, grasp_top, InteractionConfig(views=0), np.random.default_rng(0))
+    assert not result.moved and "static base" in result.reason
+    assert result.states_after == pytest.approx(result.states_before, abs=1e-4)
+
+
+def test_object_without_joints_is_rejected(tmp_path):
+    path = tmp_path / "rock.urdf"
+    path.write_text('<robot name="rock"><link name="base"><visual><geometry><box size=".1 .1 .1"/></geometry></visual></link></robot>')
+    with pytest.raises(ObjectFormatError, match="no movable joint"):
+        build_scene(np.eye(4), CameraIntrinsics.realsense_like(160, 120), urdf=path)
+
+
+def test_depth_noise_is_seeded_grows_with_depth_and_switches_off():
+    depth = np.tile(np.linspace(0.5, 2.5, 200, dtype=np.float32), (200, 1))
+    cfg = DepthNoiseConfig(n_holes_max=0)
+    a = apply_depth_noise(depth, np.random.default_rng(1), cfg)
+    b = apply_depth_noise(depth, np.random.default_rng(1), cfg)
+    np.testing.assert_array_equal(a, b)
+    err = (a - depth)
+    near, far = err[:, :40][a[:, :40] > 0], err[:, -40:][a[:, -40:] > 0]
+    assert far.std() > 4 * near.std()
+    off = apply_depth_noise(depth, np.random.default_rng(1), DepthNoiseConfig(enabled=False))
+    np.testing.assert_array_equal(off, depth)
+    edges = np.ones((50, 50), np.float32)
+    edges[:, 25:] = 2.0
+    dropped = apply_depth_noise(edges, np.random.default_rng(0), DepthNoiseConfig(n_holes_max=0, edge_dropout=1.0))
+    assert np.all(dropped[:, 24:26] == 0) and np.all(dropped[:, :20] > 0)
+
+
+def test_opengl_to_opencv_flips_y_and_z_and_is_its_own_inverse():
+    T = np.eye(4)
+    T[:3, 3] = [1, 2, 3]
+    cv = opengl_to_opencv(T)
+    np.testing.assert_allclose(cv[:3, 2], [0, 0, -1])  # OpenGL cameras look along -z
+    np.testing.assert_allclose(opengl_to_opencv(cv), T)
+    assert mujoco.mjtJoint.mjJNT_HINGE == 3  # the scene relies on MuJoCo's enum values
