@@ -266,7 +266,9 @@ def write_urdf(asset: Asset, folder: Path) -> Path:
             dynamics=yourdfpy.Dynamics(damping=j.damping, friction=j.friction),
         ))
     robot = yourdfpy.Robot(name=asset.name, links=links, joints=joints, materials=list(materials.values()))
-    urdf = yourdfpy.URDF(robot=robot, load_meshes=False, build_scene_graph=False)
+    # The null filename handler writes mesh paths exactly as given: relative to the URDF.
+    urdf = yourdfpy.URDF(robot=robot, load_meshes=False, build_scene_graph=False,
+                         filename_handler=yourdfpy.filename_handler_null)
     path = folder / "object.urdf"
     urdf.write_xml_file(str(path))
     # Re-load from disk and validate: proves the relative paths resolve and the file parses.
