@@ -1,4 +1,4 @@
-"""Pictures of a capture: pre/post RGB, depth, part labels, views, the trajectory over the first view."""
+"""Pictures of a capture: pre/post RGB, depth, part labels, views, the trajectory over the pre view."""
 
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ def capture_figures(capture: Capture, folder: Path) -> dict[str, Path]:
             ax.set_title(f"view {i}  t={frame.t:.1f}s", fontsize=8)
         paths["views"] = _save(fig, folder / "views.png")
 
-    first = capture.views[0] if capture.views else capture.pre
+    first = capture.pre  # the first view the robot took, with the whole object in sight
     tr = capture.trajectory
     uv, front = project(first, tr.positions)
     fig, ax = plt.subplots(figsize=(7, 5.4))
@@ -87,7 +87,7 @@ def capture_figures(capture: Capture, folder: Path) -> dict[str, Path]:
         ax.legend(loc="lower right")
     ax.set_xlim(0, first.K.width)
     ax.set_ylim(first.K.height, 0)
-    ax.set_title("end-effector trajectory over the first view (colour = time, s)")
+    ax.set_title("end-effector trajectory over the pre-interaction view (colour = time, s)")
     ax.axis("off")
     fig.colorbar(sc, ax=ax, shrink=0.7)
     paths["trajectory"] = _save(fig, folder / "trajectory.png")
