@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
-from siam.errors import UnreachableError
+from siam.errors import InvalidInputError, UnreachableError
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
 from siam.sim.robot import HOME_Q, IKSolver
 from siam.sim.scene import Scene
@@ -48,9 +48,9 @@ class InteractionConfig:
     def __post_init__(self) -> None:
         lo, hi = self.target_fraction
         if not 0 < lo <= hi <= PROTOCOL_MAX_FRACTION:
-            raise ValueError(f"target_fraction: expected 0 < lo <= hi <= {PROTOCOL_MAX_FRACTION}, got {self.target_fraction}")
+            raise InvalidInputError(f"target_fraction: expected 0 < lo <= hi <= {PROTOCOL_MAX_FRACTION}, got {self.target_fraction}")
         if self.views < 0:
-            raise ValueError(f"views: expected >= 0, got {self.views}")
+            raise InvalidInputError(f"views: expected >= 0, got {self.views}")
 
 
 @dataclass
