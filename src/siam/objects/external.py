@@ -10,22 +10,36 @@ from lxml import etree
 from siam.errors import ObjectFormatError
 
 
-def _parse(path: Path):
+def parse_xml_strict(path: Path, what: str = "file"):
+    """The root element of ``path``; broken XML is an error (no recovering parser)."""
     try:
         return etree.parse(str(path), etree.XMLParser(recover=False)).getroot()
     except (OSError, etree.XMLSyntaxError) as exc:
-        raise ObjectFormatError(f"{path}: does not parse: {exc}") from exc
+        raise ObjectFormatError(f"{path}: {what} does not parse: {exc}") from exc
+
+
+def resolve_relative(fname: str, root: Path) -> str:
+    """A mesh path of a model file in folder ``root`` (relative, file:// or package://) as a path."""
+    if fname.startswith("package://"):
+        fname = fname[len("package://"):]
+        # package://<pkg>/rest: try the model folder itself, then with the package name stripped.
+        for candidate in (root / fname, root / fname.split("/", 1)[-1]):
+            if candidate.exists():
+                return str(candidate)
+        return str(root / fname)
+    if fname.startswith("file://"):
+        fname = fname[len("file://"):]
+    p = Path(fname)
+    return str(p if p.is_absolute() else root / p)
 
 
 def referenced_files(path: Path) -> list[Path]:
     """The model file and every file it references (meshes, textures, includes), resolved."""
     path = Path(path).resolve()
-    root = _parse(path)
+    root = parse_xml_strict(path)
     files = [path]
     if root.tag == "robot":  # URDF
-        from siam.sim.urdf_loader import _resolve_relative
-
-        files += [Path(_resolve_relative(m.get("filename"), path.parent)) for m in root.iter("mesh") if m.get("filename")]
+        files += [Path(resolve_relative(m.get("filename"), path.parent)) for m in root.iter("mesh") if m.get("filename")]
         return files
     compiler = root.find("compiler")
     assetdir = compiler.get("assetdir", "") if compiler is not None else ""

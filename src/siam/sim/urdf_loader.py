@@ -16,6 +16,7 @@ import numpy as np
 import trimesh
 
 from siam.errors import ObjectFormatError
+from siam.objects.external import parse_xml_strict, resolve_relative
 
 VISUAL_GROUP = 1
 
@@ -42,33 +43,15 @@ def _load_urdf(path: Path, filename_handler: Callable[[str], str] | None):
 
     if not path.is_file():
         raise ObjectFormatError(f"{path}: URDF file does not exist")
-    handler = filename_handler or (lambda fname: _resolve_relative(fname, path.parent))
-    from lxml import etree
-
-    try:  # strictly: yourdfpy silently falls back to a recovering parser on broken XML
-        root = etree.parse(str(path), etree.XMLParser(recover=False)).getroot()
-    except etree.XMLSyntaxError as exc:
-        raise ObjectFormatError(f"{path}: URDF does not parse: {exc}") from exc
+    handler = filename_handler or (lambda fname: resolve_relative(fname, path.parent))
+    # Strictly first: yourdfpy silently falls back to a recovering parser on broken XML.
+    root = parse_xml_strict(path, "URDF")
     if root.tag != "robot":
         raise ObjectFormatError(f"{path}: URDF does not parse: expected a <robot> root element, got <{root.tag}>")
     try:
         return yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False, filename_handler=handler)
     except Exception as exc:  # yourdfpy raises lxml and its own errors; both mean "does not parse"
         raise ObjectFormatError(f"{path}: URDF does not parse: {exc}") from exc
-
-
-def _resolve_relative(fname: str, root: Path) -> str:
-    if fname.startswith("package://"):
-        fname = fname[len("package://"):]
-        # package://<pkg>/rest: try the URDF folder itself, then with the package name stripped.
-        for candidate in (root / fname, root / fname.split("/", 1)[-1]):
-            if candidate.exists():
-                return str(candidate)
-        return str(root / fname)
-    if fname.startswith("file://"):
-        fname = fname[len("file://"):]
-    p = Path(fname)
-    return str(p if p.is_absolute() else root / p)
 
 
 def _mesh_data(filename: str, scale, urdf_path: Path) -> trimesh.Trimesh:
@@ -158,7 +141,7 @@ def add_urdf(
                            conaffinity=0, group=VISUAL_GROUP, name=f"{prefix}{link.name}_visual_{k}")
             g = visual.geometry
             if g.mesh is not None:
-                filename = (filename_handler or (lambda f: _resolve_relative(f, urdf_path.parent)))(g.mesh.filename)
+                filename = (filename_handler or (lambda f: resolve_relative(f, urdf_path.parent)))(g.mesh.filename)
                 mesh = _mesh_data(filename, g.mesh.scale, urdf_path)
                 name = f"{prefix}mesh_{mesh_count[0]}"
                 mesh_count[0] += 1
