@@ -1,0 +1,1 @@
+"""Perception: object clouds, scene flow, motion-geometry part segmentation."""

@@ -1,0 +1,158 @@
+"""Object point clouds from RGB-D frames: back-projection, floor and background removal, FPS.
+
+The object is what stands on the floor in front of the camera: valid depth within range, above
+the floor plane (world z = ``floor_z``), in the largest connected blob of occupied voxels. This
+needs no ground truth, so a real robot's capture is cut out the same way; simulation labels only
+ride along per point for evaluation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from siam.errors import InvalidInputError
+from siam.types import PointCloud, RGBDFrame
+
+
+@dataclass(frozen=True)
+class CloudConfig:
+    """How an object cloud is cut out of a depth image."""
+
+    n_points: int = 2048
+    """Points kept by farthest-point sampling (the paper's 2,048)."""
+    floor_z: float = 0.0
+    """Height of the floor (or table top) in the world frame, metres."""
+    floor_margin: float = 0.012
+    """Points lower than floor_z + floor_margin are floor."""
+    min_depth: float = 0.15
+    """Nearer points are the gripper, not the object, metres."""
+    max_depth: float = 2.0
+    """Farther points are background, metres."""
+    voxel: float = 0.004
+    """Voxel size of the dense cloud that sampling starts from, metres."""
+    blob_voxel: float = 0.03
+    """Voxel size of the connectivity test that keeps the object's blobs, metres."""
+    min_blob_share: float = 0.1
+    """Blobs smaller than this share of the largest one are clutter."""
+    min_points: int = 200
+    """Fewer object points than this is an error (the object is not in view)."""
+
+
+def backproject(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:
+    """World points of every valid depth pixel, and their flat pixel indices.
+
+    Raises:
+        InvalidInputError: depth holds NaN, inf or negative values.
+    """
+    depth = frame.depth
+    bad = ~np.isfinite(depth) | (depth < 0)
+    if bad.any():
+        raise InvalidInputError(f"depth: expected finite metres >= 0, got {int(bad.sum())} NaN/inf/negative pixels")
+    K = frame.K
+    v, u = np.nonzero(depth > 0)
+    z = depth[v, u].astype(np.float64)
+    cam = np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
+    world = cam @ frame.T_world_cam[:3, :3].T + frame.T_world_cam[:3, 3]
+    return world, v * K.width + u
+
+
+def _object_blobs(points: np.ndarray, voxel: float, min_share: float) -> np.ndarray:
+    """Mask of the points in the largest connected blob of occupied voxels, and in any blob at
+    least ``min_share`` of its size (a part can be cut off from the rest by an occluding one).
+
+    Voxels are dilated by one before labelling, so gaps under two voxels stay connected.
+    """
+    idx = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64) + 1
+    grid = np.zeros(idx.max(axis=0) + 2, dtype=bool)
+    grid[tuple(idx.T)] = True
+    grown = ndimage.binary_dilation(grid, structure=np.ones((3, 3, 3), dtype=bool))
+    comp, n = ndimage.label(grown)
+    if n <= 1:
+        return np.ones(len(points), dtype=bool)
+    point_comp = comp[tuple(idx.T)]
+    sizes = np.bincount(point_comp, minlength=n + 1)
+    sizes[0] = 0
+    return sizes[point_comp] >= min_share * sizes.max()
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """Indices of one measured point per occupied voxel (the first), so attributes stay exact."""
+    keys = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64)
+    dims = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+    _, first = np.unique(flat, return_index=True)
+    return np.sort(first)
+
+
+def farthest_point_sample(points: np.ndarray, n: int) -> np.ndarray:
+    """Indices of ``n`` farthest-point samples, starting from the point nearest the centroid.
+
+    Every prefix of the result is itself a farthest-point sample, which the segmentation network
+    uses for its coarser levels.
+    """
+    n = min(n, len(points))
+    # Separate contiguous float32 coordinates: the loop is bound by memory traffic, not flops.
+    x, y, z = (np.ascontiguousarray(points[:, k], dtype=np.float32) for k in range(3))
+    chosen = np.empty(n, dtype=np.int64)
+    chosen[0] = int(np.argmin(np.linalg.norm(points - points.mean(axis=0), axis=1)))
+    dist = np.full(len(points), np.inf, dtype=np.float32)
+    d = np.empty_like(dist)
+    t = np.empty_like(dist)
+    for i in range(n):
+        if i:
+            chosen[i] = int(np.argmax(dist))
+        c = chosen[i]
+        np.subtract(x, x[c], out=d)
+        np.multiply(d, d, out=d)
+        np.subtract(y, y[c], out=t)
+        np.multiply(t, t, out=t)
+        d += t
+        np.subtract(z, z[c], out=t)
+        np.multiply(t, t, out=t)
+        d += t
+        np.minimum(dist, d, out=dist)
+    return chosen
+
+
+@dataclass(frozen=True)
+class ObjectCloud:
+    """A sampled object cloud and the dense cloud it was sampled from (both world frame)."""
+
+    sampled: PointCloud
+    dense: PointCloud
+
+
+def object_cloud(frame: RGBDFrame, cfg: CloudConfig = CloudConfig(), what: str = "frame") -> ObjectCloud:
+    """Cut the object out of one RGB-D frame and farthest-point sample it.
+
+    Raises:
+        InvalidInputError: bad depth values, or fewer than ``cfg.min_points`` object points.
+    """
+    try:
+        world, pix = backproject(frame)
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"{what}: {exc}") from exc
+    depth = frame.depth.ravel()[pix]
+    keep = (depth >= cfg.min_depth) & (depth <= cfg.max_depth) & (world[:, 2] > cfg.floor_z + cfg.floor_margin)
+    world, pix = world[keep], pix[keep]
+    if len(world) < cfg.min_points:
+        raise InvalidInputError(
+            f"{what}: only {len(world)} object points between {cfg.min_depth} and {cfg.max_depth} m depth above the "
+            f"floor (z > {cfg.floor_z + cfg.floor_margin:.3f} m); expected at least {cfg.min_points}. "
+            "Is the object in view, and is floor_z right?"
+        )
+    dense_idx = voxel_downsample(world, cfg.voxel)
+    world, pix = world[dense_idx], pix[dense_idx]
+    blob = _object_blobs(world, cfg.blob_voxel, cfg.min_blob_share)
+    world, pix = world[blob], pix[blob]
+    if len(world) < cfg.min_points:
+        raise InvalidInputError(f"{what}: the largest object blob has {len(world)} points; expected at least {cfg.min_points}")
+    colors = frame.rgb.reshape(-1, 3)[pix].astype(np.float64) / 255.0
+    labels = None if frame.labels is None else frame.labels.ravel()[pix].astype(np.int64)
+    dense = PointCloud(points=world, colors=colors, labels=labels)
+    fps = farthest_point_sample(world, cfg.n_points)
+    sampled = PointCloud(points=world[fps], colors=colors[fps], labels=None if labels is None else labels[fps])
+    return ObjectCloud(sampled=sampled, dense=dense)

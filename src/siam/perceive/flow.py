@@ -1,0 +1,244 @@
+"""Scene flow from the pre- to the post-interaction cloud: a training-free, rigid-motion-aware fit.
+
+One interaction moves one part rigidly and leaves the rest still. So the flow is piecewise rigid,
+and instead of regressing a free 3D vector per point (the paper's DiffFlow3D, whose weights we
+cannot download) we estimate the one rigid motion and who follows it:
+
+1. *Changed points*: dense pre points with no post point within ``static_threshold`` (they moved
+   or were hidden), and post points with no pre point near (they moved there or were revealed).
+2. *Motion hypotheses*: the centroid shift between the two changed sets, and, when the capture
+   has an end-effector trajectory, the grasp point's path while the gripper was closed (its
+   displacement, and the rotation of the circle it swept). A real robot records the same path.
+3. *Trimmed ICP* of the changed pre points onto the post cloud from every hypothesis; the one that
+   explains most changed points wins.
+4. *Assignment*: a sampled point moves when the motion explains it better than standing still;
+   points hidden after the interaction (explained by neither) take their neighbours' vote.
+
+Why this and not a neural-scene-flow-prior fit: measured on simulated captures (docs/benchmarks.md)
+it is an order of magnitude more accurate on the moving part and runs in a fraction of a second on
+two cores; NSFP-style fits slide along surfaces and need thousands of iterations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from siam.perceive.cloud import ObjectCloud
+from siam.types import EETrajectory, RGBDFrame, SceneFlow, SolverStatus, unit
+
+
+@dataclass(frozen=True)
+class FlowConfig:
+    """Rigid-motion-aware scene flow."""
+
+    static_threshold: float = 0.008
+    """A pre point with a post point this close (m) has not changed."""
+    min_changed_points: int = 40
+    """Fewer changed dense points than this means nothing moved."""
+    icp_iterations: int = 40
+    """Iterations of trimmed ICP per hypothesis."""
+    icp_trim: float = 0.7
+    """Fraction of closest correspondences each ICP step fits."""
+    max_icp_points: int = 3000
+    """Changed pre points used by ICP (random subset when more)."""
+    vote_neighbours: int = 8
+    """Decided neighbours that vote on a point neither hypothesis explains better."""
+    use_trajectory: bool = True
+    """Seed the motion from the end-effector path while the gripper was closed."""
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class FlowEstimate:
+    """Scene flow on the sampled pre cloud, and the rigid motion it came from."""
+
+    flow: SceneFlow
+    moving: np.ndarray  # N bool: the point follows the estimated motion
+    T_motion: np.ndarray  # 4 x 4 world-frame motion of the moving points, pre -> post
+    n_changed: int  # dense pre points with no post point nearby
+    inlier_fraction: float  # of the changed points, explained by T_motion
+    hypothesis: str  # which initial guess won
+    status: SolverStatus
+    changed_centroid: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where change was seen
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Least-squares rigid 4x4 transform taking ``src`` onto ``dst`` (Kabsch/Umeyama, no scale)."""
+    w = np.ones(len(src)) if weights is None else weights
+    w = w / w.sum()
+    cs, cd = w @ src, w @ dst
+    H = (src - cs).T @ ((dst - cd) * w[:, None])
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = cd - R @ cs
+    return T
+
+
+def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def trimmed_icp(src: np.ndarray, tree: cKDTree, target: np.ndarray, T0: np.ndarray, iterations: int, trim: float) -> np.ndarray:
+    """Point-to-point ICP that fits only the ``trim`` fraction of closest correspondences."""
+    T = T0.copy()
+    k = max(3, int(trim * len(src)))
+    for _ in range(iterations):
+        moved = _apply(T, src)
+        d, j = tree.query(moved)
+        keep = np.argpartition(d, k - 1)[:k]
+        T_step = kabsch(moved[keep], target[j[keep]])
+        T = T_step @ T
+        if np.linalg.norm(T_step[:3, 3]) < 1e-5 and np.arccos(np.clip((np.trace(T_step[:3, :3]) - 1) / 2, -1, 1)) < 1e-5:
+            break
+    return T
+
+
+def _grasp_path(trajectory: EETrajectory | None) -> np.ndarray | None:
+    """End-effector positions while the gripper was closed on the part (None when never)."""
+    if trajectory is None:
+        return None
+    closed = trajectory.gripper > 0.5
+    if closed.sum() < 3:
+        return None
+    idx = np.nonzero(closed)[0]
+    return trajectory.positions[idx[0]: idx[-1] + 1]
+
+
+def _circle_rotation(path: np.ndarray) -> np.ndarray | None:
+    """Rotation that carries the path's start to its end about the circle the path sweeps."""
+    c = path.mean(axis=0)
+    _, s, Vt = np.linalg.svd(path - c)
+    chord = path[-1] - path[0]
+    sagitta = np.max(np.linalg.norm(np.cross(path - path[0], unit(chord) if np.linalg.norm(chord) > 1e-6 else Vt[0]), axis=1))
+    if np.linalg.norm(chord) < 0.005 or sagitta < 0.002:
+        return None  # a straight path: no rotation to read
+    normal, e1, e2 = Vt[2], Vt[0], Vt[1]
+    uv = np.stack([(path - c) @ e1, (path - c) @ e2], axis=1)
+    # Algebraic circle fit: u^2 + v^2 = 2 a u + 2 b v + r^2 - a^2 - b^2.
+    A = np.column_stack([2 * uv, np.ones(len(uv))])
+    (a, b, _), *_ = np.linalg.lstsq(A, (uv ** 2).sum(axis=1), rcond=None)
+    center = c + a * e1 + b * e2
+    r0, r1 = path[0] - center, path[-1] - center
+    angle = np.arctan2(np.dot(np.cross(r0, r1), normal), np.dot(r0, r1))
+    from siam.evaluate.truth import joint_transform  # the same Rodrigues as the ground truth
+    from siam.types import JointType
+
+    return joint_transform(JointType.REVOLUTE, normal, center, float(angle))
+
+
+def _observed_depth(frame: RGBDFrame, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depth the camera of ``frame`` saw along each point's ray (0 = no reading or out of view),
+    and the point's own depth in that camera."""
+    T_cam_world = np.linalg.inv(frame.T_world_cam)
+    cam = points @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    K = frame.K
+    z = cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.round(cam[:, 0] / z * K.fx + K.cx)
+        v = np.round(cam[:, 1] / z * K.fy + K.cy)
+    ok = (z > 0) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    seen = np.zeros(len(points))
+    seen[ok] = frame.depth[v[ok].astype(int), u[ok].astype(int)]
+    return seen, z
+
+
+EXPLAINED, HIDDEN, CONTRADICTED = 0, 1, 2
+
+
+def _evidence(points: np.ndarray, frame: RGBDFrame, tree: cKDTree, tol: float) -> np.ndarray:
+    """Per point, what ``frame`` says about a surface there: EXPLAINED (a measured point is
+    within ``tol``), HIDDEN (no reading, or something nearer the camera covers it) or
+    CONTRADICTED (the camera saw past it, so nothing is there)."""
+    d, _ = tree.query(points, distance_upper_bound=tol)
+    seen, z = _observed_depth(frame, points)
+    out = np.full(len(points), HIDDEN, dtype=np.int8)
+    out[(seen > z + tol)] = CONTRADICTED
+    out[np.isfinite(d)] = EXPLAINED
+    return out
+
+
+def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, post_frame: RGBDFrame,
+                  trajectory: EETrajectory | None = None, cfg: FlowConfig = FlowConfig()) -> FlowEstimate:
+    """Scene flow of the sampled ``pre`` cloud towards the ``post`` cloud.
+
+    Args:
+        pre, post: object clouds cut from ``pre_frame`` and ``post_frame``.
+        trajectory: the end-effector path, for motion hypotheses (optional).
+
+    Returns:
+        A :class:`FlowEstimate`; its status is ``FAILED`` with zero flow when fewer than
+        ``cfg.min_changed_points`` points changed (the caller decides whether that is an error).
+    """
+    rng = np.random.default_rng(cfg.seed)
+    tol = cfg.static_threshold
+    P = pre.sampled.points
+    pre_dense, post_dense = pre.dense.points, post.dense.points
+    tree_post, tree_pre = cKDTree(post_dense), cKDTree(pre_dense)
+    # Evidence of motion is free space: the post camera sees past a pre point (it left), or the
+    # pre camera saw past a post point (it arrived). Points merely hidden prove nothing.
+    left = pre_dense[_evidence(pre_dense, post_frame, tree_post, tol) == CONTRADICTED]
+    arrived = post_dense[_evidence(post_dense, pre_frame, tree_pre, tol) == CONTRADICTED]
+    centroid = left.mean(axis=0) if len(left) else np.zeros(3)
+    zero = SceneFlow(points=P, flow=np.zeros_like(P))
+    if len(left) < cfg.min_changed_points or len(arrived) < cfg.min_changed_points:
+        return FlowEstimate(zero, np.zeros(len(P), bool), np.eye(4), len(left), 0.0, "none",
+                            SolverStatus.FAILED, centroid)
+    src = left
+    if len(src) > cfg.max_icp_points:
+        src = src[rng.choice(len(src), cfg.max_icp_points, replace=False)]
+
+    hypotheses: dict[str, np.ndarray] = {}
+    T = np.eye(4)
+    T[:3, 3] = arrived.mean(axis=0) - left.mean(axis=0)
+    hypotheses["centroid shift"] = T
+    path = _grasp_path(trajectory) if cfg.use_trajectory else None
+    if path is not None:
+        T = np.eye(4)
+        T[:3, 3] = path[-1] - path[0]
+        hypotheses["grasp translation"] = T
+        R = _circle_rotation(path)
+        if R is not None:
+            hypotheses["grasp rotation"] = R
+
+    # Score both ways: the motion must carry what left onto the post cloud and bring what arrived
+    # back onto the pre cloud; a fit sliding the left points along a surface fails the second.
+    back = arrived if len(arrived) <= cfg.max_icp_points else arrived[rng.choice(len(arrived), cfg.max_icp_points, replace=False)]
+    best = None
+    # A moved surface may turn away from the camera, so hidden is no evidence against the motion;
+    # a point the camera sees past is. Score: explained 1, hidden 1/2, contradicted 0.
+    credit = np.array([1.0, 0.5, 0.0])
+
+    def score(T: np.ndarray) -> float:
+        fwd = _evidence(_apply(T, src), post_frame, tree_post, tol)
+        bwd = _evidence(_apply(np.linalg.inv(T), back), pre_frame, tree_pre, tol)
+        return float((credit[fwd].mean() + credit[bwd].mean()) / 2)
+
+    for name, T0 in hypotheses.items():
+        T_icp = trimmed_icp(src, tree_post, post_dense, T0, cfg.icp_iterations, cfg.icp_trim)
+        # ICP on a partial, partly hidden set can drift from a good start: keep whichever is better.
+        for label, T in ((name, T0), (f"{name} + ICP", T_icp)):
+            s = score(T)
+            if best is None or s > best[0]:
+                best = (s, label, T)
+    inlier_fraction, name, T = best
+
+    # Who moved: the hypothesis ("still" or "moved by T") the post frame supports better. A point
+    # both explain (a plane the motion maps onto itself, a hinge) or neither does (hidden either
+    # way) follows the vote of its nearest decided neighbours.
+    still = _evidence(P, post_frame, tree_post, tol)
+    moved = _evidence(_apply(T, P), post_frame, tree_post, tol)
+    moving = moved < still
+    unsure = moved == still
+    if unsure.any() and (~unsure).sum() >= cfg.vote_neighbours:
+        sure = np.nonzero(~unsure)[0]
+        _, nn = cKDTree(P[sure]).query(P[unsure], k=cfg.vote_neighbours)
+        moving[unsure] = moving[sure][nn].mean(axis=1) > 0.5
+    flow = np.where(moving[:, None], _apply(T, P) - P, 0.0)
+    return FlowEstimate(SceneFlow(points=P, flow=flow), moving, T, len(left), float(inlier_fraction), name,
+                        SolverStatus.CONVERGED, centroid)
