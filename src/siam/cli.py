@@ -1,4 +1,4 @@
-"""The ``siam`` command: ``siam demo | simulate | bench`` (modeling stages arrive with later issues)."""
+"""The ``siam`` command: ``siam demo | simulate | model | generate | train segmenter | bench``."""
 
 from __future__ import annotations
 
@@ -10,13 +10,18 @@ import tyro
 
 from siam.errors import SiamError
 from siam.evaluate.bench import BenchConfig
-from siam.pipeline import DemoConfig, SimulateConfig
+from siam.generate import GenerateConfig
+from siam.perceive.train import TrainConfig
+from siam.pipeline import DemoConfig, ModelConfig, SimulateConfig
 
 Command = Union[
     Annotated[DemoConfig, tyro.conf.subcommand("demo")],
     Annotated[SimulateConfig, tyro.conf.subcommand("simulate")],
+    Annotated[ModelConfig, tyro.conf.subcommand("model")],
+    Annotated[GenerateConfig, tyro.conf.subcommand("generate")],
     Annotated[BenchConfig, tyro.conf.subcommand("bench")],
 ]
+TRAINABLE = {"segmenter": TrainConfig}  # siam train <name>
 
 
 def _run(cmd) -> int:
@@ -37,6 +42,27 @@ def _run(cmd) -> int:
         for name, path in out.items():
             print(f"picture ({name}): {path}")
         return 0
+    if isinstance(cmd, ModelConfig):
+        r = pipeline.model(cmd)
+        print(f"model folder: {r.out}")
+        for k, e in r.joints.items():
+            value = f"{e.delta:.4f} {'rad' if e.type.value == 'revolute' else 'm'}"
+            print(f"part {k}: {e.type.value}, axis {e.axis.round(3).tolist()}, delta {value}, residual {e.residual * 1000:.1f} mm")
+        if r.evaluation is not None:
+            seg = r.evaluation.metrics["segmentation"]
+            print(f"metrics: {r.out / 'metrics.json'} (AP50 moved {seg['ap50_moved']}, all {seg['ap50_all']})")
+        print(f"flow + segmentation + kinematics: {r.timing_s['flow_segmentation_kinematics']:.2f} s")
+        return 0
+    if isinstance(cmd, GenerateConfig):
+        from siam.generate import generate_pairs
+
+        print(f"training pairs: {generate_pairs(cmd)}")
+        return 0
+    if isinstance(cmd, TrainConfig):
+        from siam.perceive.train import train_segmenter
+
+        print(f"weights: {train_segmenter(cmd)}")
+        return 0
     if isinstance(cmd, BenchConfig):
         from siam.evaluate.bench import run_bench
 
@@ -48,7 +74,15 @@ def _run(cmd) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    cmd = tyro.cli(Command, args=argv, config=(tyro.conf.OmitArgPrefixes,))
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["train"]:
+        if len(argv) < 2 or argv[1] not in TRAINABLE:
+            print(f"siam train: expected one of {', '.join(TRAINABLE)}, got {argv[1] if len(argv) > 1 else 'nothing'}",
+                  file=sys.stderr)
+            return 2
+        cmd = tyro.cli(TRAINABLE[argv[1]], args=argv[2:], prog=f"siam train {argv[1]}")
+    else:
+        cmd = tyro.cli(Command, args=argv, config=(tyro.conf.OmitArgPrefixes,))
     try:
         return _run(cmd)
     except SiamError as exc:

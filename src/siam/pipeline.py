@@ -1,4 +1,4 @@
-"""The only module that wires stages together: object -> simulation -> capture folder (-> later stages)."""
+"""The only module that wires stages together: object -> simulation -> capture folder -> model."""
 
 from __future__ import annotations
 
@@ -12,17 +12,35 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import tyro
 
-from siam.capture import check_output_folder, write_atomically, write_capture
-from siam.errors import InvalidInputError
+from siam.capture import check_output_folder, read_capture, read_ground_truth, write_atomically, write_capture
+from siam.errors import EstimationError, InvalidInputError, NoMotionError
+from siam.evaluate.report import ObjectEval, evaluate_object
+from siam.evaluate.truth import true_flow, true_instances
+from siam.kinematics.solver import KinematicsConfig, estimate_joint
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
 from siam.objects.external import copy_model_files
+from siam.perceive.cloud import CloudConfig, object_cloud
+from siam.perceive.flow import FlowConfig, estimate_flow
+from siam.perceive.segment import Segmenter
+from siam.perceive.train import DEFAULT_WEIGHTS
 from siam.sim.interaction import InteractionConfig, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
 from siam.sim.scene import Scene, build_scene, random_object_pose
-from siam.types import CameraIntrinsics, Capture, CaptureMeta, GroundTruth
+from siam.types import (
+    CameraIntrinsics,
+    Capture,
+    CaptureMeta,
+    GroundTruth,
+    JointEstimate,
+    JointType,
+    PartProposals,
+    SceneFlow,
+    SolverStatus,
+)
 
 ROBOT_NAME = "xarm6 (pybullet_data xarm6_with_gripper)"
 DEFAULT_DEMO_LAYOUT = [["door"], ["drawer"]]  # rows from the bottom: a door below a drawer
@@ -225,3 +243,159 @@ def demo(cfg: DemoConfig) -> dict[str, Path]:
     write_config(out, cfg, cfg.seed)
     paths = {"capture": sim.capture_dir, "urdf": sim.capture_dir / "gt" / "object" / "object.urdf", **figures}
     return {"result": sim, **paths}
+
+
+# --- modeling: capture -> flow -> segmentation -> kinematics --------------------------------
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Model an articulated object from one capture folder."""
+
+    capture: tyro.conf.Positional[Path]
+    """Capture folder written by ``siam simulate`` or a robot."""
+    out: Path = Path("runs/model")
+    """Model folder: model.json, figures/, metrics.json (when the capture has gt/)."""
+    weights: Path = DEFAULT_WEIGHTS
+    """Segmentation network weights (default: the ones shipped in the package)."""
+    cloud: CloudConfig = CloudConfig()
+    flow: FlowConfig = FlowConfig()
+    kinematics: KinematicsConfig = KinematicsConfig()
+    min_moving_share: float = 0.5
+    """A proposal moves when this share of its points follow the estimated motion."""
+    gt_flow: bool = False
+    """Stage isolation: feed the simulator's true flow to segmentation and kinematics (needs gt/)."""
+    gt_segmentation: bool = False
+    """Stage isolation: feed the true part masks to kinematics (needs gt/)."""
+    figures: bool = True
+    overwrite: bool = False
+
+
+@dataclass(frozen=True)
+class ModelResult:
+    """Everything ``model`` computed, for callers that go on (benchmarks, export)."""
+
+    out: Path
+    points: np.ndarray  # N x 3 sampled pre cloud, world
+    flow: np.ndarray  # N x 3 flow used downstream
+    proposals: PartProposals
+    moving: np.ndarray  # K bool
+    joints: dict[int, JointEstimate]  # proposal index -> joint
+    timing_s: dict[str, float]
+    evaluation: ObjectEval | None
+
+
+_SEGMENTERS: dict[Path, Segmenter] = {}
+
+
+def _segmenter(path: Path) -> Segmenter:
+    key = Path(path).resolve()
+    if key not in _SEGMENTERS:
+        _SEGMENTERS[key] = Segmenter.load(key)
+    return _SEGMENTERS[key]
+
+
+def _joint_json(e: JointEstimate | None) -> dict | None:
+    if e is None:
+        return None
+    return {"type": e.type.value, "axis": e.axis.tolist(), "origin": None if e.origin is None else e.origin.tolist(),
+            "delta": e.delta, "delta_unit": "rad" if e.type is JointType.REVOLUTE else "m",
+            "residual_m": e.residual, "status": e.status.value}
+
+
+def model(cfg: ModelConfig) -> ModelResult:
+    """Capture folder -> part proposals and joints, written to ``cfg.out`` (all or nothing).
+
+    Raises:
+        CaptureFormatError: the capture folder is missing files or inconsistent.
+        InvalidInputError: too few object points, bad depth, isolation flags without gt/.
+        NoMotionError: nothing moved between the pre and post frames.
+    """
+    check_output_folder(cfg.out, cfg.overwrite)
+    folder = Path(cfg.capture)
+    has_gt = (folder / "gt" / "joints.json").is_file()
+    if (cfg.gt_flow or cfg.gt_segmentation) and not has_gt:
+        raise InvalidInputError(f"{folder}: --gt-flow / --gt-segmentation need the capture's gt/ folder, which is missing")
+    timing: dict[str, float] = {}
+    t = time.perf_counter()
+    capture = read_capture(folder, with_labels=has_gt)
+    gt = read_ground_truth(folder, load_meshes=False) if has_gt else None
+    timing["read"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    pre = object_cloud(capture.pre, cfg.cloud, what=f"{folder}/pre")
+    post = object_cloud(capture.post, cfg.cloud, what=f"{folder}/post")
+    timing["cloud"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    points = pre.sampled.points
+    est = estimate_flow(pre, post, capture.pre, capture.post, capture.trajectory, cfg.flow)
+    flow_true = true_flow(points, pre.sampled.labels, gt) if gt is not None else None
+    if cfg.gt_flow:
+        flow, point_moving = flow_true, np.linalg.norm(flow_true, axis=1) > 1e-9
+    else:
+        if est.status is SolverStatus.FAILED:
+            raise NoMotionError(
+                f"{folder}: nothing moved between pre and post: {est.n_changed} of {len(pre.dense.points)} object points "
+                f"changed by more than {cfg.flow.static_threshold * 1000:.0f} mm (at least {cfg.flow.min_changed_points} "
+                f"needed), around {np.round(est.changed_centroid, 3).tolist()} in the world frame")
+        flow, point_moving = est.flow.flow, est.moving
+    timing["flow"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    if cfg.gt_segmentation:
+        inst = true_instances(pre.sampled.labels, gt)
+        proposals = PartProposals(np.stack([m for _, m, _ in inst]) if inst else np.zeros((0, len(points)), bool),
+                                  [jt for _, _, jt in inst], np.ones(len(inst)))
+    else:
+        proposals, _ = _segmenter(cfg.weights).predict(SceneFlow(points=points, flow=flow))
+    timing["segmentation"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    moving = np.array([point_moving[m].mean() >= cfg.min_moving_share for m in proposals.masks], bool)
+    joints: dict[int, JointEstimate] = {}
+    failures: dict[int, str] = {}
+    for k in np.nonzero(moving)[0]:
+        m = proposals.masks[k]
+        try:
+            joints[int(k)] = estimate_joint(points[m], flow[m], cfg.kinematics)
+        except EstimationError as exc:
+            failures[int(k)] = str(exc)
+    timing["kinematics"] = time.perf_counter() - t
+    timing["flow_segmentation_kinematics"] = timing["flow"] + timing["segmentation"] + timing["kinematics"]
+
+    evaluation = None
+    if gt is not None:
+        evaluation = evaluate_object(pre.sampled.labels, gt, proposals, moving, joints, flow, flow_true, timing)
+
+    doc = {
+        "capture": str(folder),
+        "n_points": len(points),
+        "flow": {"source": "ground truth" if cfg.gt_flow else "estimated", "hypothesis": est.hypothesis,
+                 "support": est.inlier_fraction, "n_changed_points": est.n_changed,
+                 "T_motion": est.T_motion.tolist(), "n_moving_points": int(point_moving.sum())},
+        "segmentation": {"source": "ground truth" if cfg.gt_segmentation else str(cfg.weights)},
+        "parts": [{"proposal": k, "semantic": proposals.semantic[k].value, "score": float(proposals.scores[k]),
+                   "n_points": int(proposals.masks[k].sum()), "moving": bool(moving[k]),
+                   "joint": _joint_json(joints.get(k)), "joint_error": failures.get(k)}
+                  for k in range(len(proposals.scores))],
+        "timing_s": timing,
+    }
+    if not moving.any():
+        doc["warning"] = "no proposal follows the observed motion; no joint was estimated"
+
+    def fill(dst: Path) -> None:
+        (dst / "model.json").write_text(json.dumps(doc, indent=2))
+        np.savez_compressed(dst / "perception.npz", points=points, flow=flow, masks=proposals.masks,
+                            semantic=np.array([s.value for s in proposals.semantic]), scores=proposals.scores,
+                            moving=moving)
+        if evaluation is not None:
+            (dst / "metrics.json").write_text(json.dumps(evaluation.metrics, indent=2))
+        if cfg.figures:
+            from siam.evaluate.figures import model_figures
+
+            model_figures(capture.pre, points, flow, proposals, moving, joints, dst / "figures")
+        write_config(dst, cfg, None)
+
+    out = write_atomically(cfg.out, fill, overwrite=cfg.overwrite)
+    return ModelResult(out, points, flow, proposals, moving, joints, timing, evaluation)

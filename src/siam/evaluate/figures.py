@@ -98,3 +98,73 @@ def _save(fig, path: Path) -> Path:
     fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def _over_rgb(frame: RGBDFrame, title: str):
+    fig, ax = plt.subplots(figsize=(8, 6))
+    ax.imshow(frame.rgb, alpha=0.55)
+    ax.set_xlim(0, frame.K.width)
+    ax.set_ylim(frame.K.height, 0)
+    ax.set_title(title)
+    ax.axis("off")
+    return fig, ax
+
+
+def model_figures(frame: RGBDFrame, points: np.ndarray, flow: np.ndarray, proposals, moving: np.ndarray,
+                  joints: dict, folder: Path) -> dict[str, Path]:
+    """Segmentation, scene flow and estimated axes drawn over the pre-interaction RGB view."""
+    from siam.types import JointType
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    uv, front = project(frame, points)
+    palette = plt.get_cmap("tab10")
+
+    fig, ax = _over_rgb(frame, "part proposals (grey: static; label: joint type, score; * moving)")
+    owner = np.full(len(points), -1)
+    order = np.argsort(proposals.scores)  # higher scores drawn last, so they win overlaps
+    for k in order:
+        owner[proposals.masks[k]] = k
+    still = (owner < 0) & front
+    ax.scatter(uv[still, 0], uv[still, 1], s=3, c="0.5")
+    for k in order:
+        m = (owner == k) & front
+        if not m.any():
+            continue
+        colour = palette(int(k) % 10)
+        ax.scatter(uv[m, 0], uv[m, 1], s=4, color=colour)
+        c = uv[m].mean(axis=0)
+        ax.text(c[0], c[1], f"{proposals.semantic[k].value[:3]} {proposals.scores[k]:.2f}{' *' if moving[k] else ''}",
+                color="white", fontsize=9, bbox={"facecolor": colour, "alpha": 0.8, "pad": 2})
+    paths["segmentation"] = _save(fig, folder / "segmentation.png")
+
+    fig, ax = _over_rgb(frame, "scene flow, pre -> post (arrows on every moving point)")
+    uv_end, front_end = project(frame, points + flow)
+    m = (np.linalg.norm(flow, axis=1) > 1e-4) & front & front_end
+    ax.scatter(uv[front & ~m, 0], uv[front & ~m, 1], s=2, c="0.6")
+    d = uv_end[m] - uv[m]
+    ax.quiver(uv[m, 0], uv[m, 1], d[:, 0], d[:, 1], np.linalg.norm(flow[m], axis=1), angles="xy", scale_units="xy",
+              scale=1, width=0.002, cmap="viridis")
+    paths["flow"] = _save(fig, folder / "flow.png")
+
+    fig, ax = _over_rgb(frame, "estimated joints (red: revolute axis, blue: prismatic direction)")
+    ax.scatter(uv[front, 0], uv[front, 1], s=2, c="0.6")
+    for k, e in joints.items():
+        part_pts = points[proposals.masks[k]]
+        if e.type is JointType.REVOLUTE:
+            along = (part_pts - e.origin) @ e.axis
+            ends = e.origin + np.outer([along.min() - 0.05, along.max() + 0.05], e.axis)
+            colour = "red"
+        else:
+            c = part_pts.mean(axis=0)
+            ends = np.stack([c, c + e.axis * max(0.1, 2 * e.delta)])
+            colour = "blue"
+        e_uv, e_front = project(frame, ends)
+        if e_front.all():
+            ax.annotate("", xy=e_uv[1], xytext=e_uv[0], arrowprops={"arrowstyle": "->", "color": colour, "lw": 2.5})
+            unit_name = "deg" if e.type is JointType.REVOLUTE else "m"
+            value = np.degrees(e.delta) if e.type is JointType.REVOLUTE else e.delta
+            ax.text(*e_uv[1], f"{e.type.value} {value:.3g} {unit_name}", color=colour, fontsize=10)
+    paths["axes"] = _save(fig, folder / "axes.png")
+    return paths

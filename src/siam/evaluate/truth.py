@@ -4,29 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from siam.geometry import joint_transform, rotation_about  # noqa: F401 (re-exported)
 from siam.types import GroundTruth, GTJoint, JointType
 
 MIN_INSTANCE_POINTS = 20
 """A movable part counts as a ground-truth instance when this many cloud points lie on it."""
-
-
-def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix by ``angle`` (rad) about unit ``axis`` (Rodrigues)."""
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
-
-
-def joint_transform(joint_type: JointType, axis: np.ndarray, origin: np.ndarray | None, delta: float) -> np.ndarray:
-    """World-frame 4x4 motion of a part whose joint changes by ``delta`` (rad or m)."""
-    T = np.eye(4)
-    if joint_type is JointType.REVOLUTE:
-        R = rotation_about(axis, delta)
-        T[:3, :3] = R
-        T[:3, 3] = origin - R @ origin
-    else:
-        T[:3, 3] = np.asarray(axis, float) * delta
-    return T
 
 
 def _gt_joint_transform(j: GTJoint) -> np.ndarray:

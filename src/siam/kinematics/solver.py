@@ -48,7 +48,8 @@ class KinematicsConfig:
     ec_points: int = 256
     """Points sampled for the O(N^2) term E_C."""
     max_iterations: int = 100
-    seed: int = 0
+    ec_seed: int = 0
+    """Seed of the point subset for E_C."""
 
 
 @dataclass(frozen=True)
@@ -201,11 +202,11 @@ def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig =
             axis = unit(rotvec) if np.linalg.norm(rotvec) > 1e-6 else np.array([0.0, 0.0, 1.0])
             screw = Screw(jtype, axis, centroid.copy(), max(float(np.linalg.norm(rotvec)), 1e-3), 0.0)
 
-    torch.manual_seed(cfg.seed)
+    torch.manual_seed(cfg.ec_seed)
     P = torch.as_tensor(points)
     F = torch.as_tensor(flow)
     moving = np.nonzero(f_len > cfg.min_flow)[0]
-    rng = np.random.default_rng(cfg.seed)
+    rng = np.random.default_rng(cfg.ec_seed)
     ec_idx = torch.as_tensor(rng.choice(moving, min(cfg.ec_points, len(moving)), replace=False))
     n = torch.tensor(screw.axis, dtype=torch.float64, requires_grad=True)
     if jtype is JointType.REVOLUTE:

@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from siam.geometry import apply, joint_transform
 from siam.perceive.cloud import ObjectCloud
-from siam.types import EETrajectory, RGBDFrame, SceneFlow, SolverStatus, unit
+from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStatus, unit
 
 
 @dataclass(frozen=True)
@@ -46,9 +47,14 @@ class FlowConfig:
     """Changed pre points used by ICP (random subset when more)."""
     vote_neighbours: int = 8
     """Decided neighbours that vote on a point neither hypothesis explains better."""
+    tie_radius: float = 0.025
+    """Radius (m) of the vote on points that both standing still and the motion explain."""
     use_trajectory: bool = True
     """Seed the motion from the end-effector path while the gripper was closed."""
-    seed: int = 0
+    grasp_tolerance: float = 0.025
+    """How far (m) a motion may carry the grasped point from where the gripper took it."""
+    icp_seed: int = 0
+    """Seed of the ICP point subsets."""
 
 
 @dataclass(frozen=True)
@@ -80,16 +86,12 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) 
     return T
 
 
-def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return p @ T[:3, :3].T + T[:3, 3]
-
-
 def trimmed_icp(src: np.ndarray, tree: cKDTree, target: np.ndarray, T0: np.ndarray, iterations: int, trim: float) -> np.ndarray:
     """Point-to-point ICP that fits only the ``trim`` fraction of closest correspondences."""
     T = T0.copy()
     k = max(3, int(trim * len(src)))
     for _ in range(iterations):
-        moved = _apply(T, src)
+        moved = apply(T, src)
         d, j = tree.query(moved)
         keep = np.argpartition(d, k - 1)[:k]
         T_step = kabsch(moved[keep], target[j[keep]])
@@ -126,9 +128,6 @@ def _circle_rotation(path: np.ndarray) -> np.ndarray | None:
     center = c + a * e1 + b * e2
     r0, r1 = path[0] - center, path[-1] - center
     angle = np.arctan2(np.dot(np.cross(r0, r1), normal), np.dot(r0, r1))
-    from siam.evaluate.truth import joint_transform  # the same Rodrigues as the ground truth
-    from siam.types import JointType
-
     return joint_transform(JointType.REVOLUTE, normal, center, float(angle))
 
 
@@ -163,6 +162,33 @@ def _evidence(points: np.ndarray, frame: RGBDFrame, tree: cKDTree, tol: float) -
     return out
 
 
+def _assign(P: np.ndarray, T: np.ndarray, post_frame: RGBDFrame, tree_post: cKDTree, cfg: FlowConfig) -> np.ndarray:
+    """Which points follow ``T``: the hypothesis ("still" or "moved by T") the post frame supports
+    better. Points hidden either way follow the vote of their nearest decided neighbours; points
+    both explain (a plane the motion maps onto itself, a hinge) stay still unless most decided
+    points within ``tie_radius`` moved."""
+    tol = cfg.static_threshold
+    still = _evidence(P, post_frame, tree_post, tol)
+    moved = _evidence(apply(T, P), post_frame, tree_post, tol)
+    moving = moved < still
+    sure = np.nonzero(moved != still)[0]
+    if len(sure) < cfg.vote_neighbours:
+        return moving
+    sure_tree = cKDTree(P[sure])
+    hidden = np.nonzero((moved == still) & (still != EXPLAINED))[0]
+    if len(hidden):
+        _, nn = sure_tree.query(P[hidden], k=cfg.vote_neighbours)
+        moving[hidden] = moving[sure][nn].mean(axis=1) > 0.5
+    both = np.nonzero((moved == still) & (still == EXPLAINED))[0]
+    if len(both):
+        d, nn = sure_tree.query(P[both], k=cfg.vote_neighbours, distance_upper_bound=cfg.tie_radius)
+        close = np.isfinite(d)
+        votes = np.where(close, moving[sure][np.minimum(nn, len(sure) - 1)], False).sum(axis=1)
+        n_close = close.sum(axis=1)
+        moving[both] = (n_close >= 3) & (votes > n_close / 2)
+    return moving
+
+
 def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, post_frame: RGBDFrame,
                   trajectory: EETrajectory | None = None, cfg: FlowConfig = FlowConfig()) -> FlowEstimate:
     """Scene flow of the sampled ``pre`` cloud towards the ``post`` cloud.
@@ -175,7 +201,7 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
         A :class:`FlowEstimate`; its status is ``FAILED`` with zero flow when fewer than
         ``cfg.min_changed_points`` points changed (the caller decides whether that is an error).
     """
-    rng = np.random.default_rng(cfg.seed)
+    rng = np.random.default_rng(cfg.icp_seed)
     tol = cfg.static_threshold
     P = pre.sampled.points
     pre_dense, post_dense = pre.dense.points, post.dense.points
@@ -215,9 +241,15 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
     credit = np.array([1.0, 0.5, 0.0])
 
     def score(T: np.ndarray) -> float:
-        fwd = _evidence(_apply(T, src), post_frame, tree_post, tol)
-        bwd = _evidence(_apply(np.linalg.inv(T), back), pre_frame, tree_pre, tol)
-        return float((credit[fwd].mean() + credit[bwd].mean()) / 2)
+        fwd = _evidence(apply(T, src), post_frame, tree_post, tol)
+        bwd = _evidence(apply(np.linalg.inv(T), back), pre_frame, tree_pre, tol)
+        s = float((credit[fwd].mean() + credit[bwd].mean()) / 2)
+        if path is not None:
+            # The gripper held the part: the motion must carry the grasped point along with it.
+            # Two views alone can be ambiguous (a lid whose outer face turns edge-on).
+            miss = float(np.linalg.norm(apply(T, path[:1])[0] - path[-1]))
+            s *= float(np.exp(-0.5 * (miss / cfg.grasp_tolerance) ** 2))
+        return s
 
     for name, T0 in hypotheses.items():
         T_icp = trimmed_icp(src, tree_post, post_dense, T0, cfg.icp_iterations, cfg.icp_trim)
@@ -228,17 +260,19 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
                 best = (s, label, T)
     inlier_fraction, name, T = best
 
-    # Who moved: the hypothesis ("still" or "moved by T") the post frame supports better. A point
-    # both explain (a plane the motion maps onto itself, a hinge) or neither does (hidden either
-    # way) follows the vote of its nearest decided neighbours.
-    still = _evidence(P, post_frame, tree_post, tol)
-    moved = _evidence(_apply(T, P), post_frame, tree_post, tol)
-    moving = moved < still
-    unsure = moved == still
-    if unsure.any() and (~unsure).sum() >= cfg.vote_neighbours:
-        sure = np.nonzero(~unsure)[0]
-        _, nn = cKDTree(P[sure]).query(P[unsure], k=cfg.vote_neighbours)
-        moving[unsure] = moving[sure][nn].mean(axis=1) > 0.5
-    flow = np.where(moving[:, None], _apply(T, P) - P, 0.0)
+    moving = _assign(P, T, post_frame, tree_post, cfg)
+    # Refine on the whole moving part (the changed points alone miss what slid along itself),
+    # keeping the refinement only when it explains the changes at least as well.
+    near = cKDTree(P).query(pre_dense)[1]
+    part = pre_dense[moving[near]]
+    if len(part) >= cfg.min_changed_points:
+        if len(part) > cfg.max_icp_points:
+            part = part[rng.choice(len(part), cfg.max_icp_points, replace=False)]
+        T_ref = trimmed_icp(part, tree_post, post_dense, T, cfg.icp_iterations, cfg.icp_trim)
+        s_ref = score(T_ref)
+        if s_ref >= inlier_fraction:
+            T, inlier_fraction, name = T_ref, s_ref, f"{name} + part refinement"
+            moving = _assign(P, T, post_frame, tree_post, cfg)
+    flow = np.where(moving[:, None], apply(T, P) - P, 0.0)
     return FlowEstimate(SceneFlow(points=P, flow=flow), moving, T, len(left), float(inlier_fraction), name,
                         SolverStatus.CONVERGED, centroid)

@@ -1,0 +1,103 @@
+"""Per-object evaluation of a model against simulation ground truth (the ``metrics.json`` file).
+
+Ground-truth instances are the movable parts with at least ``MIN_INSTANCE_POINTS`` points in the
+sampled pre-interaction cloud, the cloud that segmentation and kinematics work on (the joints are
+expressed in the pre-interaction configuration, so that is where the parts are scored).
+
+* ``ap50_all``: every proposal against every movable part.
+* ``ap50_moved``: the proposals that move (most of their points follow the estimated motion)
+  against the part the interaction moved.
+* joints: each moved part is matched to the moving proposal of highest IoU.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from siam.evaluate import metrics as M
+from siam.evaluate.truth import true_instances
+from siam.types import GroundTruth, JointEstimate, JointType, PartProposals
+
+
+@dataclass(frozen=True)
+class ObjectEval:
+    """What AP needs from one object, kept so that a benchmark can pool objects per category."""
+
+    predictions_all: list[tuple[np.ndarray, str, float]]
+    predictions_moved: list[tuple[np.ndarray, str, float]]
+    gt_all: list[tuple[np.ndarray, str]]
+    gt_moved: list[tuple[np.ndarray, str]]
+    metrics: dict = field(default_factory=dict)
+
+
+def evaluate_object(labels: np.ndarray, gt: GroundTruth, proposals: PartProposals, moving: np.ndarray,
+                    joints: dict[int, JointEstimate], flow_pred: np.ndarray, flow_true: np.ndarray,
+                    timing_s: dict[str, float]) -> ObjectEval:
+    """Score one modelled object.
+
+    Args:
+        labels: N ground-truth part ids of the sampled pre cloud.
+        proposals: K part proposals over the same N points.
+        moving: K bool, the proposal follows the observed motion.
+        joints: proposal index -> estimated joint (moving proposals only).
+        flow_pred, flow_true: N x 3 estimated and true scene flow.
+    """
+    inst = true_instances(labels, gt)
+    gt_all = [(m, t.value) for _, m, t in inst]
+    gt_moved = [(m, t.value) for part, m, t in inst if part == gt.moved_part]
+    preds = [(proposals.masks[k], proposals.semantic[k].value, float(proposals.scores[k])) for k in range(len(proposals.scores))]
+    preds_moved = [p for p, mv in zip(preds, moving) if mv]
+    ap_all = M.average_precision([preds], [gt_all], classes=["revolute", "prismatic"])
+    ap_moved = M.average_precision([preds_moved], [gt_moved], classes=["revolute", "prismatic"])
+
+    joint_rows = []
+    if gt.moved_part is not None:
+        j = gt.joint_of(gt.moved_part)
+        m_gt = labels == gt.moved_part
+        best, best_iou = None, 0.0
+        for k, est in joints.items():
+            iou = M.mask_iou(proposals.masks[k], m_gt)
+            if iou > best_iou:
+                best, best_iou = k, iou
+        row = {"part": gt.parts[gt.moved_part].name, "gt_type": j.type.value, "matched_iou": best_iou}
+        if best is None:
+            row.update(type_correct=False, pred_type=None, axis_angle_error_deg=None, axis_distance_error_m=None,
+                       state_error=None)
+        else:
+            e = joints[best]
+            row["pred_type"] = e.type.value
+            row["type_correct"] = e.type is j.type
+            row["axis_angle_error_deg"] = M.axis_angle_error_deg(e.axis, j.axis)
+            row["axis_distance_error_m"] = (M.line_distance(e.origin, e.axis, j.origin, j.axis)
+                                            if e.type is JointType.REVOLUTE and j.type is JointType.REVOLUTE else None)
+            row["state_error"] = M.joint_state_error(j.type, e.axis, e.delta, j.axis, j.delta) if e.type is j.type else None
+            row["state_unit"] = "deg" if j.type is JointType.REVOLUTE else "m"
+        joint_rows.append(row)
+
+    true_moving = np.linalg.norm(flow_true, axis=1) > 1e-9
+    fm_moving = M.flow_metrics(flow_pred, flow_true, true_moving)
+    fm_all = M.flow_metrics(flow_pred, flow_true)
+    metrics = {
+        "segmentation": {"ap50_moved": ap_moved["mean"], "ap50_all": ap_all["mean"],
+                         "ap50_all_per_class": ap_all["per_class"], "n_gt_instances": len(gt_all),
+                         "n_proposals": len(preds)},
+        "joints": joint_rows,
+        "flow": {"epe3d_moving_m": fm_moving["epe3d_m"], "acc_0.05_moving": fm_moving["acc_0.05"],
+                 "acc_0.1_moving": fm_moving["acc_0.1"], "epe3d_all_m": fm_all["epe3d_m"],
+                 "acc_0.05_all": fm_all["acc_0.05"], "acc_0.1_all": fm_all["acc_0.1"], "n_moving": fm_moving["n"]},
+        "timing_s": timing_s,
+    }
+    return ObjectEval(preds, preds_moved, gt_all, gt_moved, _finite(metrics))
+
+
+def _finite(x):
+    """NaN becomes None so that metrics.json is strict JSON."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x

@@ -1,0 +1,174 @@
+"""Training pairs for the segmentation network: one object, one camera, two joint states.
+
+As the paper renders its training pairs, no arm moves here: the object is posed as ``siam
+simulate`` would pose it, the camera stands where the observation pose would put it (random
+elevation, azimuth and distance), one movable part is set forward by 10-40% of its range, and both
+states are rendered with the same depth noise model. Each pair stores the sampled pre cloud, the
+true flow, and per-point part, joint-type and instance labels. Seen categories only.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from siam.capture import check_output_folder, write_atomically
+from siam.errors import InvalidInputError
+from siam.geometry import joint_transform
+from siam.objects.asset import write_urdf
+from siam.objects.registry import SEEN, generate
+from siam.perceive.cloud import CloudConfig, object_cloud
+from siam.sim.interaction import _fit_distance, look_at_camera
+from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
+from siam.sim.scene import build_scene, random_object_pose
+from siam.types import CameraIntrinsics, JointType
+
+TRAIN_SEED_BASE = 0  # test seeds start at 1_000_000 (evaluate.bench.TEST_SEED_BASE)
+SEMANTIC = {None: 0, JointType.REVOLUTE: 1, JointType.PRISMATIC: 2}
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """``siam generate``: render training pairs for the segmentation network."""
+
+    out: Path
+    """Output folder (pairs.npz and config.json)."""
+    split: Literal["train", "val"] = "train"
+    """train uses seeds from 0, val from 500,000; both only the seen categories."""
+    n: int = 1000
+    """Number of pairs."""
+    pairs_per_object: int = 6
+    """Pairs rendered from each generated object (other camera, part and motion)."""
+    width: int = 640
+    height: int = 480
+    depth_noise: bool = True
+    overwrite: bool = False
+
+
+def _place_camera(scene, T_world_cam: np.ndarray) -> None:
+    """Put the wrist camera at ``T_world_cam`` (OpenCV) by rewriting its mount on the hand."""
+    m, d = scene.model, scene.data
+    cam = scene.arm.camera
+    body = m.cam_bodyid[cam]
+    R_b, p_b = d.xmat[body].reshape(3, 3), d.xpos[body]
+    T_gl = opengl_to_opencv(T_world_cam)  # the conversion is its own inverse
+    m.cam_pos[cam] = R_b.T @ (T_gl[:3, 3] - p_b)
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, (R_b.T @ T_gl[:3, :3]).ravel())
+    m.cam_quat[cam] = q
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_camlight(m, d)
+
+
+def _random_camera(scene, rng: np.random.Generator) -> np.ndarray:
+    pts = np.vstack([mesh.vertices for mesh in scene.part_meshes().values()])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    center = (lo + hi) / 2
+    toward = -center.copy()
+    toward[2] = 0.0
+    toward /= np.linalg.norm(toward)
+    yaw = rng.uniform(-0.35, 0.35)
+    c, s = np.cos(yaw), np.sin(yaw)
+    toward = np.array([c * toward[0] - s * toward[1], s * toward[0] + c * toward[1], 0.0])
+    e = np.radians(rng.uniform(22.0, 55.0))
+    direction = np.cos(e) * toward + np.array([0.0, 0.0, np.sin(e)])
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    dist = _fit_distance(scene.K, corners, center, direction, margin=0.9) * rng.uniform(1.0, 1.25)
+    return look_at_camera(center + dist * direction, center + rng.normal(0, 0.02, 3))
+
+
+def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics, noise: DepthNoiseConfig,
+                     rng: np.random.Generator, workdir: Path) -> list[dict]:
+    asset = generate(category, seed)
+    urdf = write_urdf(asset, workdir / f"{category}_{seed}")
+    scene = build_scene(random_object_pose(asset.extent, rng), K, urdf=urdf, object_name=asset.name)
+    m, d = scene.model, scene.data
+    robot_geoms = np.isin(m.geom_bodyid, list(scene.arm.bodies))
+    m.geom_rgba[robot_geoms, 3] = 0.0  # the arm is not part of a training pair
+    base_q = d.qpos.copy()
+    for j in scene.part_joint.values():
+        name = m.joint(j).name.removeprefix("object/")
+        if name in asset.initial_state:
+            base_q[m.jnt_qposadr[j]] = asset.initial_state[name]
+    renderer = FrameRenderer(scene)
+    pairs = []
+    try:
+        for _ in range(n_pairs):
+            d.qpos[:] = base_q
+            mujoco.mj_forward(m, d)
+            part = int(rng.choice(sorted(scene.part_joint)))
+            j = scene.part_joint[part]
+            adr = m.jnt_qposadr[j]
+            lo, hi = m.jnt_range[j]
+            s0 = float(np.clip(d.qpos[adr], lo, hi))
+            # Open away from the nearer limit, by 10-40% of the range (the interaction protocol).
+            direction = 1.0 if hi - s0 >= s0 - lo else -1.0
+            s1 = float(np.clip(s0 + direction * rng.uniform(0.1, 0.4) * (hi - lo), lo, hi))
+            _place_camera(scene, _random_camera(scene, rng))
+            pre = renderer.render(0.0, rng, noise)
+            gt_joints = {jj.part: jj for jj in scene.gt_joints({p: 0.0 for p in scene.part_joint}, {p: 0.0 for p in scene.part_joint})}
+            d.qpos[adr] = s1
+            mujoco.mj_forward(m, d)
+            post = renderer.render(1.0, rng, noise)
+            try:
+                cloud = object_cloud(pre, CloudConfig()).sampled
+                object_cloud(post, CloudConfig())
+            except InvalidInputError:
+                continue  # the object is out of view from this camera: draw another pair
+            gj = gt_joints[part]
+            T = joint_transform(gj.type, gj.axis, gj.origin, s1 - s0)
+            labels = cloud.labels
+            moved = labels == part
+            if moved.sum() < 20:
+                continue  # the part is hidden from this camera (a rack behind its door): no pair
+            flow = np.zeros_like(cloud.points)
+            flow[moved] = cloud.points[moved] @ T[:3, :3].T + T[:3, 3] - cloud.points[moved]
+            semantic = np.zeros(len(labels), np.int64)
+            for p, jj in gt_joints.items():
+                semantic[labels == p] = SEMANTIC[jj.type]
+            pairs.append({"points": cloud.points.astype(np.float32), "flow": flow.astype(np.float32),
+                          "labels": labels.astype(np.int16), "semantic": semantic.astype(np.int8),
+                          "moved_part": part, "category": category, "seed": seed})
+    finally:
+        renderer.close()
+    return pairs
+
+
+def generate_pairs(cfg: GenerateConfig) -> Path:
+    """Render ``cfg.n`` training pairs into ``cfg.out/pairs.npz`` (all or nothing)."""
+    if cfg.n < 1 or cfg.pairs_per_object < 1:
+        raise InvalidInputError(f"generate: expected n >= 1 and pairs_per_object >= 1, got {cfg.n}, {cfg.pairs_per_object}")
+    check_output_folder(cfg.out, cfg.overwrite)
+    K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
+    noise = DepthNoiseConfig(enabled=cfg.depth_noise)
+    seed0 = TRAIN_SEED_BASE if cfg.split == "train" else 500_000
+    rng = np.random.default_rng(seed0)
+    pairs: list[dict] = []
+    with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp, tqdm(total=cfg.n, desc="pairs", unit="pair") as bar:
+        k = 0
+        while len(pairs) < cfg.n:
+            category = SEEN[k % len(SEEN)]
+            new = _pairs_of_object(category, seed0 + k, min(cfg.pairs_per_object, cfg.n - len(pairs)), K, noise, rng, Path(tmp))
+            pairs.extend(new)
+            bar.update(len(new))
+            k += 1
+
+    def fill(folder: Path) -> None:
+        arrays = {key: np.stack([p[key] for p in pairs]) for key in ("points", "flow", "labels", "semantic")}
+        arrays["moved_part"] = np.array([p["moved_part"] for p in pairs])
+        arrays["category"] = np.array([p["category"] for p in pairs])
+        arrays["seed"] = np.array([p["seed"] for p in pairs])
+        np.savez_compressed(folder / "pairs.npz", **arrays)
+        from siam.pipeline import write_config
+
+        write_config(folder, cfg, seed0)
+        (folder / "README.json").write_text(json.dumps({"pairs": len(pairs), "split": cfg.split}, indent=2))
+
+    return write_atomically(cfg.out, fill, overwrite=cfg.overwrite)

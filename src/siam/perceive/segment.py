@@ -1,0 +1,271 @@
+"""Motion-geometry-guided part segmentation (paper Eq. 1-4): network, losses, clustering.
+
+Backbone: a pure-PyTorch point U-Net on xyz + scene flow (no RGB). Its levels are prefixes of
+the farthest-point-sampled cloud (2048 → 512 → 128 → 32 points: every FPS prefix is an FPS sample),
+each level aggregates its 16 nearest neighbours with an edge MLP and max-pooling, and the decoder
+interpolates back with skip connections. spconv's CPU build needs a patched backward here; the
+point U-Net trains on two cores without patches, which is why it was chosen.
+
+Heads: semantic (static / revolute / prismatic; focal + Lovász-Softmax), offset to the instance
+centre (L1 + cosine, Eq. 2), and a proposal score (BCE on IoU, Eq. 3); the three losses are
+balanced by learned uncertainties (Kendall et al., Eq. 4). Proposals: points shifted by their
+offsets are grouped by ball query among the same predicted label, keeping neighbours within 40°
+of flow direction and 0.02 m of flow length (the paper's thresholds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+from torch import nn
+from torch.nn import functional as F
+
+from siam.errors import InvalidInputError
+from siam.types import JointType, PartProposals, SceneFlow
+
+CLASSES = ("static", "revolute", "prismatic")
+CLASS_TYPES = {1: JointType.REVOLUTE, 2: JointType.PRISMATIC}
+LEVELS = (2048, 512, 128, 32)
+FLOW_SCALE = 10.0  # flow enters the network in decimetres: O(1) for motions of centimetres
+
+
+@dataclass(frozen=True)
+class SegmenterConfig:
+    """Network size and proposal clustering."""
+
+    width: int = 32
+    """Channels at the finest level (doubling per level)."""
+    k: int = 16
+    """Neighbours per point in each edge convolution."""
+    ball_radius: float = 0.03
+    """Ball-query radius on offset-shifted points, metres."""
+    max_flow_angle_deg: float = 40.0
+    """Neighbours whose flow turns more than this are not grouped (paper: 40°)."""
+    max_flow_length_diff: float = 0.02
+    """Neighbours whose flow length differs more than this are not grouped (paper: 0.02 m)."""
+    min_flow_for_angle: float = 0.01
+    """The direction test applies only where both flows are longer than this (m)."""
+    min_proposal_points: int = 20
+    """Smaller clusters are dropped."""
+
+
+def _knn(query: torch.Tensor, ref: torch.Tensor, k: int) -> torch.Tensor:
+    """B x Nq x k indices of the nearest ``ref`` points of each ``query`` point."""
+    d = torch.cdist(query, ref)
+    return d.topk(min(k, ref.shape[1]), dim=2, largest=False).indices
+
+
+def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """x: B x N x C, idx: B x M x k → B x M x k x C."""
+    B, M, k = idx.shape
+    flat = idx.reshape(B, M * k, 1).expand(-1, -1, x.shape[2])
+    return torch.gather(x, 1, flat).reshape(B, M, k, x.shape[2])
+
+
+class EdgeConv(nn.Module):
+    """Max over neighbours of MLP([f_j - f_i, x_j - x_i]) plus a point-wise term."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__()
+        self.edge = nn.Sequential(nn.Linear(c_in + 3, c_out), nn.LayerNorm(c_out), nn.GELU(), nn.Linear(c_out, c_out))
+        self.point = nn.Linear(c_in, c_out)
+        self.norm = nn.LayerNorm(c_out)
+
+    def forward(self, xyz_q, f_q, xyz_r, f_r, idx):
+        nb_f = _gather(f_r, idx) - f_q[:, :, None]
+        nb_x = _gather(xyz_r, idx) - xyz_q[:, :, None]
+        e = self.edge(torch.cat([nb_f, nb_x], dim=3)).max(dim=2).values
+        return F.gelu(self.norm(e + self.point(f_q)))
+
+
+class PointUNet(nn.Module):
+    """xyz + flow → per-point features, semantic logits and offsets; proposal scores."""
+
+    def __init__(self, cfg: SegmenterConfig = SegmenterConfig()) -> None:
+        super().__init__()
+        self.cfg = cfg
+        w = [cfg.width * 2**i for i in range(len(LEVELS))]
+        self.stem = nn.Linear(7, w[0])
+        self.enc = nn.ModuleList([EdgeConv(w[0], w[0])] + [EdgeConv(w[i - 1], w[i]) for i in range(1, len(LEVELS))])
+        self.dec = nn.ModuleList([nn.Sequential(nn.Linear(w[i + 1] + w[i], w[i]), nn.LayerNorm(w[i]), nn.GELU())
+                                  for i in range(len(LEVELS) - 1)])
+        self.refine = EdgeConv(w[0], w[0])
+        self.semantic = nn.Sequential(nn.Linear(w[0], w[0]), nn.GELU(), nn.Linear(w[0], len(CLASSES)))
+        self.offset = nn.Sequential(nn.Linear(w[0], w[0]), nn.GELU(), nn.Linear(w[0], 3))
+        self.score = nn.Sequential(nn.Linear(2 * w[0] + 1, w[0]), nn.GELU(), nn.Linear(w[0], 1))
+        self.log_sigma = nn.Parameter(torch.zeros(3))  # Eq. 4: semantic, offset, score
+
+    @staticmethod
+    def features(xyz: torch.Tensor, flow: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Normalised coordinates (centred, unit scale) and input features; also the scale."""
+        center = xyz.mean(dim=1, keepdim=True)
+        scale = (xyz - center).norm(dim=2).max(dim=1).values.clamp_min(1e-3)[:, None, None]
+        x = (xyz - center) / scale
+        f = flow * FLOW_SCALE
+        return x, torch.cat([x, f, f.norm(dim=2, keepdim=True)], dim=2), scale
+
+    def forward(self, xyz: torch.Tensor, flow: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """xyz, flow: B x N x 3 (N = 2048, FPS order). Returns features, logits, offsets (m)."""
+        x, f, scale = self.features(xyz, flow)
+        n = [min(lv, x.shape[1]) for lv in LEVELS]
+        feats = [self.stem(f)]
+        idx0 = _knn(x, x, self.cfg.k)
+        feats[0] = self.enc[0](x, feats[0], x, feats[0], idx0)
+        for i in range(1, len(n)):
+            q = x[:, : n[i]]
+            idx = _knn(q, x[:, : n[i - 1]], self.cfg.k)
+            feats.append(self.enc[i](q, feats[i - 1][:, : n[i]], x[:, : n[i - 1]], feats[i - 1], idx))
+        up = feats[-1]
+        for i in range(len(n) - 2, -1, -1):
+            q, r = x[:, : n[i]], x[:, : n[i + 1]]
+            d = torch.cdist(q, r)
+            dist, idx = d.topk(min(3, r.shape[1]), dim=2, largest=False)
+            wgt = 1.0 / (dist + 1e-4)
+            wgt = wgt / wgt.sum(dim=2, keepdim=True)
+            interp = (_gather(up, idx) * wgt[..., None]).sum(dim=2)
+            up = self.dec[i](torch.cat([interp, feats[i]], dim=2))
+        up = self.refine(x, up, x, up, idx0)
+        return up, self.semantic(up), self.offset(up) * scale
+
+    def score_proposals(self, feats: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+        """Scores in [0, 1] of K proposals (K x N bool masks) over one cloud's N x C features."""
+        m = masks.float()
+        count = m.sum(dim=1, keepdim=True).clamp_min(1)
+        mean = (m @ feats) / count
+        mx = torch.where(masks[:, :, None], feats[None], torch.full_like(feats[None], -1e4)).max(dim=1).values
+        size = torch.log(count) / np.log(2048)
+        return torch.sigmoid(self.score(torch.cat([mean, mx, size], dim=1)))[:, 0]
+
+
+# --- losses ---------------------------------------------------------------------------------
+
+
+def focal_loss(logits: torch.Tensor, target: torch.Tensor, gamma: float = 2.0) -> torch.Tensor:
+    logp = F.log_softmax(logits, dim=-1)
+    logp_t = logp.gather(-1, target[..., None])[..., 0]
+    return (-(1 - logp_t.exp()) ** gamma * logp_t).mean()
+
+
+def _lovasz_grad(gt_sorted: torch.Tensor) -> torch.Tensor:
+    gts = gt_sorted.sum()
+    inter = gts - gt_sorted.cumsum(0)
+    union = gts + (1 - gt_sorted).cumsum(0)
+    jac = 1.0 - inter / union
+    jac[1:] = jac[1:] - jac[:-1]
+    return jac
+
+
+def lovasz_softmax(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Lovász-Softmax (paper Eq. 1) over the classes present, on flattened points."""
+    p = F.softmax(logits.reshape(-1, logits.shape[-1]), dim=1)
+    t = target.reshape(-1)
+    losses = []
+    for c in range(p.shape[1]):
+        fg = (t == c).float()
+        if fg.sum() == 0:
+            continue
+        err = (fg - p[:, c]).abs()
+        err_sorted, perm = torch.sort(err, descending=True)
+        losses.append(torch.dot(err_sorted, _lovasz_grad(fg[perm])))
+    return torch.stack(losses).mean()
+
+
+def offset_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Eq. 2: L1 plus (1 - cosine) over the points of movable instances (offsets in metres)."""
+    if valid.sum() == 0:
+        return pred.sum() * 0
+    p, t = pred[valid], target[valid]
+    l1 = (p - t).abs().sum(dim=1) * FLOW_SCALE  # decimetres, O(1) like the other losses
+    cos = 1 - F.cosine_similarity(p, t, dim=1, eps=1e-6)
+    return (l1 + cos).mean()
+
+
+# --- clustering -----------------------------------------------------------------------------
+
+
+def cluster_proposals(points: np.ndarray, flow: np.ndarray, semantic: np.ndarray, offsets: np.ndarray,
+                      cfg: SegmenterConfig) -> list[tuple[np.ndarray, int]]:
+    """Ball query on offset-shifted points within each movable class, filtered by flow agreement.
+
+    Returns:
+        ``(mask, class index)`` of every connected group of at least ``cfg.min_proposal_points``.
+    """
+    out = []
+    shifted = points + offsets
+    f_len = np.linalg.norm(flow, axis=1)
+    cos_max = np.cos(np.radians(cfg.max_flow_angle_deg))
+    for c in CLASS_TYPES:
+        idx = np.nonzero(semantic == c)[0]
+        if len(idx) < cfg.min_proposal_points:
+            continue
+        pairs = cKDTree(shifted[idx]).query_pairs(cfg.ball_radius, output_type="ndarray")
+        if len(pairs):
+            a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
+            keep = np.abs(f_len[a] - f_len[b]) <= cfg.max_flow_length_diff
+            both = (f_len[a] > cfg.min_flow_for_angle) & (f_len[b] > cfg.min_flow_for_angle)
+            cos = np.einsum("ij,ij->i", flow[a], flow[b]) / np.maximum(f_len[a] * f_len[b], 1e-12)
+            keep &= ~both | (cos >= cos_max)
+            pairs = pairs[keep]
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(idx), len(idx))) if len(pairs) \
+            else coo_matrix((len(idx), len(idx)))
+        n_comp, comp = connected_components(graph, directed=False)
+        for k in range(n_comp):
+            members = idx[comp == k]
+            if len(members) >= cfg.min_proposal_points:
+                mask = np.zeros(len(points), bool)
+                mask[members] = True
+                out.append((mask, c))
+    return out
+
+
+# --- the learned component ------------------------------------------------------------------
+
+
+class Segmenter:
+    """Trained segmentation network plus clustering (scikit-learn style: state ends in ``_``)."""
+
+    def __init__(self, cfg: SegmenterConfig = SegmenterConfig()) -> None:
+        self.cfg = cfg
+        self.net_: PointUNet | None = None
+
+    @classmethod
+    def load(cls, path: Path) -> Segmenter:
+        """Load weights written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise InvalidInputError(f"{path}: segmenter weights do not exist (train with `siam train segmenter`)")
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        seg = cls(SegmenterConfig(**state["config"]))
+        seg.net_ = PointUNet(seg.cfg)
+        seg.net_.load_state_dict(state["weights"])
+        seg.net_.eval()
+        return seg
+
+    def save(self, path: Path, extra: dict | None = None) -> None:
+        self._check()
+        torch.save({"config": asdict(self.cfg), "weights": self.net_.state_dict(), **(extra or {})}, path)
+
+    def _check(self) -> None:
+        if self.net_ is None:
+            raise RuntimeError("Segmenter: call fit() or Segmenter.load() before predict()")
+
+    @torch.no_grad()
+    def predict(self, flow: SceneFlow) -> tuple[PartProposals, np.ndarray]:
+        """Part proposals over ``flow.points`` (FPS order) and the per-point semantic class."""
+        self._check()
+        xyz = torch.as_tensor(flow.points, dtype=torch.float32)[None]
+        fl = torch.as_tensor(flow.flow, dtype=torch.float32)[None]
+        feats, logits, offsets = self.net_(xyz, fl)
+        semantic = logits[0].argmax(dim=1).numpy()
+        groups = cluster_proposals(flow.points, flow.flow, semantic, offsets[0].numpy().astype(np.float64), self.cfg)
+        if not groups:
+            return PartProposals(np.zeros((0, len(flow.points)), bool), [], np.zeros(0)), semantic
+        masks = np.stack([g[0] for g in groups])
+        scores = self.net_.score_proposals(feats[0], torch.as_tensor(masks)).numpy().astype(np.float64)
+        return PartProposals(masks, [CLASS_TYPES[g[1]] for g in groups], scores), semantic

@@ -1,0 +1,163 @@
+"""``siam train segmenter``: fit the segmentation network on pairs from ``siam generate``.
+
+The flow fed to the network during training is the true flow made to look like the estimator's:
+the moving part's motion is perturbed by a small random rigid error and a few of its points are
+set still, as the rigid-motion-aware estimator does near part boundaries. Clouds are rotated about
+the vertical at random. Score-head training starts once proposals are meaningful.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from siam.errors import InvalidInputError
+from siam.geometry import rotation_about
+from siam.perceive.segment import (
+    PointUNet,
+    Segmenter,
+    SegmenterConfig,
+    cluster_proposals,
+    focal_loss,
+    lovasz_softmax,
+    offset_loss,
+)
+
+MIN_INSTANCE_POINTS = 20  # as evaluate.truth: smaller visible parts are not instances
+DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "segmenter.pt"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """``siam train segmenter``."""
+
+    data: Path
+    """Folder written by ``siam generate`` (pairs.npz)."""
+    out: Path = DEFAULT_WEIGHTS
+    """Weights file to write."""
+    iterations: int = 1200
+    batch: int = 8
+    lr: float = 2e-3
+    score_start: float = 0.3
+    """Fraction of iterations after which the score head trains."""
+    threads: int = 2
+    seed: int = 0
+
+
+def _load_pairs(folder: Path) -> dict[str, np.ndarray]:
+    path = Path(folder) / "pairs.npz"
+    if not path.is_file():
+        raise InvalidInputError(f"{path}: training pairs do not exist (write them with `siam generate`)")
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files}
+    for key in ("points", "flow", "labels", "semantic"):
+        if key not in data:
+            raise InvalidInputError(f"{path}: field {key!r} is missing")
+    return data
+
+
+def _instances(labels: np.ndarray, semantic: np.ndarray) -> list[np.ndarray]:
+    out = []
+    for part in np.unique(labels[semantic > 0]):
+        m = labels == part
+        if m.sum() >= MIN_INSTANCE_POINTS:
+            out.append(m)
+    return out
+
+
+def _augment(points: np.ndarray, flow: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Estimator-like flow errors and a random rotation about the vertical (also returned)."""
+    moving = np.linalg.norm(flow, axis=1) > 1e-6
+    flow = flow.copy()
+    if moving.any():
+        c = points[moving].mean(axis=0)
+        R = rotation_about(rng.normal(size=3), np.radians(rng.normal(0, 1.0)))
+        t = rng.normal(0, 0.002, 3)
+        p = points[moving]
+        flow[moving] += (p - c) @ R.T + c + t - p
+        still = moving & (rng.random(len(points)) < 0.04)
+        flow[still] = 0.0
+    R = rotation_about(np.array([0.0, 0.0, 1.0]), rng.uniform(-np.pi, np.pi))
+    return points @ R.T, flow @ R.T, R
+
+
+def train_segmenter(cfg: TrainConfig) -> Path:
+    """Train, then write weights (with the command that reproduces them) to ``cfg.out``."""
+    data = _load_pairs(cfg.data)
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    n = len(data["points"])
+    seg_cfg = SegmenterConfig()
+    net = PointUNet(seg_cfg)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.iterations, pct_start=0.1)
+    instances = [_instances(data["labels"][i], data["semantic"][i]) for i in range(n)]
+    offsets = np.zeros_like(data["points"], dtype=np.float32)
+    for i in range(n):
+        for m in instances[i]:
+            offsets[i][m] = data["points"][i][m].mean(axis=0) - data["points"][i][m]
+    t0 = time.time()
+    log = []
+    bar = tqdm(range(cfg.iterations), desc="train segmenter", unit="it")
+    for it in bar:
+        idx = rng.choice(n, cfg.batch, replace=False)
+        xyz, fl, off = [], [], []
+        for i in idx:
+            p, f, R = _augment(data["points"][i].astype(np.float64), data["flow"][i].astype(np.float64), rng)
+            xyz.append(p)
+            fl.append(f)
+            off.append(offsets[i] @ R.T)
+        xyz_t = torch.as_tensor(np.stack(xyz), dtype=torch.float32)
+        fl_t = torch.as_tensor(np.stack(fl), dtype=torch.float32)
+        off_t = torch.as_tensor(np.stack(off), dtype=torch.float32)
+        sem_t = torch.as_tensor(data["semantic"][idx].astype(np.int64))
+        feats, logits, pred_off = net(xyz_t, fl_t)
+        l_sem = focal_loss(logits, sem_t) + lovasz_softmax(logits, sem_t)
+        l_off = offset_loss(pred_off, off_t, sem_t > 0)
+        losses = [l_sem, l_off]
+        if it >= cfg.score_start * cfg.iterations:
+            scores, targets = [], []
+            sem_pred = logits.argmax(dim=2).numpy()
+            for b, i in enumerate(idx):
+                groups = cluster_proposals(xyz[b], fl[b], sem_pred[b], pred_off[b].detach().numpy().astype(np.float64), seg_cfg)
+                if not groups:
+                    continue
+                masks = np.stack([g[0] for g in groups])
+                ious = [max([(m & g).sum() / (m | g).sum() for g in instances[i]], default=0.0) for m in masks]
+                scores.append(net.score_proposals(feats[b], torch.as_tensor(masks)))
+                targets.append(torch.as_tensor(ious, dtype=torch.float32))
+            if scores:
+                losses.append(torch.nn.functional.binary_cross_entropy(torch.cat(scores), torch.cat(targets)))
+        # Eq. 4: sum_i L_i / (2 sigma_i^2) + log sigma_i, with s_i = log sigma_i learned.
+        s = net.log_sigma
+        total = sum(0.5 * torch.exp(-2 * s[k]) * loss + s[k] for k, loss in enumerate(losses))
+        opt.zero_grad()
+        total.backward()
+        opt.step()
+        sched.step()
+        if it % 20 == 0:
+            entry = {"it": it, "semantic": float(l_sem), "offset": float(l_off),
+                     "score": float(losses[2]) if len(losses) > 2 else None}
+            log.append(entry)
+            bar.set_postfix(sem=f"{entry['semantic']:.3f}", off=f"{entry['offset']:.3f}")
+    seg = Segmenter(seg_cfg)
+    seg.net_ = net.eval()
+    out = Path(cfg.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    seg.save(tmp, {"train": {k: str(v) for k, v in asdict(cfg).items()}, "pairs": n})
+    tmp.replace(out)
+    command = f"siam generate --split train --n {n} --out {cfg.data} && siam train segmenter --data {cfg.data} " \
+              f"--out {out.name} --iterations {cfg.iterations} --batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}"
+    out.with_suffix(".json").write_text(json.dumps({
+        "command": command, "pairs": n, "iterations": cfg.iterations, "train_seconds": round(time.time() - t0, 1),
+        "threads": cfg.threads, "log": log,
+    }, indent=2))
+    return out
