@@ -65,18 +65,21 @@ def test_unknown_part_lists_movable_parts(tmp_path, capsys):
 
 
 def test_demo_end_to_end(tmp_path, capsys):
-    """The reduced end-to-end run: `siam demo` writes a valid capture and every picture it prints."""
+    """The reduced end-to-end run: `siam demo` simulates, models, and writes every file it prints."""
+    from pathlib import Path
+
     from siam.capture import validate_capture
 
     code = main(["demo", "--out", str(tmp_path / "demo"), "--views", "2"])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "moved: True" in out
-    printed = [line.split(": ", 1)[1].strip() for line in out.splitlines() if line.startswith(("picture", "ground-truth"))]
-    assert len(printed) == 6
+    assert "simulated: moved True" in out
+    assert "moving part (proposal" in out and "prismatic" in out
+    printed = [line.split(": ", 1)[1].strip() for line in out.splitlines()
+               if line.startswith(("picture", "ground-truth", "model:", "metrics:"))]
+    assert len(printed) == 11
+    assert sum("model " in line for line in out.splitlines() if line.startswith("picture")) == 3
     for path in printed:
         assert (tmp_path / "demo").as_posix() in path
-        from pathlib import Path
-
-        assert Path(path).is_file() and Path(path).stat().st_size > 1000
+        assert Path(path).is_file() and Path(path).stat().st_size > 500
     assert validate_capture(tmp_path / "demo" / "capture") == []

@@ -6,6 +6,8 @@ import sys
 from pathlib import Path
 from typing import Annotated, Union
 
+import numpy as np
+
 import tyro
 
 from siam.errors import SiamError
@@ -24,6 +26,17 @@ Command = Union[
 TRAINABLE = {"segmenter": TrainConfig}  # siam train <name>
 
 
+def _print_joints(r) -> None:
+    for k, e in r.joints.items():
+        value = f"{e.delta:.4f} rad ({np.degrees(e.delta):.1f} deg)" if e.type.value == "revolute" else f"{e.delta:.4f} m"
+        origin = "" if e.origin is None else f", through {e.origin.round(3).tolist()}"
+        print(f"moving part (proposal {k}): {e.type.value}, axis {e.axis.round(3).tolist()}{origin}, moved {value}, "
+              f"residual {e.residual * 1000:.1f} mm")
+    if not r.joints:
+        print("no proposal follows the observed motion: no joint estimated")
+    print(f"flow + segmentation + kinematics: {r.timing_s['flow_segmentation_kinematics']:.2f} s")
+
+
 def _run(cmd) -> int:
     from siam import pipeline
 
@@ -36,22 +49,32 @@ def _run(cmd) -> int:
     if isinstance(cmd, DemoConfig):
         out = pipeline.demo(cmd)
         r = out.pop("result")
-        print(f"moved: {r.moved} ({r.reason}); {r.wall_s:.1f} s")
+        m = out.pop("model_result")
+        print(f"simulated: moved {r.moved} ({r.reason}); {r.wall_s:.1f} s")
+        _print_joints(m)
+        seg = m.evaluation.metrics["segmentation"]
+        print(f"against ground truth: AP50 moved part {seg['ap50_moved']}, all movable parts {seg['ap50_all']}")
+        for row in m.evaluation.metrics["joints"]:
+            if row["pred_type"] is None:
+                print(f"  {row['part']}: no moving proposal overlaps it")
+                continue
+            state = "-" if row["state_error"] is None else f"{row['state_error']:.4f} {row['state_unit']}"
+            print(f"  {row['part']}: type {'right' if row['type_correct'] else 'wrong'}, axis error "
+                  f"{row['axis_angle_error_deg']:.2f} deg, state error {state}")
         print(f"ground-truth object URDF: {out.pop('urdf')}")
         print(f"capture folder:           {out.pop('capture')}")
+        print(f"model:                    {out.pop('model')}")
+        print(f"metrics:                  {out.pop('metrics')}")
         for name, path in out.items():
             print(f"picture ({name}): {path}")
         return 0
     if isinstance(cmd, ModelConfig):
         r = pipeline.model(cmd)
         print(f"model folder: {r.out}")
-        for k, e in r.joints.items():
-            value = f"{e.delta:.4f} {'rad' if e.type.value == 'revolute' else 'm'}"
-            print(f"part {k}: {e.type.value}, axis {e.axis.round(3).tolist()}, delta {value}, residual {e.residual * 1000:.1f} mm")
+        _print_joints(r)
         if r.evaluation is not None:
             seg = r.evaluation.metrics["segmentation"]
             print(f"metrics: {r.out / 'metrics.json'} (AP50 moved {seg['ap50_moved']}, all {seg['ap50_all']})")
-        print(f"flow + segmentation + kinematics: {r.timing_s['flow_segmentation_kinematics']:.2f} s")
         return 0
     if isinstance(cmd, GenerateConfig):
         from siam.generate import generate_pairs

@@ -220,18 +220,17 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """Simulate the default object (a storage cabinet with a drawer and a door) and draw pictures."""
+    """Simulate the default object (a storage cabinet with a drawer and a door), model it, draw pictures."""
 
     out: Path = Path("runs/demo")
-    """Run folder: capture/ and figures/ go inside."""
+    """Run folder: capture/, model/ and figures/ go inside."""
     seed: int = 0
     views: int = 8
     depth_noise: bool = True
 
 
-def demo(cfg: DemoConfig) -> dict[str, Path]:
-    """Run the demo; returns the named output paths."""
-    from siam.capture import read_capture
+def demo(cfg: DemoConfig) -> dict:
+    """Run the demo: simulate, then model; returns the named outputs."""
     from siam.evaluate.figures import capture_figures
 
     out = Path(cfg.out)
@@ -240,9 +239,12 @@ def demo(cfg: DemoConfig) -> dict[str, Path]:
                                   storage_layout=DEFAULT_DEMO_LAYOUT))
     capture = read_capture(sim.capture_dir, with_labels=True)
     figures = capture_figures(capture, out / "figures")
+    modelled = model(ModelConfig(capture=sim.capture_dir, out=out / "model", overwrite=True))
     write_config(out, cfg, cfg.seed)
-    paths = {"capture": sim.capture_dir, "urdf": sim.capture_dir / "gt" / "object" / "object.urdf", **figures}
-    return {"result": sim, **paths}
+    model_figures = {f"model {p.stem}": p for p in sorted((modelled.out / "figures").glob("*.png"))}
+    paths = {"capture": sim.capture_dir, "urdf": sim.capture_dir / "gt" / "object" / "object.urdf",
+             "model": modelled.out / "model.json", "metrics": modelled.out / "metrics.json", **figures, **model_figures}
+    return {"result": sim, "model_result": modelled, **paths}
 
 
 # --- modeling: capture -> flow -> segmentation -> kinematics --------------------------------
@@ -361,6 +363,11 @@ def model(cfg: ModelConfig) -> ModelResult:
             joints[int(k)] = estimate_joint(points[m], flow[m], cfg.kinematics)
         except EstimationError as exc:
             failures[int(k)] = str(exc)
+    # A moving proposal's type is decided by its motion (the paper classifies in kinematic
+    # induction); the network's label stays for proposals that did not move.
+    network_semantic = list(proposals.semantic)
+    proposals = PartProposals(proposals.masks, [joints[k].type if k in joints else sem for k, sem in enumerate(network_semantic)],
+                              proposals.scores)
     timing["kinematics"] = time.perf_counter() - t
     timing["flow_segmentation_kinematics"] = timing["flow"] + timing["segmentation"] + timing["kinematics"]
 
@@ -372,10 +379,11 @@ def model(cfg: ModelConfig) -> ModelResult:
         "capture": str(folder),
         "n_points": len(points),
         "flow": {"source": "ground truth" if cfg.gt_flow else "estimated", "hypothesis": est.hypothesis,
-                 "support": est.inlier_fraction, "n_changed_points": est.n_changed,
+                 "support": est.support, "n_changed_points": est.n_changed,
                  "T_motion": est.T_motion.tolist(), "n_moving_points": int(point_moving.sum())},
         "segmentation": {"source": "ground truth" if cfg.gt_segmentation else str(cfg.weights)},
-        "parts": [{"proposal": k, "semantic": proposals.semantic[k].value, "score": float(proposals.scores[k]),
+        "parts": [{"proposal": k, "semantic": proposals.semantic[k].value,
+                   "network_semantic": network_semantic[k].value, "score": float(proposals.scores[k]),
                    "n_points": int(proposals.masks[k].sum()), "moving": bool(moving[k]),
                    "joint": _joint_json(joints.get(k)), "joint_error": failures.get(k)}
                   for k in range(len(proposals.scores))],

@@ -1,4 +1,9 @@
-"""Benchmark runner: simulate N objects per category with fixed test seeds and summarise."""
+"""Benchmark runner: simulate and model N objects per category with fixed test seeds, summarise.
+
+Three modelling variants per object: the full pipeline, ground-truth flow into segmentation and
+kinematics, and ground-truth segmentation into kinematics (stage isolation). Segmentation AP is
+pooled over the objects of a category (and of a split), as the paper's per-category AP is.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +17,9 @@ import numpy as np
 from tqdm import tqdm
 
 from siam.errors import SiamError, UnknownNameError
+from siam.evaluate import metrics as M
+from siam.evaluate.report import ObjectEval
+from siam.kinematics.solver import KinematicsConfig
 from siam.objects import CATEGORIES, SEEN, UNSEEN
 
 TEST_SEED_BASE = 1_000_000  # test seeds: disjoint from training seeds, which start at 0
@@ -20,7 +28,7 @@ SUCCESS_FRACTION = 0.05  # an interaction succeeds when the part moved >= 5% of 
 
 @dataclass(frozen=True)
 class BenchConfig:
-    """Benchmark the simulated interaction (wall time, success with the oracle grasp)."""
+    """Benchmark simulation and modelling: ``siam bench --split all --per-category 10``."""
 
     out: Path = Path("bench/main")
     """Benchmark folder: captures/, summary.json, table.md."""
@@ -30,7 +38,13 @@ class BenchConfig:
     """Objects per category."""
     depth_noise: bool = True
     keep_captures: bool = True
-    """Keep every capture folder (else only the summary)."""
+    """Keep every capture and model folder (else only the summary)."""
+    model: bool = True
+    """Model every capture (off: the simulation benchmark alone)."""
+    isolation: bool = True
+    """Also run the stage-isolation variants (ground-truth flow, ground-truth segmentation)."""
+    ablation: bool = False
+    """Also run the energy ablation (paper Table 3): the full pipeline with one term switched off."""
 
 
 def split_categories(split: str) -> tuple[str, ...]:
@@ -55,14 +69,15 @@ def run_bench(cfg: BenchConfig) -> dict:
     """Simulate every object, then write ``summary.json`` and ``table.md`` into ``cfg.out``."""
     import shutil
 
-    from siam.pipeline import SimulateConfig, simulate, write_config
+    from siam.pipeline import ModelConfig, SimulateConfig, model, simulate, write_config
 
     cats = split_categories(cfg.split)
     out = Path(cfg.out)
     (out / "captures").mkdir(parents=True, exist_ok=True)
     rows = []
+    evals: dict[str, list] = {v: [] for v in VARIANTS}
     jobs = [(c, s) for c in cats for s in test_seeds(cfg.per_category)]
-    for cat, seed in tqdm(jobs, desc="simulate", unit="object"):
+    for cat, seed in tqdm(jobs, desc="simulate + model", unit="object"):
         dst = out / "captures" / f"{cat}_{seed}"
         t0 = time.perf_counter()
         try:
@@ -73,9 +88,23 @@ def run_bench(cfg: BenchConfig) -> dict:
             row = {"category": cat, "seed": seed, "wall_s": time.perf_counter() - t0, "moved": False, "fraction": None,
                    "reason": "", "error": f"{type(exc).__name__}: {exc}"}
         row["success"] = bool(row["fraction"] is not None and row["fraction"] >= SUCCESS_FRACTION)
+        if cfg.model and row["error"] is None:
+            row["model"] = {}
+            variants = ["siam"] + (list(ISOLATION) if cfg.isolation else []) + (list(ABLATION) if cfg.ablation else [])
+            for variant in variants:
+                flags = VARIANTS[variant]
+                try:
+                    res = model(ModelConfig(capture=dst, out=out / "models" / variant / f"{cat}_{seed}", figures=False,
+                                            overwrite=True, **flags))
+                    evals[variant].append((cat, res.evaluation))
+                    row["model"][variant] = res.evaluation.metrics
+                except SiamError as exc:
+                    evals[variant].append((cat, None))
+                    row["model"][variant] = {"error": f"{type(exc).__name__}: {exc}"}
         rows.append(row)
         if not cfg.keep_captures:
             shutil.rmtree(dst, ignore_errors=True)
+            shutil.rmtree(out / "models", ignore_errors=True)
     per_cat = {}
     for cat in cats:
         r = [x for x in rows if x["category"] == cat]
@@ -85,17 +114,22 @@ def run_bench(cfg: BenchConfig) -> dict:
             "errors": sum(x["error"] is not None for x in r),
             "wall_s": _stats([x["wall_s"] for x in r]),
             "moved_fraction": _stats([x["fraction"] for x in r if x["fraction"] is not None]),
+            "model": {v: summarise([e for c, e in evals[v] if c == cat]) for v in evals if evals[v]},
         }
+    groups = {"seen": [c for c in cats if c in SEEN], "unseen": [c for c in cats if c in UNSEEN], "all": list(cats)}
     summary = {
-        "stage": "simulate",
+        "stage": "simulate + model" if cfg.model else "simulate",
         "n_objects": len(rows),
         "machine": f"{platform.machine()}, {__import__('os').cpu_count()} cores, {platform.python_version()}",
         "date": time.strftime("%Y-%m-%d"),
+        "depth_noise": cfg.depth_noise,
         "overall": {
             "success_rate": float(np.mean([x["success"] for x in rows])) if rows else None,
             "errors": sum(x["error"] is not None for x in rows),
             "wall_s": _stats([x["wall_s"] for x in rows]),
             "moved_fraction": _stats([x["fraction"] for x in rows if x["fraction"] is not None]),
+            "model": {g: {v: summarise([e for c, e in evals[v] if c in members]) for v in evals if evals[v]}
+                      for g, members in groups.items() if members},
         },
         "per_category": per_cat,
         "objects": rows,
@@ -106,18 +140,124 @@ def run_bench(cfg: BenchConfig) -> dict:
     return summary
 
 
+ISOLATION = {
+    "gt_flow": {"gt_flow": True},
+    "gt_segmentation": {"gt_segmentation": True},
+}
+ABLATION = {
+    f"no_{term}": {"kinematics": KinematicsConfig(**{f"use_{term}": False})}
+    for term in ("ev", "ec", "ek_revolute", "eg", "ek_prismatic")
+} | {"no_rigid_init": {"kinematics": KinematicsConfig(rigid_init=False)}}
+VARIANTS = {"siam": {}, **ISOLATION, **ABLATION}
+VARIANT_NAMES = {"siam": "siam (ours)", "gt_flow": "GT flow -> seg + kin", "gt_segmentation": "GT seg -> kinematics",
+                 **{v: f"ablation: {v.replace('_', ' ', 1)}" for v in ABLATION}}
+
+
+def summarise(evals: list[ObjectEval | None]) -> dict:
+    """Pooled AP and joint, flow and timing statistics over objects (None = the model failed)."""
+    ok = [e for e in evals if e is not None]
+    classes = ["revolute", "prismatic"]
+    ap_all = M.average_precision([e.predictions_all for e in ok], [e.gt_all for e in ok], classes=classes)
+    ap_moved = M.average_precision([e.predictions_moved for e in ok], [e.gt_moved for e in ok], classes=classes)
+    joints = [j for e in ok for j in e.metrics["joints"]]
+    failed = len(evals) - len(ok)
+
+    def vals(key, cond=lambda j: True):
+        return [j[key] for j in joints if j.get(key) is not None and cond(j)]
+
+    def timing(key):
+        return _stats([e.metrics["timing_s"][key] for e in ok])
+
+    def flow(key):
+        return _stats([e.metrics["flow"][key] for e in ok if e.metrics["flow"][key] is not None])
+
+    n_joints = len(joints) + failed
+    return {
+        "n": len(evals),
+        "failed": failed,
+        "ap50_moved": _nan_none(ap_moved["mean"]),
+        "ap50_all": _nan_none(ap_all["mean"]),
+        "ap50_all_per_class": {k: _nan_none(v) for k, v in ap_all["per_class"].items()},
+        "type_accuracy": (sum(bool(j["type_correct"]) for j in joints) / n_joints) if n_joints else None,
+        "unmatched_joints": sum(j["pred_type"] is None for j in joints) + failed,
+        "axis_angle_error_deg": _stats(vals("axis_angle_error_deg")),
+        "axis_distance_error_m": _stats(vals("axis_distance_error_m")),
+        "state_error_deg": _stats(vals("state_error", lambda j: j["gt_type"] == "revolute")),
+        "state_error_m": _stats(vals("state_error", lambda j: j["gt_type"] == "prismatic")),
+        "flow_epe3d_moving_m": flow("epe3d_moving_m"),
+        "flow_epe3d_all_m": flow("epe3d_all_m"),
+        "flow_acc_0.05_moving": flow("acc_0.05_moving"),
+        "flow_acc_0.1_moving": flow("acc_0.1_moving"),
+        "flow_acc_0.05_all": flow("acc_0.05_all"),
+        "flow_acc_0.1_all": flow("acc_0.1_all"),
+        "time_flow_s": timing("flow"),
+        "time_segmentation_s": timing("segmentation"),
+        "time_kinematics_s": timing("kinematics"),
+        "time_flow_segmentation_kinematics_s": timing("flow_segmentation_kinematics"),
+    }
+
+
+def _nan_none(v):
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
+def _fmt(v, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
 def format_table(summary: dict) -> str:
-    lines = ["| category | n | success (moved >= 5% of range) | moved fraction, mean | wall s, median | wall s, max | errors |",
-             "|---|---|---|---|---|---|---|"]
+    """Markdown tables: the paper's Table 1 layout (categories as columns), then simulation."""
+    cats = list(summary["per_category"])
+    lines: list[str] = []
+    if summary["stage"] != "simulate":
+        head = "| method | " + " | ".join(cats) + " | seen | unseen | all |"
+        sep = "|---" * (len(cats) + 4) + "|"
+        groups = summary["overall"]["model"]
 
-    def fmt(v, spec):
-        return "-" if v is None else format(v, spec)
+        def cells(variant, fn):
+            per = [fn(summary["per_category"][c]["model"].get(variant)) for c in cats]
+            tot = [fn(groups[g].get(variant)) if g in groups else "-" for g in ("seen", "unseen", "all")]
+            return " | ".join(per + tot)
 
+        def ap(key):
+            return lambda s: "-" if not s else _fmt(None if s[key] is None else 100 * s[key], ".1f")
+
+        def axis(s):
+            if not s:
+                return "-"
+            a, d = s["axis_angle_error_deg"]["mean"], s["axis_distance_error_m"]["mean"]
+            return f"{_fmt(a, '.2f')}°, {_fmt(d, '.3f')} m"
+
+        variants = [v for v in VARIANT_NAMES if any(v in g for g in groups.values())]
+        sections = [
+            ("Part segmentation, AP50 of the moved part", ap("ap50_moved")),
+            ("Part segmentation, AP50 of all movable parts", ap("ap50_all")),
+            ("Kinematic induction, mean axis angle error and revolute axis distance error", axis),
+            ("Joint type accuracy (moved part)", lambda s: "-" if not s else _fmt(s["type_accuracy"], ".0%")),
+            ("Joint state error, mean (revolute deg / prismatic m)", lambda s: "-" if not s else
+             f"{_fmt(s['state_error_deg']['mean'], '.2f')}° / {_fmt(s['state_error_m']['mean'], '.4f')} m"),
+            ("Scene flow EPE3D on moving points, mean (m)", lambda s: "-" if not s else
+             _fmt(s["flow_epe3d_moving_m"]["mean"], ".4f")),
+            ("Time, flow + segmentation + kinematics, median (s)", lambda s: "-" if not s else
+             _fmt(s["time_flow_segmentation_kinematics_s"]["median"], ".2f")),
+        ]
+        lines += [head, sep]
+        for title, fn in sections:
+            lines.append(f"| **{title}** |" + " |" * (len(cats) + 3))
+            for v in variants:
+                if v != "siam" and "flow" in title.lower() and "EPE" in title:
+                    continue
+                lines.append(f"| {VARIANT_NAMES[v]} | {cells(v, fn)} |")
+        lines.append("")
+    lines += ["| category | n | success (moved >= 5% of range) | moved fraction, mean | simulate s, median | simulate s, max | errors |",
+              "|---|---|---|---|---|---|---|"]
     for cat, s in [*summary["per_category"].items(), ("**all**", {**summary["overall"], "n": summary["n_objects"]})]:
-        lines.append(f"| {cat} | {s['n']} | {fmt(s['success_rate'], '.0%')} | {fmt(s['moved_fraction']['mean'], '.2f')} | "
-                     f"{fmt(s['wall_s']['median'], '.1f')} | {fmt(s['wall_s']['max'], '.1f')} | {s['errors']} |")
+        lines.append(f"| {cat} | {s['n']} | {_fmt(s['success_rate'], '.0%')} | {_fmt(s['moved_fraction']['mean'], '.2f')} | "
+                     f"{_fmt(s['wall_s']['median'], '.1f')} | {_fmt(s['wall_s']['max'], '.1f')} | {s['errors']} |")
     failures = [x for x in summary["objects"] if not x["success"]]
-    if failures:
+    model_errors = [(x, v, m["error"]) for x in summary["objects"] for v, m in x.get("model", {}).items() if "error" in m]
+    if failures or model_errors:
         lines += ["", "Failures:", ""]
         lines += [f"- {x['category']} seed {x['seed']}: {x['error'] or x['reason']}" for x in failures]
+        lines += [f"- {x['category']} seed {x['seed']} ({v}): {err}" for x, v, err in model_errors]
     return "\n".join(lines) + "\n"

@@ -2,21 +2,25 @@
 
 One interaction moves one part rigidly and leaves the rest still. So the flow is piecewise rigid,
 and instead of regressing a free 3D vector per point (the paper's DiffFlow3D, whose weights we
-cannot download) we estimate the one rigid motion and who follows it:
+cannot download) we estimate the one rigid motion and which points follow it:
 
-1. *Changed points*: dense pre points with no post point within ``static_threshold`` (they moved
-   or were hidden), and post points with no pre point near (they moved there or were revealed).
-2. *Motion hypotheses*: the centroid shift between the two changed sets, and, when the capture
-   has an end-effector trajectory, the grasp point's path while the gripper was closed (its
-   displacement, and the rotation of the circle it swept). A real robot records the same path.
-3. *Trimmed ICP* of the changed pre points onto the post cloud from every hypothesis; the one that
-   explains most changed points wins.
-4. *Assignment*: a sampled point moves when the motion explains it better than standing still;
-   points hidden after the interaction (explained by neither) take their neighbours' vote.
+1. *Evidence of change is free space*: dense pre points that the post camera now sees past (they
+   left), and post points that the pre camera saw past (they arrived). Points merely hidden
+   behind something prove nothing.
+2. *Motion hypotheses*: the grasp point's path while the gripper was closed (its displacement,
+   and the rotation about the circle it swept; a real robot records the same path) and the
+   centroid shift between the changed sets. Each is kept as is and refined by trimmed ICP.
+3. *Score*: the share of left points the motion carries onto observed post surface, and of
+   arrived points its inverse carries back onto pre surface (explained 1, hidden 1/2, seen
+   through 0), times a Gaussian of how far the motion carries the grasped point from where the
+   gripper took it. Two views alone can be ambiguous (a lid whose outer face turns edge-on);
+   the held grasp point is not.
+4. *Assignment*: each sampled point follows the motion or stands still, whichever the post frame
+   supports; ties are voted by decided neighbours. Then one ICP refinement on the whole moving
+   part, kept only if it scores at least as well, and a final assignment.
 
-Why this and not a neural-scene-flow-prior fit: measured on simulated captures (docs/benchmarks.md)
-it is an order of magnitude more accurate on the moving part and runs in a fraction of a second on
-two cores; NSFP-style fits slide along surfaces and need thousands of iterations.
+Measured against a neural-scene-flow-prior fit on simulated captures (docs/benchmarks.md), this
+is 5-100x more accurate on moving points at about a hundredth of the time.
 """
 
 from __future__ import annotations
@@ -65,7 +69,7 @@ class FlowEstimate:
     moving: np.ndarray  # N bool: the point follows the estimated motion
     T_motion: np.ndarray  # 4 x 4 world-frame motion of the moving points, pre -> post
     n_changed: int  # dense pre points with no post point nearby
-    inlier_fraction: float  # of the changed points, explained by T_motion
+    support: float  # score of T_motion in [0, 1] (see the module docstring)
     hypothesis: str  # which initial guess won
     status: SolverStatus
     changed_centroid: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where change was seen
@@ -258,7 +262,7 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
             s = score(T)
             if best is None or s > best[0]:
                 best = (s, label, T)
-    inlier_fraction, name, T = best
+    support, name, T = best
 
     moving = _assign(P, T, post_frame, tree_post, cfg)
     # Refine on the whole moving part (the changed points alone miss what slid along itself),
@@ -270,9 +274,43 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
             part = part[rng.choice(len(part), cfg.max_icp_points, replace=False)]
         T_ref = trimmed_icp(part, tree_post, post_dense, T, cfg.icp_iterations, cfg.icp_trim)
         s_ref = score(T_ref)
-        if s_ref >= inlier_fraction:
-            T, inlier_fraction, name = T_ref, s_ref, f"{name} + part refinement"
+        if s_ref >= support:
+            T, support, name = T_ref, s_ref, f"{name} + part refinement"
             moving = _assign(P, T, post_frame, tree_post, cfg)
     flow = np.where(moving[:, None], apply(T, P) - P, 0.0)
-    return FlowEstimate(SceneFlow(points=P, flow=flow), moving, T, len(left), float(inlier_fraction), name,
+    return FlowEstimate(SceneFlow(points=P, flow=flow), moving, T, len(left), float(support), name,
                         SolverStatus.CONVERGED, centroid)
+
+
+@dataclass(frozen=True)
+class NSFPConfig:
+    """The comparison baseline: a neural-scene-flow-prior style fit (Li et al. 2021)."""
+
+    iterations: int = 500
+    hidden: int = 128
+    lr: float = 3e-3
+    seed: int = 0
+
+
+def nsfp_flow(pre: ObjectCloud, post: ObjectCloud, cfg: NSFPConfig = NSFPConfig()) -> SceneFlow:
+    """Flow as a small MLP of position, fitted so that the moved pre cloud matches the post cloud
+    (two-way Chamfer). Kept to measure the rigid-motion-aware estimator against; not the default."""
+    import torch
+
+    torch.manual_seed(cfg.seed)
+    P = torch.as_tensor(pre.sampled.points, dtype=torch.float32)
+    Q = torch.as_tensor(post.sampled.points, dtype=torch.float32)
+    center = P.mean(dim=0)
+    net = torch.nn.Sequential(torch.nn.Linear(3, cfg.hidden), torch.nn.ReLU(), torch.nn.Linear(cfg.hidden, cfg.hidden),
+                              torch.nn.ReLU(), torch.nn.Linear(cfg.hidden, 3))
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    for _ in range(cfg.iterations):
+        moved = P + net(P - center)
+        d = torch.cdist(moved, Q)
+        loss = d.min(dim=1).values.mean() + d.min(dim=0).values.mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        flow = net(P - center).numpy().astype(np.float64)
+    return SceneFlow(points=pre.sampled.points, flow=flow)

@@ -51,6 +51,8 @@ class SegmenterConfig:
     """Neighbours whose flow length differs more than this are not grouped (paper: 0.02 m)."""
     min_flow_for_angle: float = 0.01
     """The direction test applies only where both flows are longer than this (m)."""
+    min_motion: float = 0.005
+    """Points moving more than this (m) are never labelled static."""
     min_proposal_points: int = 20
     """Smaller clusters are dropped."""
 
@@ -263,6 +265,11 @@ class Segmenter:
         fl = torch.as_tensor(flow.flow, dtype=torch.float32)[None]
         feats, logits, offsets = self.net_(xyz, fl)
         semantic = logits[0].argmax(dim=1).numpy()
+        # A point that moved is not static, whatever its shape says: it takes the likelier
+        # movable class (this carries the network to parts whose motion it has not seen).
+        moved = np.linalg.norm(flow.flow, axis=1) > self.cfg.min_motion
+        movable = logits[0][:, 1:].argmax(dim=1).numpy() + 1
+        semantic = np.where(moved & (semantic == 0), movable, semantic)
         groups = cluster_proposals(flow.points, flow.flow, semantic, offsets[0].numpy().astype(np.float64), self.cfg)
         if not groups:
             return PartProposals(np.zeros((0, len(flow.points)), bool), [], np.zeros(0)), semantic

@@ -143,8 +143,8 @@ def train_segmenter(cfg: TrainConfig) -> Path:
         opt.step()
         sched.step()
         if it % 20 == 0:
-            entry = {"it": it, "semantic": float(l_sem), "offset": float(l_off),
-                     "score": float(losses[2]) if len(losses) > 2 else None}
+            entry = {"it": it, "semantic": l_sem.item(), "offset": l_off.item(),
+                     "score": losses[2].item() if len(losses) > 2 else None}
             log.append(entry)
             bar.set_postfix(sem=f"{entry['semantic']:.3f}", off=f"{entry['offset']:.3f}")
     seg = Segmenter(seg_cfg)
@@ -154,10 +154,11 @@ def train_segmenter(cfg: TrainConfig) -> Path:
     tmp = out.with_suffix(".tmp")
     seg.save(tmp, {"train": {k: str(v) for k, v in asdict(cfg).items()}, "pairs": n})
     tmp.replace(out)
-    command = f"siam generate --split train --n {n} --out {cfg.data} && siam train segmenter --data {cfg.data} " \
-              f"--out {out.name} --iterations {cfg.iterations} --batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}"
+    command = (f"siam generate --split train --n {n} --out {cfg.data} && siam train segmenter --data {cfg.data} "
+               f"--out {cfg.out} --iterations {cfg.iterations} --batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}")
     out.with_suffix(".json").write_text(json.dumps({
-        "command": command, "pairs": n, "iterations": cfg.iterations, "train_seconds": round(time.time() - t0, 1),
+        "command": command, "pairs": n,
+        "data_config": json.loads(data_config.read_text()) if (data_config := Path(cfg.data) / "config.json").is_file() else None, "iterations": cfg.iterations, "train_seconds": round(time.time() - t0, 1),
         "threads": cfg.threads, "log": log,
     }, indent=2))
     return out

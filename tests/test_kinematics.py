@@ -1,0 +1,106 @@
+"""Kinematic induction recovers known joints from exact and noisy motion."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from siam.errors import EstimationError
+from siam.evaluate import metrics as M
+from siam.geometry import apply, joint_transform
+from siam.kinematics.solver import KinematicsConfig, estimate_joint, rigid_fit, screw_from_motion
+from siam.types import JointType, SolverStatus, unit
+
+
+def _slab(rng, n=300):
+    """Points on a 0.4 x 0.3 door-like slab, 0.1-0.5 m from the origin along x."""
+    return np.column_stack([rng.uniform(0.1, 0.5, n), rng.uniform(-0.15, 0.15, n), rng.uniform(-0.01, 0.01, n)])
+
+
+def _frame(axis):
+    """A rotation taking +z to ``axis``."""
+    z = unit(axis)
+    x = unit(np.cross(z, [1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.cross(z, [0.0, 1.0, 0.0]))
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 10_000), angle=st.floats(0.2, 0.9))
+def test_revolute_axis_recovered(seed, angle):
+    rng = np.random.default_rng(seed)
+    axis = unit(rng.normal(size=3))
+    origin = rng.uniform(-0.5, 0.5, 3)
+    # A slab hinged on the axis: points beside the axis, not on it.
+    R = _frame(axis)
+    pts = origin + _slab(rng)[:, [0, 2, 1]] @ R.T
+    T = joint_transform(JointType.REVOLUTE, axis, origin, angle)
+    est = estimate_joint(pts, apply(T, pts) - pts)
+    assert est.type is JointType.REVOLUTE
+    assert est.status is not SolverStatus.FAILED
+    assert M.axis_angle_error_deg(est.axis, axis) < 0.1
+    assert M.line_distance(est.origin, est.axis, origin, axis) < 1e-3
+    assert M.joint_state_error(JointType.REVOLUTE, est.axis, est.delta, axis, angle) < 0.1
+    assert est.delta >= 0 and est.residual < 1e-4
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 10_000), dist=st.floats(0.03, 0.2))
+def test_prismatic_axis_recovered(seed, dist):
+    rng = np.random.default_rng(seed)
+    axis = unit(rng.normal(size=3))
+    pts = _slab(rng)
+    est = estimate_joint(pts, np.tile(axis * dist, (len(pts), 1)))
+    assert est.type is JointType.PRISMATIC and est.origin is None
+    assert M.axis_angle_error_deg(est.axis, axis) < 0.05
+    assert abs(est.delta - dist) < 1e-4
+
+
+def test_order_and_sign_invariance():
+    rng = np.random.default_rng(1)
+    axis, origin = unit(np.array([0.1, 0.2, 1.0])), np.array([0.3, -0.1, 0.2])
+    pts = origin + _slab(rng)
+    T = joint_transform(JointType.REVOLUTE, axis, origin, -0.5)  # negative angle: axis comes back flipped
+    flow = apply(T, pts) - pts
+    a = estimate_joint(pts, flow)
+    perm = rng.permutation(len(pts))
+    b = estimate_joint(pts[perm], flow[perm])
+    assert np.dot(a.axis, -axis) > 0.9999 and a.delta == pytest.approx(0.5, abs=1e-3)
+    assert M.axis_angle_error_deg(a.axis, b.axis) < 0.05
+
+
+def test_noisy_flow_within_target():
+    rng = np.random.default_rng(2)
+    axis, origin = np.array([0.0, 0.0, 1.0]), np.array([0.5, 0.2, 0.0])
+    pts = origin + np.column_stack([rng.uniform(0.05, 0.45, 500), np.zeros(500), rng.uniform(0.0, 0.6, 500)])
+    T = joint_transform(JointType.REVOLUTE, axis, origin, 0.5)
+    flow = apply(T, pts) - pts + rng.normal(0, 0.002, (500, 3))
+    est = estimate_joint(pts, flow)
+    assert M.axis_angle_error_deg(est.axis, axis) < 1.5
+    assert M.line_distance(est.origin, est.axis, origin, axis) < 0.015
+
+
+@pytest.mark.parametrize("switch", ["use_ev", "use_ec", "use_ek_revolute", "rigid_init"])
+def test_each_energy_can_be_switched_off(switch):
+    rng = np.random.default_rng(3)
+    axis, origin = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    pts = _slab(rng)[:, [0, 2, 1]]
+    T = joint_transform(JointType.REVOLUTE, axis, origin, 0.6)
+    est = estimate_joint(pts, apply(T, pts) - pts, KinematicsConfig(**{switch: False}))
+    assert est.type is JointType.REVOLUTE
+    assert np.isfinite(est.residual)
+
+
+def test_screw_reads_translation_as_prismatic():
+    T = np.eye(4)
+    T[:3, 3] = [0.1, 0.0, 0.0]
+    s = screw_from_motion(T, np.zeros(3), 4.0)
+    assert s.type is JointType.PRISMATIC and s.delta == pytest.approx(0.1)
+    pts = np.random.default_rng(0).normal(size=(50, 3))
+    assert np.allclose(rigid_fit(pts, np.tile([0.1, 0, 0], (50, 1))), T)
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(EstimationError, match="at least 6"):
+        estimate_joint(np.zeros((3, 3)), np.zeros((3, 3)))
+    with pytest.raises(EstimationError, match="did not move"):
+        estimate_joint(np.random.default_rng(0).normal(size=(50, 3)), np.zeros((50, 3)))

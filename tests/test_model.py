@@ -1,0 +1,127 @@
+"""`siam model` end to end on a small simulated capture, stage isolation, and its bad inputs."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from siam.cli import main
+from siam.perceive.train import DEFAULT_WEIGHTS
+from siam.pipeline import ModelConfig, model
+
+
+def test_shipped_weights_and_recipe():
+    assert DEFAULT_WEIGHTS.is_file(), "the package ships the segmenter weights"
+    assert DEFAULT_WEIGHTS.stat().st_size < 20 * 2**20
+    recipe = json.loads(DEFAULT_WEIGHTS.with_suffix(".json").read_text())
+    assert recipe["command"].startswith("siam generate") and "siam train segmenter" in recipe["command"]
+
+
+def test_model_writes_folder_and_metrics(small_capture, tmp_path, capsys):
+    out = tmp_path / "model"
+    assert main(["model", str(small_capture.capture_dir), "--out", str(out)]) == 0
+    doc = json.loads((out / "model.json").read_text())
+    assert doc["n_points"] == 2048 and set(doc["timing_s"]) >= {"flow", "segmentation", "kinematics"}
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == {"segmentation", "joints", "flow", "timing_s"}
+    assert {"ap50_moved", "ap50_all"} <= set(metrics["segmentation"])
+    assert metrics["flow"]["epe3d_moving_m"] < 0.03
+    for name in ("segmentation", "flow", "axes"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 1000
+    assert json.loads((out / "config.json").read_text())["config"]["capture"] == str(small_capture.capture_dir)
+
+
+def test_ground_truth_segmentation_isolates_kinematics(small_capture, tmp_path):
+    r = model(ModelConfig(capture=small_capture.capture_dir, out=tmp_path / "m", gt_segmentation=True, figures=False))
+    (joint,) = r.evaluation.metrics["joints"]
+    assert joint["type_correct"] and joint["pred_type"] == "prismatic"
+    assert joint["axis_angle_error_deg"] < 3.0
+    assert joint["state_error"] < 0.01
+
+
+def test_ground_truth_flow_is_exact(small_capture, tmp_path):
+    r = model(ModelConfig(capture=small_capture.capture_dir, out=tmp_path / "m", gt_flow=True, figures=False))
+    assert r.evaluation.metrics["flow"]["epe3d_moving_m"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_nothing_moved_is_no_motion_error(small_capture, tmp_path, capsys):
+    cap = tmp_path / "still"
+    shutil.copytree(small_capture.capture_dir, cap)
+    for name in ("rgb.png", "depth.png"):
+        shutil.copy(cap / "pre" / name, cap / "post" / name)
+    out = tmp_path / "m"
+    assert main(["model", str(cap), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "nothing moved" in err and "object points" in err
+    assert not out.exists()
+
+
+def test_missing_capture_and_isolation_without_gt(small_capture, tmp_path, capsys):
+    assert main(["model", str(tmp_path / "nope"), "--out", str(tmp_path / "m")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    cap = tmp_path / "real"
+    shutil.copytree(small_capture.capture_dir, cap)
+    shutil.rmtree(cap / "gt")
+    assert main(["model", str(cap), "--out", str(tmp_path / "m2"), "--gt-flow"]) == 2
+    assert "gt/" in capsys.readouterr().err
+    # Without gt/ (a real robot's folder) the model is still written, without metrics.
+    assert main(["model", str(cap), "--out", str(tmp_path / "m3"), "--no-figures"]) == 0
+    assert (tmp_path / "m3" / "model.json").is_file() and not (tmp_path / "m3" / "metrics.json").exists()
+
+
+def test_model_refuses_to_overwrite(small_capture, tmp_path, capsys):
+    out = tmp_path / "m"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert main(["model", str(small_capture.capture_dir), "--out", str(out)]) == 2
+    assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_train_segmenter_cli_rejects_unknown(capsys):
+    assert main(["train", "flow"]) == 2
+    assert "segmenter" in capsys.readouterr().err
+
+
+def test_generate_and_train_tiny(tmp_path):
+    from siam.generate import GenerateConfig, generate_pairs
+    from siam.perceive.segment import Segmenter
+    from siam.perceive.train import TrainConfig, train_segmenter
+    from siam.types import SceneFlow
+
+    data = generate_pairs(GenerateConfig(out=tmp_path / "pairs", n=3, pairs_per_object=3, width=160, height=120))
+    with np.load(data / "pairs.npz") as z:
+        assert z["points"].shape == (3, 2048, 3) and z["semantic"].max() > 0
+        assert (np.linalg.norm(z["flow"], axis=2) > 0).sum(axis=1).min() >= 20
+        points, flow = z["points"][0].astype(float), z["flow"][0].astype(float)
+    weights = train_segmenter(TrainConfig(data=data, out=tmp_path / "w.pt", iterations=3, batch=2, score_start=0.0))
+    proposals, semantic = Segmenter.load(weights).predict(SceneFlow(points=points, flow=flow))
+    assert semantic.shape == (2048,) and proposals.masks.shape[1] == 2048
+
+
+def test_bench_summary_counts_failures(small_capture, tmp_path):
+    from siam.evaluate.bench import summarise
+
+    r = model(ModelConfig(capture=small_capture.capture_dir, out=tmp_path / "m", gt_segmentation=True, figures=False))
+    s = summarise([r.evaluation, None])
+    assert s["n"] == 2 and s["failed"] == 1 and s["type_accuracy"] == 0.5
+    assert s["ap50_all"] == pytest.approx(1.0)
+
+
+def test_empty_depth_and_wrong_intrinsics_are_named(small_capture, tmp_path, capsys):
+    from PIL import Image
+
+    cap = tmp_path / "empty"
+    shutil.copytree(small_capture.capture_dir, cap)
+    Image.fromarray(np.zeros((120, 160), np.uint16)).save(cap / "pre" / "depth.png")
+    assert main(["model", str(cap), "--out", str(tmp_path / "m")]) == 2
+    assert "object points" in capsys.readouterr().err
+
+    cap = tmp_path / "intrinsics"
+    shutil.copytree(small_capture.capture_dir, cap)
+    doc = json.loads((cap / "capture.json").read_text())
+    doc["intrinsics"]["width"] = 320
+    (cap / "capture.json").write_text(json.dumps(doc))
+    assert main(["model", str(cap), "--out", str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err
+    assert "320" in err and "160" in err

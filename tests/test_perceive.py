@@ -1,0 +1,122 @@
+"""Object clouds, scene flow and the segmentation pieces, on synthetic and small simulated data."""
+
+import numpy as np
+import pytest
+import torch
+
+from siam.capture import read_capture, read_ground_truth
+from siam.errors import InvalidInputError
+from siam.evaluate import metrics as M
+from siam.evaluate.truth import true_flow
+from siam.perceive.cloud import CloudConfig, farthest_point_sample, object_cloud
+from siam.perceive.flow import FlowConfig, estimate_flow, kabsch
+from siam.perceive.segment import (
+    PointUNet,
+    Segmenter,
+    SegmenterConfig,
+    cluster_proposals,
+    focal_loss,
+    lovasz_softmax,
+)
+from siam.types import CameraIntrinsics, RGBDFrame, SceneFlow, SolverStatus
+
+
+def _box_frame(z_floor_hit=True):
+    """A camera 1 m above the floor looking straight down at a 0.3 m cube standing on it."""
+    K = CameraIntrinsics(width=80, height=60, fx=60.0, fy=60.0, cx=39.5, cy=29.5)
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking down -z
+    T[:3, 3] = [0.0, 0.0, 1.0]
+    v, u = np.mgrid[0:60, 0:80]
+    x = (u - K.cx) / K.fx
+    y = (v - K.cy) / K.fy
+    depth = np.full((60, 80), 1.0, np.float32)  # the floor
+    on_box = (np.abs(x * 0.7) < 0.15) & (np.abs(y * 0.7) < 0.15)
+    depth[on_box] = 0.7  # the cube top at z = 0.3
+    return RGBDFrame(rgb=np.zeros((60, 80, 3), np.uint8), depth=depth, T_world_cam=T, K=K, t=0.0), on_box
+
+
+def test_fps_prefix_is_fps():
+    pts = np.random.default_rng(0).normal(size=(500, 3))
+    a = farthest_point_sample(pts, 64)
+    assert np.array_equal(a[:16], farthest_point_sample(pts, 16))
+    assert len(set(a.tolist())) == 64
+
+
+def test_object_cloud_removes_floor():
+    frame, on_box = _box_frame()
+    oc = object_cloud(frame, CloudConfig(n_points=100, min_points=20, voxel=0.001))
+    assert len(oc.sampled.points) == 100
+    assert np.allclose(oc.sampled.points[:, 2], 0.3, atol=1e-6)
+    assert len(oc.dense.points) == on_box.sum()
+
+
+def test_too_few_points_is_named():
+    frame, _ = _box_frame()
+    with pytest.raises(InvalidInputError, match="only .* object points"):
+        object_cloud(frame, CloudConfig(min_points=10_000), what="capture/pre")
+
+
+def test_flow_on_small_capture(small_capture):
+    cap = read_capture(small_capture.capture_dir, with_labels=True)
+    gt = read_ground_truth(small_capture.capture_dir, load_meshes=False)
+    pre, post = object_cloud(cap.pre), object_cloud(cap.post)
+    est = estimate_flow(pre, post, cap.pre, cap.post, cap.trajectory)
+    assert est.status is SolverStatus.CONVERGED
+    truth = true_flow(pre.sampled.points, pre.sampled.labels, gt)
+    moving = np.linalg.norm(truth, axis=1) > 0
+    fm = M.flow_metrics(est.flow.flow, truth, moving)
+    assert fm["epe3d_m"] < 0.02
+    assert M.flow_metrics(est.flow.flow, truth)["epe3d_m"] < 0.01
+
+
+def test_no_motion_fails_softly(small_capture):
+    cap = read_capture(small_capture.capture_dir)
+    pre = object_cloud(cap.pre)
+    est = estimate_flow(pre, pre, cap.pre, cap.pre, cap.trajectory, FlowConfig())
+    assert est.status is SolverStatus.FAILED
+    assert not est.moving.any() and np.all(est.flow.flow == 0)
+
+
+def test_kabsch_recovers_transform():
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(40, 3))
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q *= np.sign(np.linalg.det(Q))
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = Q, [0.1, -0.2, 0.3]
+    assert np.allclose(kabsch(src, src @ Q.T + T[:3, 3]), T, atol=1e-9)
+
+
+def test_clustering_splits_by_space_and_flow():
+    rng = np.random.default_rng(0)
+    a = rng.uniform(0, 0.1, (100, 3))
+    b = a + [0.5, 0, 0]
+    pts = np.vstack([a, b])
+    flow = np.zeros_like(pts)
+    flow[:100] = [0.05, 0, 0]
+    flow[100:150] = [0.05, 0, 0]
+    flow[150:] = [0, 0.05, 0]  # half of blob b turns 90 degrees: split by the flow filter
+    sem = np.ones(200, int)
+    groups = cluster_proposals(pts, flow, sem, np.zeros_like(pts), SegmenterConfig(ball_radius=0.05))
+    sizes = sorted(int(m.sum()) for m, _ in groups)
+    assert sizes == [50, 50, 100]
+    assert all(c == 1 for _, c in groups)
+
+
+def test_losses_vanish_on_perfect_logits():
+    target = torch.tensor([[0, 1, 2, 1]])
+    logits = torch.nn.functional.one_hot(target, 3).float() * 50
+    assert focal_loss(logits, target) < 1e-6
+    assert lovasz_softmax(logits, target) < 1e-6
+
+
+def test_network_shapes_and_unfitted_error():
+    net = PointUNet()
+    xyz = torch.randn(2, 2048, 3) * 0.2
+    feats, logits, offsets = net(xyz, torch.zeros_like(xyz))
+    assert logits.shape == (2, 2048, 3) and offsets.shape == (2, 2048, 3)
+    scores = net.score_proposals(feats[0], torch.zeros(3, 2048, dtype=torch.bool).index_fill_(1, torch.arange(10), True))
+    assert scores.shape == (3,) and bool(((scores > 0) & (scores < 1)).all())
+    with pytest.raises(RuntimeError, match="fit"):
+        Segmenter().predict(SceneFlow(points=np.zeros((5, 3)), flow=np.zeros((5, 3))))
