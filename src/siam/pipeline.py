@@ -338,8 +338,9 @@ def model(cfg: ModelConfig) -> ModelResult:
     else:
         if est.status is SolverStatus.FAILED:
             raise NoMotionError(
-                f"{folder}: nothing moved between pre and post: {est.n_changed} of {len(pre.dense.points)} object points "
-                f"changed by more than {cfg.flow.static_threshold * 1000:.0f} mm (at least {cfg.flow.min_changed_points} "
+                f"{folder}: nothing moved between pre and post: {est.n_changed} of {len(pre.dense.points)} pre object "
+                f"points vanished and {est.n_arrived} of {len(post.dense.points)} post points appeared (free space "
+                f"beyond {cfg.flow.static_threshold * 1000:.0f} mm; at least {cfg.flow.min_changed_points} of each "
                 f"needed), around {np.round(est.changed_centroid, 3).tolist()} in the world frame")
         flow, point_moving = est.flow.flow, est.moving
     timing["flow"] = time.perf_counter() - t

@@ -35,7 +35,7 @@ class CloudConfig:
     """Voxel size of the dense cloud that sampling starts from, metres."""
     blob_voxel: float = 0.03
     """Voxel size of the connectivity test that keeps the object's blobs, metres."""
-    min_blob_share: float = 0.1
+    min_blob_share: float = 0.02
     """Blobs smaller than this share of the largest one are clutter."""
     min_points: int = 200
     """Fewer object points than this is an error (the object is not in view)."""

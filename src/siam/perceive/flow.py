@@ -68,11 +68,12 @@ class FlowEstimate:
     flow: SceneFlow
     moving: np.ndarray  # N bool: the point follows the estimated motion
     T_motion: np.ndarray  # 4 x 4 world-frame motion of the moving points, pre -> post
-    n_changed: int  # dense pre points with no post point nearby
+    n_changed: int  # dense pre points the post camera sees past (they left)
     support: float  # score of T_motion in [0, 1] (see the module docstring)
     hypothesis: str  # which initial guess won
     status: SolverStatus
     changed_centroid: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where change was seen
+    n_arrived: int = 0  # dense post points the pre camera saw past (they arrived)
 
 
 def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
@@ -218,7 +219,7 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
     zero = SceneFlow(points=P, flow=np.zeros_like(P))
     if len(left) < cfg.min_changed_points or len(arrived) < cfg.min_changed_points:
         return FlowEstimate(zero, np.zeros(len(P), bool), np.eye(4), len(left), 0.0, "none",
-                            SolverStatus.FAILED, centroid)
+                            SolverStatus.FAILED, centroid, len(arrived))
     src = left
     if len(src) > cfg.max_icp_points:
         src = src[rng.choice(len(src), cfg.max_icp_points, replace=False)]
@@ -279,7 +280,7 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
             moving = _assign(P, T, post_frame, tree_post, cfg)
     flow = np.where(moving[:, None], apply(T, P) - P, 0.0)
     return FlowEstimate(SceneFlow(points=P, flow=flow), moving, T, len(left), float(support), name,
-                        SolverStatus.CONVERGED, centroid)
+                        SolverStatus.CONVERGED, centroid, len(arrived))
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ from siam.types import JointType, PartProposals, SceneFlow
 CLASSES = ("static", "revolute", "prismatic")
 CLASS_TYPES = {1: JointType.REVOLUTE, 2: JointType.PRISMATIC}
 LEVELS = (2048, 512, 128, 32)
+ARCHITECTURE = ("width", "k")  # SegmenterConfig fields the trained weights depend on
 FLOW_SCALE = 10.0  # flow enters the network in decimetres: O(1) for motions of centimetres
 
 
@@ -43,8 +44,8 @@ class SegmenterConfig:
     """Channels at the finest level (doubling per level)."""
     k: int = 16
     """Neighbours per point in each edge convolution."""
-    ball_radius: float = 0.03
-    """Ball-query radius on offset-shifted points, metres."""
+    ball_radius: float = 0.02
+    """Ball-query radius on offset-shifted points, metres (best of 1.25-3 cm on data/val)."""
     max_flow_angle_deg: float = 40.0
     """Neighbours whose flow turns more than this are not grouped (paper: 40°)."""
     max_flow_length_diff: float = 0.02
@@ -243,7 +244,9 @@ class Segmenter:
         if not path.is_file():
             raise InvalidInputError(f"{path}: segmenter weights do not exist (train with `siam train segmenter`)")
         state = torch.load(path, map_location="cpu", weights_only=False)
-        seg = cls(SegmenterConfig(**state["config"]))
+        # The weights fix the architecture; clustering thresholds are not learned and come from
+        # the current defaults (chosen on the validation split, docs/benchmarks.md).
+        seg = cls(SegmenterConfig(**{k: state["config"][k] for k in ARCHITECTURE}))
         seg.net_ = PointUNet(seg.cfg)
         seg.net_.load_state_dict(state["weights"])
         seg.net_.eval()
