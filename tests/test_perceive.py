@@ -120,3 +120,20 @@ def test_network_shapes_and_unfitted_error():
     assert scores.shape == (3,) and bool(((scores > 0) & (scores < 1)).all())
     with pytest.raises(RuntimeError, match="fit"):
         Segmenter().predict(SceneFlow(points=np.zeros((5, 3)), flow=np.zeros((5, 3))))
+
+
+def test_split_by_motion_separates_a_mixed_proposal():
+    from siam.perceive.segment import split_by_motion
+    from siam.types import JointType, PartProposals
+
+    masks = np.zeros((2, 100), bool)
+    masks[0, :60] = True  # 30 moving + 30 still: two fronts grouped as one
+    masks[1, 60:] = True  # a door with 3 still points along its hinge: kept whole
+    moving = np.zeros(100, bool)
+    moving[:30] = True
+    moving[63:] = True
+    props = PartProposals(masks, [JointType.REVOLUTE, JointType.REVOLUTE], np.array([0.9, 0.8]))
+    out = split_by_motion(props, moving, min_points=20)
+    sizes = sorted(int(m.sum()) for m in out.masks)
+    assert sizes == [30, 30, 40]
+    assert not any((m & moving).any() and (m & ~moving).sum() >= 20 for m in out.masks)

@@ -24,7 +24,7 @@ from siam.objects.asset import Asset, write_urdf
 from siam.objects.external import copy_model_files
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.perceive.flow import FlowConfig, estimate_flow
-from siam.perceive.segment import Segmenter
+from siam.perceive.segment import Segmenter, split_by_motion
 from siam.perceive.train import DEFAULT_WEIGHTS
 from siam.sim.interaction import InteractionConfig, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
@@ -263,6 +263,8 @@ class ModelConfig:
     cloud: CloudConfig = CloudConfig()
     flow: FlowConfig = FlowConfig()
     kinematics: KinematicsConfig = KinematicsConfig()
+    split_by_motion: bool = True
+    """Split a proposal whose points partly moved and partly did not (one rigid part cannot)."""
     min_moving_share: float = 0.5
     """A proposal moves when this share of its points follow the estimated motion."""
     gt_flow: bool = False
@@ -351,7 +353,10 @@ def model(cfg: ModelConfig) -> ModelResult:
         proposals = PartProposals(np.stack([m for _, m, _ in inst]) if inst else np.zeros((0, len(points)), bool),
                                   [jt for _, _, jt in inst], np.ones(len(inst)))
     else:
-        proposals, _ = _segmenter(cfg.weights).predict(SceneFlow(points=points, flow=flow))
+        segmenter = _segmenter(cfg.weights)
+        proposals, _ = segmenter.predict(SceneFlow(points=points, flow=flow))
+        if cfg.split_by_motion:
+            proposals = split_by_motion(proposals, point_moving, segmenter.cfg.min_proposal_points)
     timing["segmentation"] = time.perf_counter() - t
 
     t = time.perf_counter()

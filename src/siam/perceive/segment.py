@@ -279,3 +279,27 @@ class Segmenter:
         masks = np.stack([g[0] for g in groups])
         scores = self.net_.score_proposals(feats[0], torch.as_tensor(masks)).numpy().astype(np.float64)
         return PartProposals(masks, [CLASS_TYPES[g[1]] for g in groups], scores), semantic
+
+
+def split_by_motion(proposals: PartProposals, moving: np.ndarray, min_points: int, min_share: float = 0.25) -> PartProposals:
+    """Split proposals that mix points which followed the observed motion with points which did
+    not: one rigid part cannot do both (two adjacent fronts grouped as one, one of them pulled).
+
+    A side is split off only when it holds at least ``min_points`` points and ``min_share`` of
+    the proposal, so that a door keeps the few still points along its hinge.
+    """
+    masks, semantic, scores = [], [], []
+    for m, sem, score in zip(proposals.masks, proposals.semantic, proposals.scores):
+        mv, st = m & moving, m & ~moving
+        small = min(mv.sum(), st.sum())
+        if small >= min_points and small >= min_share * m.sum():
+            masks += [mv, st]
+            semantic += [sem, sem]
+            scores += [score, score]
+        else:
+            masks.append(m)
+            semantic.append(sem)
+            scores.append(score)
+    if not masks:
+        return proposals
+    return PartProposals(np.stack(masks), semantic, np.asarray(scores, float))
