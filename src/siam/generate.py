@@ -25,7 +25,7 @@ from siam.geometry import joint_transform
 from siam.objects.asset import write_urdf
 from siam.objects.registry import SEEN, generate
 from siam.perceive.cloud import CloudConfig, object_cloud
-from siam.sim.interaction import _fit_distance, look_at_camera
+from siam.sim.interaction import fit_distance, look_at_camera
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
 from siam.sim.scene import build_scene, random_object_pose
 from siam.types import CameraIntrinsics, JointType
@@ -80,7 +80,7 @@ def _random_camera(scene, rng: np.random.Generator) -> np.ndarray:
     e = np.radians(rng.uniform(22.0, 55.0))
     direction = np.cos(e) * toward + np.array([0.0, 0.0, np.sin(e)])
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    dist = _fit_distance(scene.K, corners, center, direction, margin=0.9) * rng.uniform(1.0, 1.25)
+    dist = fit_distance(scene.K, corners, center, direction, margin=0.9) * rng.uniform(1.0, 1.25)
     return look_at_camera(center + dist * direction, center + rng.normal(0, 0.02, 3))
 
 

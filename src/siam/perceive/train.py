@@ -41,7 +41,7 @@ class TrainConfig:
     """Folder written by ``siam generate`` (pairs.npz)."""
     out: Path = DEFAULT_WEIGHTS
     """Weights file to write."""
-    iterations: int = 1200
+    iterations: int = 2400
     batch: int = 8
     lr: float = 2e-3
     score_start: float = 0.3

@@ -221,7 +221,7 @@ def observation_camera(scene: Scene, ik_check) -> tuple[np.ndarray, np.ndarray]:
     for elev in (35.0, 45.0, 25.0, 55.0):
         e = np.radians(elev)
         direction = np.cos(e) * toward + np.sin(e) * np.array([0.0, 0.0, 1.0])
-        dist = _fit_distance(scene.K, corners, center, direction, margin=0.9)
+        dist = fit_distance(scene.K, corners, center, direction, margin=0.9)
         for scale in (1.0, 1.1, 1.25):
             eye = center + dist * scale * direction
             T_cam = look_at_camera(eye, center)
@@ -229,7 +229,7 @@ def observation_camera(scene: Scene, ik_check) -> tuple[np.ndarray, np.ndarray]:
             if ok:
                 return T_cam, q
             tried.append(np.round(eye, 2).tolist())
-    dist = _fit_distance(scene.K, corners, center, toward, margin=0.9)
+    dist = fit_distance(scene.K, corners, center, toward, margin=0.9)
     raise UnreachableError(
         f"no observation pose reachable for {scene.object_name}: the wrist camera must stand "
         f"about {dist:.2f} m from the object centre {np.round(center, 2).tolist()} to see it whole; "
@@ -237,7 +237,7 @@ def observation_camera(scene: Scene, ik_check) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
-def _fit_distance(K, corners: np.ndarray, center: np.ndarray, direction: np.ndarray, margin: float) -> float:
+def fit_distance(K, corners: np.ndarray, center: np.ndarray, direction: np.ndarray, margin: float) -> float:
     """Smallest distance along ``direction`` from which every corner projects inside ``margin``
     of the image (bisection; the visible fraction only grows with distance)."""
 
