@@ -9,7 +9,8 @@ from siam.errors import InvalidInputError
 from siam.evaluate import metrics as M
 from siam.evaluate.truth import true_flow
 from siam.perceive.cloud import CloudConfig, farthest_point_sample, object_cloud
-from siam.perceive.flow import FlowConfig, estimate_flow, kabsch
+from siam.geometry import kabsch
+from siam.perceive.flow import FlowConfig, estimate_flow
 from siam.perceive.segment import (
     PointUNet,
     Segmenter,

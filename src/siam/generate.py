@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from siam.capture import check_output_folder, write_atomically
 from siam.errors import InvalidInputError
-from siam.geometry import joint_transform
+from siam.geometry import apply, joint_transform
 from siam.objects.asset import write_urdf
 from siam.objects.registry import SEEN, generate
 from siam.perceive.cloud import CloudConfig, object_cloud
@@ -97,6 +97,11 @@ def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics
         name = m.joint(j).name.removeprefix("object/")
         if name in asset.initial_state:
             base_q[m.jnt_qposadr[j]] = asset.initial_state[name]
+    d.qpos[:] = base_q
+    mujoco.mj_forward(m, d)
+    # Axes and anchors at the base state, where every pair starts (the state values are unused).
+    still = {p: 0.0 for p in scene.part_joint}
+    gt_joints = {jj.part: jj for jj in scene.gt_joints(still, still)}
     renderer = FrameRenderer(scene)
     pairs = []
     try:
@@ -113,7 +118,6 @@ def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics
             s1 = float(np.clip(s0 + direction * rng.uniform(0.1, 0.4) * (hi - lo), lo, hi))
             _place_camera(scene, _random_camera(scene, rng))
             pre = renderer.render(0.0, rng, noise)
-            gt_joints = {jj.part: jj for jj in scene.gt_joints({p: 0.0 for p in scene.part_joint}, {p: 0.0 for p in scene.part_joint})}
             d.qpos[adr] = s1
             mujoco.mj_forward(m, d)
             post = renderer.render(1.0, rng, noise)
@@ -129,7 +133,7 @@ def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics
             if moved.sum() < 20:
                 continue  # the part is hidden from this camera (a rack behind its door): no pair
             flow = np.zeros_like(cloud.points)
-            flow[moved] = cloud.points[moved] @ T[:3, :3].T + T[:3, 3] - cloud.points[moved]
+            flow[moved] = apply(T, cloud.points[moved]) - cloud.points[moved]
             semantic = np.zeros(len(labels), np.int64)
             for p, jj in gt_joints.items():
                 semantic[labels == p] = SEMANTIC[jj.type]

@@ -26,6 +26,17 @@ def joint_transform(joint_type: JointType, axis: np.ndarray, origin: np.ndarray 
     return T
 
 
+def kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Least-squares rigid 4x4 transform taking ``src`` onto ``dst`` (N x 3 each; Kabsch, no scale)."""
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    U, _, Vt = np.linalg.svd((src - cs).T @ (dst - cd))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, cd - R @ cs
+    return T
+
+
 def apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``points`` (N x 3) moved by the 4x4 transform ``T``."""
     return points @ T[:3, :3].T + T[:3, 3]

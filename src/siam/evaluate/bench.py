@@ -18,7 +18,7 @@ from tqdm import tqdm
 
 from siam.errors import SiamError, UnknownNameError
 from siam.evaluate import metrics as M
-from siam.evaluate.report import ObjectEval
+from siam.evaluate.report import ObjectEval, finite_or_none
 from siam.kinematics.solver import KinematicsConfig
 from siam.objects import CATEGORIES, SEEN, UNSEEN
 
@@ -175,9 +175,9 @@ def summarise(evals: list[ObjectEval | None]) -> dict:
     return {
         "n": len(evals),
         "failed": failed,
-        "ap50_moved": _nan_none(ap_moved["mean"]),
-        "ap50_all": _nan_none(ap_all["mean"]),
-        "ap50_all_per_class": {k: _nan_none(v) for k, v in ap_all["per_class"].items()},
+        "ap50_moved": finite_or_none(ap_moved["mean"]),
+        "ap50_all": finite_or_none(ap_all["mean"]),
+        "ap50_all_per_class": {k: finite_or_none(v) for k, v in ap_all["per_class"].items()},
         "type_accuracy": (sum(bool(j["type_correct"]) for j in joints) / n_joints) if n_joints else None,
         "unmatched_joints": sum(j["pred_type"] is None for j in joints) + failed,
         "axis_angle_error_deg": _stats(vals("axis_angle_error_deg")),
@@ -195,10 +195,6 @@ def summarise(evals: list[ObjectEval | None]) -> dict:
         "time_kinematics_s": timing("kinematics"),
         "time_flow_segmentation_kinematics_s": timing("flow_segmentation_kinematics"),
     }
-
-
-def _nan_none(v):
-    return None if v is None or not np.isfinite(v) else float(v)
 
 
 def _fmt(v, spec: str) -> str:

@@ -89,15 +89,15 @@ def evaluate_object(labels: np.ndarray, gt: GroundTruth, proposals: PartProposal
                  "acc_0.05_all": fm_all["acc_0.05"], "acc_0.1_all": fm_all["acc_0.1"], "n_moving": fm_moving["n"]},
         "timing_s": timing_s,
     }
-    return ObjectEval(preds, preds_moved, gt_all, gt_moved, _finite(metrics))
+    return ObjectEval(preds, preds_moved, gt_all, gt_moved, finite_or_none(metrics))
 
 
-def _finite(x):
-    """NaN becomes None so that metrics.json is strict JSON."""
+def finite_or_none(x):
+    """NaN and inf become None (in nested dicts and lists too), so that JSON output is strict."""
     if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
+        return {k: finite_or_none(v) for k, v in x.items()}
     if isinstance(x, list):
-        return [_finite(v) for v in x]
+        return [finite_or_none(v) for v in x]
     if isinstance(x, float) and not np.isfinite(x):
         return None
     return x

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from siam.geometry import joint_transform, rotation_about  # noqa: F401 (re-exported)
+from siam.geometry import apply, joint_transform
 from siam.types import GroundTruth, GTJoint, JointType
 
 MIN_INSTANCE_POINTS = 20
@@ -38,7 +38,7 @@ def true_flow(points: np.ndarray, labels: np.ndarray, gt: GroundTruth) -> np.nda
     for part, T in part_transforms(gt).items():
         m = labels == part
         if m.any() and not np.allclose(T, np.eye(4)):
-            flow[m] = points[m] @ T[:3, :3].T + T[:3, 3] - points[m]
+            flow[m] = apply(T, points[m]) - points[m]
     return flow
 
 

@@ -22,6 +22,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from siam.errors import EstimationError
+from siam.geometry import kabsch
 from siam.types import JointEstimate, JointType, SolverStatus, unit
 
 
@@ -65,14 +66,7 @@ class Screw:
 
 def rigid_fit(points: np.ndarray, flow: np.ndarray) -> np.ndarray:
     """Least-squares rigid 4x4 motion taking ``points`` to ``points + flow`` (Kabsch)."""
-    src, dst = points, points + flow
-    cs, cd = src.mean(axis=0), dst.mean(axis=0)
-    U, _, Vt = np.linalg.svd((src - cs).T @ (dst - cd))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, cd - R @ cs
-    return T
+    return kabsch(points, points + flow)
 
 
 def screw_from_motion(T: np.ndarray, centroid: np.ndarray, min_rotation_deg: float) -> Screw:
@@ -186,7 +180,8 @@ def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig =
         raise EstimationError(f"estimate_joint: only {int(informative.sum())} part points move more than "
                               f"{cfg.min_flow * 1000:.0f} mm; expected at least 6")
     points, flow, f_len = points[informative], flow[informative], f_len[informative]
-    screw = screw_from_motion(rigid_fit(points, flow), centroid, cfg.min_rotation_deg)
+    T_rigid = rigid_fit(points, flow)
+    screw = screw_from_motion(T_rigid, centroid, cfg.min_rotation_deg)
     jtype = joint_type or screw.type
     if not cfg.rigid_init:  # generic start: the mean flow direction, the axis through the centroid
         mean_dir = unit(flow.mean(axis=0))
@@ -194,8 +189,7 @@ def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig =
         screw = Screw(jtype, mean_dir if jtype is JointType.PRISMATIC else any_perp, centroid.copy(),
                       float(f_len.mean()) if jtype is JointType.PRISMATIC else 0.1, 0.0)
     elif jtype is not screw.type:  # forced to the other type: start from the rigid fit's pieces
-        T = rigid_fit(points, flow)
-        rotvec = Rotation.from_matrix(T[:3, :3]).as_rotvec()
+        rotvec = Rotation.from_matrix(T_rigid[:3, :3]).as_rotvec()
         if jtype is JointType.PRISMATIC:
             screw = Screw(jtype, unit(flow.mean(axis=0)), None, float(f_len.mean()), 0.0)
         else:

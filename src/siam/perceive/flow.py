@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from siam.geometry import apply, joint_transform
+from siam.geometry import apply, joint_transform, kabsch
 from siam.perceive.cloud import ObjectCloud
 from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStatus, unit
 
@@ -74,21 +74,6 @@ class FlowEstimate:
     status: SolverStatus
     changed_centroid: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where change was seen
     n_arrived: int = 0  # dense post points the pre camera saw past (they arrived)
-
-
-def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """Least-squares rigid 4x4 transform taking ``src`` onto ``dst`` (Kabsch/Umeyama, no scale)."""
-    w = np.ones(len(src)) if weights is None else weights
-    w = w / w.sum()
-    cs, cd = w @ src, w @ dst
-    H = (src - cs).T @ ((dst - cd) * w[:, None])
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = cd - R @ cs
-    return T
 
 
 def trimmed_icp(src: np.ndarray, tree: cKDTree, target: np.ndarray, T0: np.ndarray, iterations: int, trim: float) -> np.ndarray:
