@@ -1,0 +1,449 @@
+"""Fuse every RGB-D frame of a capture into one closed surface in the pre-interaction configuration.
+
+1. Each frame's object pixels are split into static and moving-part pixels, and the moving part
+   is mapped back to its pre-interaction pose with the estimated joint (the joint state at a view
+   is read from the end-effector path while the gripper held the part).
+2. The pixels are integrated into an Open3D ``VoxelBlockGrid`` TSDF; static pixels with the
+   camera pose, part pixels with the camera pose composed with the part's inverse motion.
+3. Space carving: every depth pixel, robot and floor included, proves the space in front of it
+   empty. Inside the object's observed extent (an upright box fitted to the observed points),
+   space no view saw empty is occupied: the back and the bottom that no camera saw close the
+   surface.
+4. Marching cubes on the padded field gives a closed, consistently wound mesh; ``split`` cuts it
+   into per-part meshes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import ConvexHull, cKDTree
+
+from siam.errors import EstimationError
+from siam.geometry import apply, joint_transform
+from siam.perceive.cloud import CloudConfig, backproject
+from siam.types import Capture, JointEstimate, JointType, RGBDFrame
+
+STATIC = 0
+"""Label of the static base in every per-point and per-voxel labelling here."""
+
+
+@dataclass(frozen=True)
+class ReconstructConfig:
+    """TSDF fusion, carving and meshing parameters (metres unless stated)."""
+
+    min_voxel: float = 0.004
+    """Finest voxel; larger objects get larger voxels so the grid stays within max_voxels."""
+    max_voxels: int = 2_000_000
+    """Voxel budget of the dense grid (time and memory grow with it)."""
+    trunc_voxels: float = 4.0
+    """TSDF truncation, in voxels."""
+    carve_margin: float = 0.008
+    """A voxel is seen empty only when it lies this far in front of the measured depth."""
+    carve_margin_per_m2: float = 0.0045
+    """Extra carving margin growing with depth squared (3x a structured-light sensor's sigma)."""
+    extent_margin: float = 0.002
+    """The occupied extent reaches this far beyond the observed points."""
+    outlier_neighbours: int = 8
+    outlier_factor: float = 3.0
+    """Points whose outlier_neighbours-th neighbour is farther than outlier_factor times the
+    median such distance are strays (depth edges) and do not shape the extent."""
+    frame_margin: float = 0.03
+    """View points up to this far outside the pre/post extent still count as the object."""
+    gripper_radius: float = 0.07
+    """View points this close to the end effector are the gripper, not the object."""
+    near: float = 0.015
+    """A view point within this of a pre-interaction surface is explained by that surface."""
+    part_thickness: float = 0.03
+    """Space this close to a moving part's pre-interaction surface is carved only by frames taken
+    before the part moved (rays that later pass through its old place do not prove it empty)."""
+    use_views: bool = True
+    """Fuse the views taken along the interaction (off: pre and post only)."""
+    wall_thickness: float | None = 0.02
+    """Hollow-shell prior: cabinets, safes, ovens, pots are panels round an empty inside, so
+    unseen space deeper than this behind the surface is empty (None: solid)."""
+    seal_voxels: int = 3
+    """Openings narrower than about twice this many voxels do not connect a cavity to the outside."""
+    mesh_vote_neighbours: int = 50
+    """Mesh vertices each part-proposal point votes for (the paper's 50)."""
+    part_reach: float = 0.04
+    """A moving part extends at most this far behind its observed surface (doors and lids are
+    slabs; a drawer reaches further only by the prismatic sweep)."""
+    prismatic_sweep: bool = True
+    """A prismatic part (drawer) owns the unseen inside behind its front, swept against its axis
+    to one wall short of the back (drawers run nearly the carcass's depth)."""
+    min_component_share: float = 0.02
+    """Mesh pieces smaller than this share of a part's largest piece (by volume) are dropped."""
+
+
+@dataclass
+class Reconstruction:
+    """Closed meshes in the world frame at the pre-interaction configuration."""
+
+    whole: object  # trimesh.Trimesh, the whole object's closed surface
+    parts: dict[int, object]  # 0 = static base, k = moving proposal index -> trimesh.Trimesh
+    T_world_base: np.ndarray  # upright frame at the bottom centre of the extent, x towards the camera
+    extent: np.ndarray  # 3 full side lengths of the extent box, in T_world_base axes
+    voxel: float
+    frames: list[str]  # frames fused
+    notes: list[str] = field(default_factory=list)
+    timing_s: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _Box:
+    """Upright box: ``R`` columns are its axes in the world, ``lo``/``hi`` bounds in those axes."""
+
+    R: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    def local(self, points: np.ndarray) -> np.ndarray:
+        return points @ self.R
+
+    def contains(self, points: np.ndarray, pad: float = 0.0) -> np.ndarray:
+        q = self.local(points)
+        return np.all((q >= self.lo - pad) & (q <= self.hi + pad), axis=1)
+
+    def corners(self) -> np.ndarray:
+        c = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+        return (self.lo + c * (self.hi - self.lo)) @ self.R.T
+
+
+def _upright_box(points: np.ndarray, floor_z: float, toward: np.ndarray, margin: float) -> _Box:
+    """Smallest-footprint upright box around ``points`` resting on the floor, its x axis the side
+    facing ``toward`` (the camera)."""
+    xy = points[:, :2]
+    hull = xy[ConvexHull(xy).vertices]
+    edges = np.roll(hull, -1, axis=0) - hull
+    best = None
+    for a in np.unique(np.round(np.arctan2(edges[:, 1], edges[:, 0]) % (np.pi / 2), 6)):
+        c, s = np.cos(a), np.sin(a)
+        q = hull @ np.array([[c, -s], [s, c]])
+        area = np.prod(q.max(axis=0) - q.min(axis=0))
+        if best is None or area < best[0]:
+            best = (area, a)
+    a = best[1]
+    axes = [np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])]
+    centre = xy.mean(axis=0)
+    view = toward[:2] - centre
+    candidates = axes + [-axes[0], -axes[1]]
+    x = max(candidates, key=lambda d: float(d @ view))
+    R = np.eye(3)
+    R[:2, 0] = x
+    R[:2, 1] = [-x[1], x[0]]
+    q = points @ R
+    lo, hi = q.min(axis=0) - margin, q.max(axis=0) + margin
+    lo[2] = floor_z
+    return _Box(R, lo, hi)
+
+
+def _interp_position(trajectory, t: float) -> np.ndarray:
+    return np.array([np.interp(t, trajectory.t, trajectory.positions[:, i]) for i in range(3)])
+
+
+def _motion_ratios(capture: Capture, joint: JointEstimate, times: list[float], notes: list[str]) -> list[float | None]:
+    """Share of the observed motion reached at each time, from the end-effector path while the
+    gripper was closed (None: unknown, the frame is not fused)."""
+    tr = capture.trajectory
+    closed = np.nonzero(tr.gripper > 0.5)[0] if tr is not None else np.array([], int)
+    if len(closed) < 3:
+        notes.append("the gripper never closed in the trajectory: views during the interaction are not fused")
+        return [None] * len(times)
+    t0, t1 = tr.t[closed[0]], tr.t[closed[-1]]
+
+    def progress(t: float) -> float:
+        p0, p = _interp_position(tr, t0), _interp_position(tr, t)
+        if joint.type is JointType.PRISMATIC:
+            return float((p - p0) @ joint.axis)
+        r0 = (p0 - joint.origin) - ((p0 - joint.origin) @ joint.axis) * joint.axis
+        r = (p - joint.origin) - ((p - joint.origin) @ joint.axis) * joint.axis
+        return float(np.arctan2(np.cross(r0, r) @ joint.axis, r0 @ r))
+
+    full = progress(t1)
+    consistent = joint.delta > 0 and 0.25 * joint.delta <= full <= 4.0 * joint.delta
+    if not consistent:
+        notes.append(f"the end-effector path moved the part by {full:.4f} while the joint moved {joint.delta:.4f}: "
+                     "views taken while the gripper held the part are not fused")
+    out: list[float | None] = []
+    for t in times:
+        if t <= t0:
+            out.append(0.0)
+        elif t >= t1:
+            out.append(1.0)
+        else:
+            out.append(float(np.clip(progress(t) / full, 0.0, 1.0)) if consistent else None)
+    return out
+
+
+def _observed_depth(frame: RGBDFrame, points: np.ndarray, T_cam_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Measured depth along each point's ray (0 where none) and the point's own depth."""
+    cam = points @ T_cam_world[:3, :3].T.astype(points.dtype) + T_cam_world[:3, 3].astype(points.dtype)
+    z = cam[:, 2]
+    K = frame.K
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.floor(cam[:, 0] / z * K.fx + K.cx + 0.5)
+        v = np.floor(cam[:, 1] / z * K.fy + K.cy + 0.5)
+    ok = (z > 1e-3) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    seen = np.zeros(len(points), np.float32)
+    seen[ok] = frame.depth[v[ok].astype(np.int64), u[ok].astype(np.int64)]
+    return seen, z
+
+
+@dataclass
+class _Frame:
+    name: str
+    frame: RGBDFrame
+    motions: dict[int, np.ndarray]  # moving part -> pre -> frame world motion
+    moved: bool  # some part is away from its pre pose
+    points: np.ndarray | None = None  # object points, world at the frame's time
+    pix: np.ndarray | None = None
+    labels: np.ndarray | None = None
+
+
+def _object_points(f: _Frame, box: _Box, pad: float, cloud: CloudConfig, gripper: np.ndarray | None,
+                   radius: float) -> tuple[np.ndarray, np.ndarray]:
+    world, pix = backproject(f.frame)
+    depth = f.frame.depth.ravel()[pix]
+    keep = (depth >= cloud.min_depth) & (depth <= cloud.max_depth) & (world[:, 2] > cloud.floor_z + cloud.floor_margin)
+    keep &= box.contains(world, pad)
+    if gripper is not None:
+        keep &= np.linalg.norm(world - gripper, axis=1) > radius
+    return world[keep], pix[keep]
+
+
+def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: ReconstructConfig) -> np.ndarray:
+    """Label each point of a frame: the static base or the moving part whose pre-interaction
+    surface explains it after undoing the part's motion; -1 for points nothing can explain.
+
+    A candidate is ruled out where the pre-interaction camera saw through its position. Points
+    no surface explains (newly revealed) are static when they can be, else the nearest part.
+    """
+    x = f.points
+    n = len(x)
+    if not f.moved:
+        return np.zeros(n, np.int64)
+    T_pre = np.linalg.inv(pre.T_world_cam)
+    labels = [STATIC] + list(f.motions)
+    cost = np.full((n, len(labels)), np.inf)
+    allowed = np.zeros((n, len(labels)), bool)
+    for i, lab in enumerate(labels):
+        y = x if lab == STATIC else apply(np.linalg.inv(f.motions[lab]), x)
+        seen, z = _observed_depth(pre, y, T_pre)
+        allowed[:, i] = ~((seen > 0) & (seen > z + cfg.near))
+        d, _ = refs[lab].query(y, distance_upper_bound=cfg.near) if lab in refs else (np.full(n, np.inf), None)
+        cost[:, i] = np.where(allowed[:, i], d, np.inf)
+    out = np.where(np.isfinite(cost.min(axis=1)), np.asarray(labels)[np.argmin(cost, axis=1)], -1)
+    revealed = out < 0
+    out[revealed & allowed[:, 0]] = STATIC
+    rest = revealed & ~allowed[:, 0] & allowed[:, 1:].any(axis=1)
+    if rest.any():
+        # Newly revealed and not static: the allowed part whose pre surface is nearest.
+        d = np.full((int(rest.sum()), len(labels) - 1), np.inf)
+        for i, lab in enumerate(labels[1:]):
+            if lab in refs:
+                y = apply(np.linalg.inv(f.motions[lab]), x[rest])
+                d[:, i] = np.where(allowed[rest, i + 1], refs[lab].query(y)[0], np.inf)
+        out[rest] = np.asarray(labels[1:])[np.argmin(d, axis=1)]
+    return out
+
+
+def hollow(field: np.ndarray, measured: np.ndarray, voxel: float, cfg: ReconstructConfig) -> np.ndarray:
+    """The hollow-shell prior: unseen space deeper than ``cfg.wall_thickness`` behind the
+    surface of ``field < 0`` is empty (measured voxels keep their value)."""
+    if cfg.wall_thickness is None:
+        return field
+    depth_in = ndimage.distance_transform_edt(field < 0) * voxel
+    inner = np.clip((depth_in - cfg.wall_thickness) / (cfg.trunc_voxels * voxel), -1.0, 1.0).astype(np.float32)
+    out = field.copy()
+    out[~measured] = np.maximum(field[~measured], inner[~measured])
+    return out
+
+
+def _mesh_from_field(field: np.ndarray, origin: np.ndarray, voxel: float):
+    """Closed, outward-wound triangle mesh of ``field < 0`` (marching cubes on a padded copy)."""
+    import trimesh
+    from skimage.measure import marching_cubes
+
+    padded = np.pad(field, 1, constant_values=1.0)
+    padded[np.abs(padded) < 1e-6] = 1e-6  # no vertex exactly on the level: MC would emit degenerate faces
+    verts, faces, _, _ = marching_cubes(padded, level=0.0, spacing=(voxel, voxel, voxel))
+    mesh = trimesh.Trimesh(verts + origin - voxel, faces, process=True)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints: dict[int, JointEstimate],
+                cloud: CloudConfig = CloudConfig(), cfg: ReconstructConfig = ReconstructConfig()) -> Reconstruction:
+    """Closed whole-object and per-part meshes of one capture.
+
+    Args:
+        capture: the capture (pre, post, views, trajectory).
+        points: N x 3 sampled pre-interaction cloud (world) the proposals were made on.
+        point_labels: N part labels of ``points``: 0 static, k a moving proposal with a joint.
+        joints: moving proposal index -> estimated joint (world frame).
+
+    Raises:
+        EstimationError: nothing to reconstruct (no occupied voxel).
+    """
+    import open3d as o3d
+    import open3d.core as o3c
+
+    from siam.reconstruct.split import split_parts
+
+    timing: dict[str, float] = {}
+    notes: list[str] = []
+    t = time.perf_counter()
+    pre = capture.pre
+    moving = {k: j for k, j in joints.items() if np.any(point_labels == k)}
+    grasped = None
+    if moving:
+        g = capture.grasp.point
+        grasped = min(moving, key=lambda k: float(np.min(np.linalg.norm(points[point_labels == k] - g, axis=1))))
+
+    # Frames and the motion of each moving part at each of them.
+    named = [("pre", pre), ("post", capture.post)]
+    if cfg.use_views:
+        named += [(f"view {i:03d}", v) for i, v in enumerate(capture.views)]
+    if grasped is not None:
+        ratios = [0.0, 1.0] + _motion_ratios(capture, moving[grasped], [fr.t for _, fr in named[2:]], notes)
+    else:
+        ratios = [0.0] * len(named)
+    frames = []
+    for (name, fr), r in zip(named, ratios):
+        if r is None:
+            continue
+        motions = {k: joint_transform(j.type, j.axis, j.origin, j.delta * r) for k, j in moving.items()}
+        frames.append(_Frame(name, fr, motions, moved=bool(moving) and r > 0))
+
+    # Reference surfaces: the dense pre cloud, each point labelled like its nearest sampled point.
+    pre_world, _ = backproject(pre)
+    loose = _upright_box(points, cloud.floor_z, pre.T_world_cam[:3, 3], cfg.frame_margin)
+    for f in frames:
+        gripper = None
+        if capture.trajectory is not None and f.name.startswith("view"):
+            gripper = _interp_position(capture.trajectory, f.frame.t)
+        f.points, f.pix = _object_points(f, loose, cfg.frame_margin, cloud, gripper, cfg.gripper_radius)
+    pre_pts = frames[0].points
+    _, nearest = cKDTree(points).query(pre_pts)
+    pre_labels = point_labels[nearest]
+    refs = {lab: cKDTree(pre_pts[pre_labels == lab]) for lab in np.unique(pre_labels)}
+    for f in frames:
+        f.labels = _segment(f, refs, pre, cfg)
+    timing["segment_frames"] = time.perf_counter() - t
+
+    # The observed extent in the pre-interaction configuration: pre and post points, post part
+    # points mapped back.
+    t = time.perf_counter()
+    post = frames[1]
+    back = [pre_pts, post.points[post.labels == STATIC]]
+    back += [apply(np.linalg.inv(post.motions[k]), post.points[post.labels == k]) for k in moving]
+    back = np.vstack(back)
+    # Stray points (depth edges, a mislabelled sliver) must not stretch the extent: keep points
+    # with a surface around them.
+    spacing = cKDTree(back).query(back, k=cfg.outlier_neighbours + 1, workers=-1)[0][:, -1]
+    back = back[spacing <= cfg.outlier_factor * np.median(spacing)]
+    box = _upright_box(back, cloud.floor_z, pre.T_world_cam[:3, 3], cfg.extent_margin)
+    corners = box.corners()
+    volume = float(np.prod(box.hi - box.lo))
+    voxel = max(cfg.min_voxel, (volume / cfg.max_voxels) ** (1 / 3) * 1.35)
+    lo_idx = np.floor(corners.min(axis=0) / voxel).astype(int) - 2
+    hi_idx = np.ceil(corners.max(axis=0) / voxel).astype(int) + 2
+    shape = tuple(hi_idx - lo_idx + 1)
+    origin = lo_idx * voxel
+    axes = [origin[i] + voxel * np.arange(shape[i], dtype=np.float32) for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
+    inside = box.contains(grid, 0.0)
+
+    # TSDF fusion (Open3D VoxelBlockGrid).
+    trunc = cfg.trunc_voxels
+    vbg = o3d.t.geometry.VoxelBlockGrid(attr_names=("tsdf", "weight"), attr_dtypes=(o3c.float32, o3c.float32),
+                                        attr_channels=((1), (1)), voxel_size=voxel, block_resolution=8,
+                                        block_count=40000, device=o3c.Device("CPU:0"))
+    K = o3c.Tensor(pre.K.matrix, o3c.float64)
+    for f in frames:
+        for lab in np.unique(f.labels[f.labels >= 0]):
+            depth = np.zeros(f.frame.depth.size, np.float32)
+            mine = f.labels == lab
+            depth[f.pix[mine]] = f.frame.depth.ravel()[f.pix[mine]]
+            image = o3d.t.geometry.Image(o3c.Tensor(depth.reshape(f.frame.depth.shape)))
+            M = np.eye(4) if lab == STATIC else f.motions[int(lab)]
+            extrinsic = o3c.Tensor(np.linalg.inv(f.frame.T_world_cam) @ M, o3c.float64)
+            # Blocks from the points themselves (the depth-image overload strides over pixels and
+            # misses small segments).
+            where = o3d.t.geometry.PointCloud(o3c.Tensor(apply(np.linalg.inv(M), f.points[mine]).astype(np.float32)))
+            blocks = vbg.compute_unique_block_coordinates(where, trunc)
+            vbg.integrate(blocks, image, K, extrinsic, 1.0, cloud.max_depth, trunc)
+    coords, idx = vbg.voxel_coordinates_and_flattened_indices()
+    tsdf = vbg.attribute("tsdf").reshape((-1,))[idx].numpy()
+    weight = vbg.attribute("weight").reshape((-1,))[idx].numpy()
+    ijk = np.round(coords.numpy() / voxel).astype(int) - lo_idx
+    ok = (weight > 0) & np.all((ijk >= 0) & (ijk < np.array(shape)), axis=1)
+    observed_tsdf = np.full(shape, np.nan, np.float32)
+    observed_tsdf[tuple(ijk[ok].T)] = tsdf[ok]
+    timing["tsdf"] = time.perf_counter() - t
+
+    # Space carving: every depth pixel proves the space in front of it empty. Near a moving
+    # part's old place only frames taken before it moved count.
+    t = time.perf_counter()
+    free = np.zeros(len(grid), bool)
+    protected = np.zeros(shape, bool)
+    if moving:
+        seeds = np.zeros(shape, bool)
+        sel = pre_labels != STATIC
+        s_ijk = np.round(pre_pts[sel] / voxel).astype(int) - lo_idx
+        s_ok = np.all((s_ijk >= 0) & (s_ijk < np.array(shape)), axis=1)
+        seeds[tuple(s_ijk[s_ok].T)] = True
+        protected = ndimage.distance_transform_edt(~seeds) * voxel <= cfg.part_thickness
+    protected = protected.ravel()
+    for f in frames:
+        test = np.flatnonzero(~free & inside & (~protected if f.moved else True))
+        seen, z = _observed_depth(f.frame, grid[test], np.linalg.inv(f.frame.T_world_cam))
+        margin = cfg.carve_margin + cfg.carve_margin_per_m2 * seen ** 2
+        free[test[(seen > 0) & (z < seen - margin)]] = True
+    timing["carve"] = time.perf_counter() - t
+
+    # The field: measured TSDF where observed; elsewhere occupied unless carved, smoothed over a
+    # voxel so unseen faces come out flat rather than stair-stepped; cut to the extent box by its
+    # signed distance; the floor band (removed from the clouds) continues the column above it.
+    t = time.perf_counter()
+    occupied = (~free).reshape(shape)
+    band = int(np.ceil((cloud.floor_margin + cfg.carve_margin) / voxel))
+    floor_k = int(np.floor((cloud.floor_z - origin[2]) / voxel))
+    top = min(max(floor_k + band, 0), shape[2] - 1)
+    occupied[:, :, max(floor_k, 0):top] = occupied[:, :, top:top + 1]
+    field = ndimage.gaussian_filter(np.where(occupied, -1.0, 1.0).astype(np.float32), sigma=1.0)
+    measured = ~np.isnan(observed_tsdf)
+    field[measured] = observed_tsdf[measured]
+    q = box.local(grid)
+    box_sdf = np.max(np.maximum(box.lo - q, q - box.hi), axis=1).reshape(shape)  # > 0 outside (inexact near edges)
+    field = np.maximum(field, np.clip(box_sdf / (trunc * voxel), -1.0, 1.0))
+    if not (field < 0).any():
+        raise EstimationError("reconstruction: no occupied voxel; the object was not observed")
+    # A cavity no ray reached from outside is inside the object (a drawer seen open in later
+    # frames leaves measured free space behind its front in the pre configuration); gaps
+    # narrower than about two voxels (between a drawer and its carcass) do not count as openings.
+    cross = ndimage.generate_binary_structure(3, 1)
+    empty = field >= 0
+    sealed = ndimage.binary_closing(~empty, structure=cross, iterations=cfg.seal_voxels, border_value=0)
+    outside = ndimage.binary_fill_holes(sealed | ~empty) == 0  # empty space reachable past the seals
+    outside = ndimage.binary_dilation(outside, structure=cross, iterations=cfg.seal_voxels, mask=empty)
+    field[empty & ~outside] = -1.0
+    solid = _mesh_from_field(field, origin, voxel)  # the surface the proposal points vote on
+    timing["mesh"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    parts = split_parts(field, measured, origin, voxel, solid, points, point_labels, moving, cfg)
+    whole = _mesh_from_field(hollow(field, measured, voxel, cfg), origin, voxel)
+    timing["split"] = time.perf_counter() - t
+
+    T_world_base = np.eye(4)
+    T_world_base[:3, :3] = box.R
+    centre = (box.lo + box.hi) / 2
+    T_world_base[:3, 3] = box.R @ np.array([centre[0], centre[1], box.lo[2]])
+    return Reconstruction(whole=whole, parts=parts, T_world_base=T_world_base, extent=box.hi - box.lo, voxel=voxel,
+                          frames=[f.name for f in frames], notes=notes, timing_s=timing)

@@ -1,0 +1,167 @@
+"""Cut the fused mesh into per-part meshes, as in the paper: every point of a part proposal lets
+its 50 nearest mesh vertices vote, each vertex takes the majority label; then every voxel of the
+solid takes the label of the nearest vertex (with a per-joint-type prior on how deep a part
+reaches) and each part is meshed on its own, so each part mesh is closed by construction."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from siam.types import JointEstimate, JointType
+
+STATIC = 0
+
+
+def vertex_labels(vertices: np.ndarray, points: np.ndarray, point_labels: np.ndarray, labels: list[int],
+                  neighbours: int, reach: float) -> np.ndarray:
+    """Majority vote of the proposal points over their ``neighbours`` nearest vertices; vertices
+    no point voted for take the label of the nearest vertex that got votes within ``reach``, else
+    they are static (the unseen back of an object)."""
+    k = min(neighbours, len(vertices))
+    _, nn = cKDTree(vertices).query(points, k=k)
+    nn = nn.reshape(len(points), k)
+    votes = np.zeros((len(vertices), len(labels)), np.int32)
+    for i, lab in enumerate(labels):
+        np.add.at(votes[:, i], nn[point_labels == lab].ravel(), 1)
+    out = np.asarray(labels)[votes.argmax(axis=1)]
+    voted = votes.sum(axis=1) > 0
+    if (~voted).any() and voted.any():
+        d, j = cKDTree(vertices[voted]).query(vertices[~voted])
+        out[~voted] = np.where(d <= reach, out[voted][j], STATIC)
+    return out
+
+
+def voxel_labels(coords: np.ndarray, vertices: np.ndarray, vlabels: np.ndarray, moving: dict[int, JointEstimate],
+                 cfg) -> np.ndarray:
+    """Label of each voxel centre: the part of the nearest vertex; a moving part reaches at most
+    ``cfg.part_reach`` behind its surface."""
+    labels = [STATIC] + sorted(moving)
+    dist = np.full((len(coords), len(labels)), np.inf)
+    for i, lab in enumerate(labels):
+        v = vertices[vlabels == lab]
+        if len(v) == 0:
+            continue
+        d, _ = cKDTree(v).query(coords, workers=-1)
+        if lab != STATIC:
+            d[d > cfg.part_reach] = np.inf
+        dist[:, i] = d
+    return np.asarray(labels)[np.argmin(dist, axis=1)]
+
+
+def _swept(own: np.ndarray, axis: np.ndarray, origin: np.ndarray, voxel: float, reach: float) -> np.ndarray:
+    """Voxels behind ``own`` against ``axis`` (up to ``reach``): the prism a drawer front heads."""
+    ijk = np.argwhere(own)
+    pts = origin + ijk * voxel
+    a = axis / np.linalg.norm(axis)
+    # One seed per cell of the cross-section: the voxel furthest back along the axis.
+    e1 = np.cross(a, [0.0, 0.0, 1.0] if abs(a[2]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    cells = np.round(np.stack([pts @ e1, pts @ e2], axis=1) / (0.5 * voxel)).astype(np.int64)
+    along = pts @ a
+    order = np.lexsort((along, cells[:, 1], cells[:, 0]))
+    first = np.ones(len(order), bool)
+    first[1:] = np.any(np.diff(cells[order], axis=0) != 0, axis=1)
+    seeds = pts[order[first]]
+    steps = np.arange(1, int(reach / (0.5 * voxel)) + 1) * 0.5 * voxel
+    swept = (seeds[:, None, :] - steps[None, :, None] * a).reshape(-1, 3)
+    idx = np.round((swept - origin) / voxel).astype(np.int64)
+    ok = np.all((idx >= 0) & (idx < np.array(own.shape)), axis=1)
+    out = np.zeros(own.shape, bool)
+    out[tuple(idx[ok].T)] = True
+    return out
+
+
+def _largest_pieces(mesh, share: float):
+    import trimesh
+
+    pieces = mesh.split(only_watertight=False)
+    if len(pieces) <= 1:
+        return mesh
+    volumes = np.array([abs(p.volume) for p in pieces])
+    keep = [p for p, v in zip(pieces, volumes) if v >= share * volumes.max()]
+    return trimesh.util.concatenate(keep)
+
+
+def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, voxel: float, whole, points: np.ndarray,
+                point_labels: np.ndarray, moving: dict[int, JointEstimate], cfg) -> dict[int, object]:
+    """Closed mesh per part (0 = static base, k = moving proposal) from the fused solid field
+    (``measured``: voxels the TSDF observed; each part is hollowed on its own)."""
+    from siam.reconstruct.fusion import _mesh_from_field, hollow
+
+    labels = [STATIC] + sorted(moving)
+    vlab = vertex_labels(np.asarray(whole.vertices), points, point_labels, labels, cfg.mesh_vote_neighbours,
+                         cfg.part_reach)
+    # Voxels pick their part on a grid twice as coarse (8x fewer nearest-vertex queries).
+    coarse = field[::2, ::2, ::2] < 0.999
+    ijk = np.argwhere(coarse)
+    lab = voxel_labels(origin + ijk * 2 * voxel, np.asarray(whole.vertices), vlab, moving, cfg)
+    coarse_labels = np.full(coarse.shape, -1, np.int64)
+    coarse_labels[tuple(ijk.T)] = lab
+    label_grid = np.repeat(np.repeat(np.repeat(coarse_labels, 2, 0), 2, 1), 2, 2)[:field.shape[0], :field.shape[1], :field.shape[2]]
+    if cfg.prismatic_sweep and any(j.type is JointType.PRISMATIC for j in moving.values()):
+        depth_in = ndimage.distance_transform_edt(field < 0) * voxel
+        deep = (field < 0) & (depth_in > (cfg.wall_thickness or cfg.part_reach))
+        reach = float(np.linalg.norm(np.array(field.shape) * voxel))
+        for k, j in moving.items():
+            if j.type is JointType.PRISMATIC:
+                front = (label_grid == k) & ~deep
+                label_grid[(label_grid == k) & deep] = STATIC
+                label_grid[_swept(front, j.axis, origin, voxel, reach) & deep & (label_grid == STATIC)] = k
+    parts = {}
+    for p in labels:
+        own = label_grid == p
+        occupied = own & (field < 0)
+        if not occupied.any():
+            continue
+        lo = np.maximum(np.argwhere(occupied).min(axis=0) - 2, 0)
+        hi = np.minimum(np.argwhere(occupied).max(axis=0) + 3, field.shape)
+        crop = tuple(slice(a, b) for a, b in zip(lo, hi))
+        f = np.where(own[crop], field[crop], 1.0).astype(np.float32)
+        # Voids enclosed by the part are inside it (a closed drawer holds no observed cavity).
+        filled = ndimage.binary_fill_holes(f < 0)
+        f[filled & (f >= 0)] = -1.0
+        mesh = _mesh_from_field(hollow(f, measured[crop], voxel, cfg), origin + lo * voxel, voxel)
+        parts[p] = _largest_pieces(mesh, cfg.min_component_share)
+    return parts
+
+
+def same_motion(a: JointEstimate, b: JointEstimate, angle_deg: float = 3.0, distance: float = 0.02,
+                relative_delta: float = 0.15) -> bool:
+    """Two joint estimates describe one rigid motion (the same part, split into two proposals)."""
+    from siam.evaluate.metrics import axis_angle_error_deg, line_distance
+
+    if a.type is not b.type or axis_angle_error_deg(a.axis, b.axis) > angle_deg or float(a.axis @ b.axis) < 0:
+        return False
+    if abs(a.delta - b.delta) > relative_delta * max(a.delta, b.delta):
+        return False
+    return a.type is JointType.PRISMATIC or line_distance(a.origin, a.axis, b.origin, b.axis) <= distance
+
+
+def part_labels(masks: np.ndarray, joints: dict[int, JointEstimate]) -> tuple[np.ndarray, dict[int, JointEstimate], dict[int, list[int]]]:
+    """Per-point part label for reconstruction and export: 0 the static base, 1..P the moving parts.
+
+    Moving proposals that move by the same joint are one part (segmentation may split a drawer
+    front in two); the part keeps the joint of its largest proposal. Proposals that did not move
+    belong to the base: no joint was observed for them.
+
+    Args:
+        masks: K x N proposal masks.
+        joints: moving proposal index -> its estimated joint.
+
+    Returns:
+        labels (N), part id -> joint, part id -> the proposal indices it groups.
+    """
+    order = sorted(joints, key=lambda k: -int(masks[k].sum()))
+    heads: dict[int, list[int]] = {}
+    for k in order:
+        home = next((h for h in heads if same_motion(joints[h], joints[k])), None)
+        heads.setdefault(k if home is None else home, []).append(k)
+    groups = {i + 1: members for i, members in enumerate(heads.values())}  # largest part first
+    labels = np.zeros(masks.shape[1], np.int64)
+    for part, members in groups.items():  # a point two parts claim goes to the larger
+        for k in members:
+            labels[masks[k] & (labels == 0)] = part
+    return labels, {part: joints[members[0]] for part, members in groups.items()}, groups

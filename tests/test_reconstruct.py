@@ -1,0 +1,159 @@
+"""Reconstruction on analytic fixtures: a box and a box with a drawer, ray-cast exactly."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from siam.evaluate.metrics import chamfer_distance_mm
+from siam.geometry import joint_transform
+from siam.reconstruct import ReconstructConfig, reconstruct
+from siam.reconstruct.split import part_labels, same_motion, vertex_labels
+from siam.types import (
+    CameraIntrinsics,
+    Capture,
+    CaptureMeta,
+    EETrajectory,
+    GraspProposal,
+    GraspSource,
+    JointEstimate,
+    JointType,
+    PartProposals,
+    RGBDFrame,
+    SolverStatus,
+)
+
+K = CameraIntrinsics.realsense_like(320, 240)  # at 160 x 120 a pixel spans two voxels
+FLOOR = trimesh.creation.box(extents=(4.0, 4.0, 0.02), transform=trimesh.transformations.translation_matrix((0, 0, -0.01)))
+
+
+def look_at(eye, target) -> np.ndarray:
+    """OpenCV camera (z forward, y down) at ``eye`` looking at ``target``."""
+    z = np.asarray(target, float) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0, 0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, y, z], axis=1)
+    T[:3, 3] = eye
+    return T
+
+
+def depth_image(meshes, T_world_cam) -> np.ndarray:
+    import open3d as o3d
+    import open3d.core as o3c
+
+    scene = o3d.t.geometry.RaycastingScene()
+    for m in meshes:
+        scene.add_triangles(o3c.Tensor(np.asarray(m.vertices, np.float32)), o3c.Tensor(np.asarray(m.faces, np.uint32)))
+    u, v = np.meshgrid(np.arange(K.width), np.arange(K.height))
+    cam = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u, float)], axis=-1).reshape(-1, 3)
+    dirs = cam @ T_world_cam[:3, :3].T
+    rays = np.hstack([np.broadcast_to(T_world_cam[:3, 3], dirs.shape), dirs]).astype(np.float32)
+    t = scene.cast_rays(o3c.Tensor(rays))["t_hit"].numpy()  # along unnormalised dirs: t is the z depth
+    return np.where(np.isfinite(t), t, 0.0).reshape(K.height, K.width).astype(np.float32)
+
+
+def frame(meshes, T, t=0.0) -> RGBDFrame:
+    return RGBDFrame(rgb=np.zeros((K.height, K.width, 3), np.uint8), depth=depth_image(meshes, T), T_world_cam=T,
+                     K=K, t=t)
+
+
+def make_capture(pre_meshes, post_meshes, view_meshes_poses, grasp_point=(0.6, 0.0, 0.2)) -> Capture:
+    T = look_at(np.array([1.2, -0.5, 0.9]), [0.45, 0.0, 0.15])
+    views = [frame(m, Tv, t=1.0 + i) for i, (m, Tv) in enumerate(view_meshes_poses)]
+    n = 5
+    trajectory = EETrajectory(t=np.linspace(0, 10, n), positions=np.tile([1.5, 0.0, 1.0], (n, 1)),
+                              quaternions=np.tile([1.0, 0, 0, 0], (n, 1)), gripper=np.zeros(n), force=np.zeros(n))
+    grasp = GraspProposal(point=np.array(grasp_point), approach=np.array([-1.0, 0, 0]), pull=np.array([1.0, 0, 0]),
+                          source=GraspSource.ORACLE)
+    meta = CaptureMeta(robot="none", object_name="fixture", grasp_source=GraspSource.ORACLE, moved=True, moved_reason="")
+    return Capture(pre=frame(pre_meshes, T), post=frame(post_meshes, T, t=11.0), views=views, trajectory=trajectory,
+                   grasp=grasp, meta=meta)
+
+
+def box(lo, hi) -> trimesh.Trimesh:
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    return trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2))
+
+
+def sample(mesh, n=10_000, seed=0) -> np.ndarray:
+    return trimesh.sample.sample_surface(mesh, n, seed=seed)[0]
+
+
+def object_points(capture: Capture, n=2048) -> np.ndarray:
+    from siam.perceive.cloud import object_cloud
+
+    return object_cloud(capture.pre).sampled.points
+
+
+def test_static_box_is_closed_and_close_to_the_truth():
+    obj = box((0.3, -0.2, 0.0), (0.6, 0.2, 0.3))
+    side = look_at(np.array([0.45, -1.0, 0.6]), [0.45, 0.0, 0.15])
+    capture = make_capture([obj, FLOOR], [obj, FLOOR], [([obj, FLOOR], side)])
+    points = object_points(capture)
+    rec = reconstruct(capture, points, np.zeros(len(points), np.int64), {},
+                      cfg=ReconstructConfig(wall_thickness=None))
+    assert set(rec.parts) == {0}
+    mesh = rec.parts[0]
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    # The unseen back and bottom close the box: the whole surface is within a few millimetres.
+    assert chamfer_distance_mm(sample(mesh), sample(obj, seed=1)) < 5.0  # a pixel spans ~4 mm here
+    assert abs(mesh.volume - obj.volume) / obj.volume < 0.1
+    # The base frame sits at the bottom of the extent with z up.
+    assert rec.T_world_base[2, 3] == pytest.approx(0.0, abs=1e-6)
+    np.testing.assert_allclose(rec.T_world_base[:3, 2], [0, 0, 1], atol=1e-9)
+
+
+def test_hollow_prior_adds_an_inner_wall():
+    obj = box((0.3, -0.2, 0.0), (0.6, 0.2, 0.3))
+    capture = make_capture([obj, FLOOR], [obj, FLOOR], [])
+    points = object_points(capture)
+    solid = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, cfg=ReconstructConfig(wall_thickness=None))
+    shell = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, cfg=ReconstructConfig(wall_thickness=0.02))
+    assert shell.parts[0].is_watertight
+    assert shell.parts[0].volume < 0.6 * solid.parts[0].volume  # a 2 cm shell round a 30-40 cm box
+
+
+def test_drawer_is_split_from_its_carcass_and_mapped_back():
+    carcass = box((0.3, -0.2, 0.0), (0.6, 0.2, 0.3))
+    front = box((0.6, -0.18, 0.05), (0.62, 0.18, 0.25))  # a drawer front proud of the carcass
+    delta = 0.08
+    moved = front.copy()
+    moved.apply_translation((delta, 0, 0))
+    capture = make_capture([carcass, front, FLOOR], [carcass, moved, FLOOR], [])
+    points = object_points(capture)
+    labels = np.where(points[:, 0] > 0.6 - 1e-3, 1, 0)
+    joint = JointEstimate(type=JointType.PRISMATIC, axis=np.array([1.0, 0, 0]), origin=None, delta=delta,
+                          residual=0.0, status=SolverStatus.CONVERGED)
+    rec = reconstruct(capture, points, labels, {1: joint}, cfg=ReconstructConfig(wall_thickness=None))
+    assert set(rec.parts) == {0, 1}
+    for mesh in rec.parts.values():
+        assert mesh.is_watertight and mesh.is_winding_consistent
+    # The drawer is reconstructed where it was before the interaction, not where it moved to.
+    drawer_front = sample(rec.parts[1])
+    assert np.percentile(drawer_front[:, 0], 99) < 0.63
+    assert chamfer_distance_mm(sample(rec.whole), sample(trimesh.util.concatenate([carcass, front]), seed=1)) < 6.0
+
+
+def test_vertex_vote_takes_the_majority_and_static_far_away():
+    vertices = np.array([[0, 0, 0], [0.01, 0, 0], [1.0, 0, 0], [5.0, 0, 0]], float)
+    points = np.array([[0, 0, 0], [0.005, 0, 0], [0.011, 0, 0], [1.0, 0, 0]], float)
+    labels = np.array([2, 2, 0, 2])
+    out = vertex_labels(vertices, points, labels, [0, 2], neighbours=2, reach=0.5)
+    assert out[0] == 2 and out[2] == 2
+    assert out[3] == 0  # no vote and nothing voted within reach: static
+
+
+def test_proposals_with_one_motion_are_one_part():
+    a = JointEstimate(JointType.PRISMATIC, np.array([1.0, 0, 0]), None, 0.1, 0.0, SolverStatus.CONVERGED)
+    b = JointEstimate(JointType.PRISMATIC, np.array([0.9995, 0.0316, 0]) / np.linalg.norm([0.9995, 0.0316, 0]), None,
+                      0.105, 0.0, SolverStatus.CONVERGED)
+    c = JointEstimate(JointType.REVOLUTE, np.array([0, 0, 1.0]), np.zeros(3), 0.3, 0.0, SolverStatus.CONVERGED)
+    assert same_motion(a, b) and not same_motion(a, c)
+    masks = np.zeros((3, 10), bool)
+    masks[0, :5], masks[1, 5:7], masks[2, 7:] = True, True, True
+    labels, joints, groups = part_labels(masks, {0: a, 1: b, 2: c})
+    assert groups == {1: [0, 1], 2: [2]}  # part ids from 1: 0 is the static base
+    assert joints[1] is a and joints[2] is c
+    np.testing.assert_array_equal(labels, [1] * 7 + [2] * 3)
