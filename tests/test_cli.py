@@ -65,8 +65,11 @@ def test_unknown_part_lists_movable_parts(tmp_path, capsys):
 
 
 def test_demo_end_to_end(tmp_path, capsys):
-    """The reduced end-to-end run: `siam demo` simulates, models, and writes every file it prints."""
+    """The reduced end-to-end run: `siam demo` simulates, models, exports, verifies, and writes
+    every file it prints."""
     from pathlib import Path
+
+    import yourdfpy
 
     from siam.capture import validate_capture
 
@@ -75,10 +78,15 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert code == 0, out
     assert "simulated: moved True" in out
     assert "moving part (proposal" in out and "prismatic" in out
+    assert "Chamfer distance: whole" in out and "watertight: base True" in out
+    assert "PASSED: 8 of 8 checks passed" in out  # load, gravity, sweep, replay in both engines
     printed = [line.split(": ", 1)[1].strip() for line in out.splitlines()
-               if line.startswith(("picture", "ground-truth", "model:", "metrics:"))]
-    assert len(printed) == 11
-    assert sum("model " in line for line in out.splitlines() if line.startswith("picture")) == 3
+               if line.startswith(("picture", "ground-truth", "model:", "model URDF:", "metrics:"))]
+    assert len(printed) == 14
+    assert sum("model " in line for line in out.splitlines() if line.startswith("picture")) == 5  # + 2 mesh renders
+    urdf = Path([line for line in out.splitlines() if line.startswith("model URDF:")][0].split(": ", 1)[1].strip())
+    robot = yourdfpy.URDF.load(str(urdf), load_meshes=False, build_scene_graph=False)
+    assert [j.type for j in robot.robot.joints] == ["prismatic"]
     for path in printed:
         assert (tmp_path / "demo").as_posix() in path
         assert Path(path).is_file() and Path(path).stat().st_size > 500

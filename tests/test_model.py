@@ -24,7 +24,14 @@ def test_model_writes_folder_and_metrics(small_capture, tmp_path, capsys):
     doc = json.loads((out / "model.json").read_text())
     assert doc["n_points"] == 2048 and set(doc["timing_s"]) >= {"flow", "segmentation", "kinematics"}
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {"segmentation", "joints", "flow", "timing_s"}
+    assert set(metrics) == {"segmentation", "joints", "flow", "timing_s", "chamfer_mm", "chamfer_l2_unit_x1000",
+                            "watertight", "matched_gt_part"}
+    assert metrics["watertight"] and all(metrics["watertight"].values())
+    assert set(metrics["chamfer_mm"]["parts"]) == set(metrics["watertight"]) == {"base", "part_1"}
+    assert 0 < metrics["chamfer_mm"]["whole"] < 40  # a 160 x 120 capture: coarse, but the right object
+    assert metrics["matched_gt_part"]["part_1"] == "drawer_1_0"
+    assert (out / "object.urdf").is_file() and (out / "replay.json").is_file()
+    assert {"reconstruction", "export"} <= set(doc["timing_s"])
     assert {"ap50_moved", "ap50_all"} <= set(metrics["segmentation"])
     assert metrics["flow"]["epe3d_moving_m"] < 0.03
     for name in ("segmentation", "flow", "axes"):

@@ -1,4 +1,4 @@
-"""The ``siam`` command: ``siam demo | simulate | model | generate | train segmenter | bench``."""
+"""The ``siam`` command: ``siam demo | simulate | model | verify | generate | train segmenter | bench``."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import tyro
 
 from siam.errors import SiamError
 from siam.evaluate.bench import BenchConfig
+from siam.export.verify import VerifyConfig
 from siam.generate import GenerateConfig
 from siam.perceive.train import TrainConfig
 from siam.pipeline import DemoConfig, ModelConfig, SimulateConfig
@@ -20,6 +21,7 @@ Command = Union[
     Annotated[DemoConfig, tyro.conf.subcommand("demo")],
     Annotated[SimulateConfig, tyro.conf.subcommand("simulate")],
     Annotated[ModelConfig, tyro.conf.subcommand("model")],
+    Annotated[VerifyConfig, tyro.conf.subcommand("verify")],
     Annotated[GenerateConfig, tyro.conf.subcommand("generate")],
     Annotated[BenchConfig, tyro.conf.subcommand("bench")],
 ]
@@ -35,6 +37,15 @@ def _print_joints(r) -> None:
     if not r.joints:
         print("no proposal follows the observed motion: no joint estimated")
     print(f"flow + segmentation + kinematics: {r.timing_s['flow_segmentation_kinematics']:.2f} s")
+    if "reconstruction_export" in r.timing_s:
+        print(f"reconstruction + export: {r.timing_s['reconstruction_export']:.2f} s")
+
+
+def _print_shape(metrics: dict) -> None:
+    cd = metrics["chamfer_mm"]
+    parts = ", ".join(f"{k} {v:.1f}" for k, v in cd["parts"].items())
+    print(f"Chamfer distance: whole {cd['whole']:.1f} mm; parts {parts} mm")
+    print(f"watertight: {', '.join(f'{k} {v}' for k, v in metrics['watertight'].items())}")
 
 
 def _run(cmd) -> int:
@@ -61,13 +72,18 @@ def _run(cmd) -> int:
             state = "-" if row["state_error"] is None else f"{row['state_error']:.4f} {row['state_unit']}"
             print(f"  {row['part']}: type {'right' if row['type_correct'] else 'wrong'}, axis error "
                   f"{row['axis_angle_error_deg']:.2f} deg, state error {state}")
-        print(f"ground-truth object URDF: {out.pop('urdf')}")
+        if m.shape_metrics is not None:
+            _print_shape(m.shape_metrics)
+        report = out.pop("verify")
+        print(report.table())
+        print(f"model URDF:               {out.pop('urdf')}")
+        print(f"ground-truth object URDF: {out.pop('gt_urdf')}")
         print(f"capture folder:           {out.pop('capture')}")
         print(f"model:                    {out.pop('model')}")
         print(f"metrics:                  {out.pop('metrics')}")
         for name, path in out.items():
             print(f"picture ({name}): {path}")
-        return 0
+        return 0 if report.passed else 1
     if isinstance(cmd, ModelConfig):
         r = pipeline.model(cmd)
         print(f"model folder: {r.out}")
@@ -75,7 +91,18 @@ def _run(cmd) -> int:
         if r.evaluation is not None:
             seg = r.evaluation.metrics["segmentation"]
             print(f"metrics: {r.out / 'metrics.json'} (AP50 moved {seg['ap50_moved']}, all {seg['ap50_all']})")
+        if r.shape_metrics is not None:
+            _print_shape(r.shape_metrics)
+        if r.urdf is not None:
+            print(f"URDF: {r.urdf}  (check it: siam verify {r.urdf})")
         return 0
+    if isinstance(cmd, VerifyConfig):
+        from siam.export.verify import verify
+
+        report = verify(cmd)
+        print(report.table())
+        print(f"{cmd.urdf}: {'all checks passed' if report.passed else 'FAILED'}")
+        return 0 if report.passed else 1
     if isinstance(cmd, GenerateConfig):
         from siam.generate import generate_pairs
 

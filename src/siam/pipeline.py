@@ -16,7 +16,8 @@ import tyro
 
 from siam.capture import check_output_folder, read_capture, read_ground_truth, write_atomically, write_capture
 from siam.errors import EstimationError, InvalidInputError, NoMotionError
-from siam.evaluate.report import ObjectEval, evaluate_object
+from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
+from siam.export import ExportConfig, ExportPart, ReplaySpec, VerifyConfig, export_urdf, verify, write_replay
 from siam.evaluate.truth import true_flow, true_instances
 from siam.kinematics.solver import KinematicsConfig, estimate_joint
 from siam.objects import generate
@@ -26,6 +27,8 @@ from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.perceive.flow import FlowConfig, estimate_flow
 from siam.perceive.segment import Segmenter, split_by_motion
 from siam.perceive.train import DEFAULT_WEIGHTS
+from siam.reconstruct import ReconstructConfig, reconstruct
+from siam.reconstruct.split import part_labels
 from siam.sim.interaction import InteractionConfig, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
@@ -220,7 +223,8 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """Simulate the default object (a storage cabinet with a drawer and a door), model it, draw pictures."""
+    """Simulate the default object (a storage cabinet with a drawer and a door), model it, export
+    and verify its URDF, draw pictures."""
 
     out: Path = Path("runs/demo")
     """Run folder: capture/, model/ and figures/ go inside."""
@@ -230,7 +234,7 @@ class DemoConfig:
 
 
 def demo(cfg: DemoConfig) -> dict:
-    """Run the demo: simulate, then model; returns the named outputs."""
+    """Run the demo: simulate, model, verify; returns the named outputs."""
     from siam.evaluate.figures import capture_figures
 
     out = Path(cfg.out)
@@ -240,11 +244,12 @@ def demo(cfg: DemoConfig) -> dict:
     capture = read_capture(sim.capture_dir, with_labels=True)
     figures = capture_figures(capture, out / "figures")
     modelled = model(ModelConfig(capture=sim.capture_dir, out=out / "model", overwrite=True))
+    report = verify(VerifyConfig(urdf=modelled.urdf))
     write_config(out, cfg, cfg.seed)
     model_figures = {f"model {p.stem}": p for p in sorted((modelled.out / "figures").glob("*.png"))}
-    paths = {"capture": sim.capture_dir, "urdf": sim.capture_dir / "gt" / "object" / "object.urdf",
+    paths = {"urdf": modelled.urdf, "capture": sim.capture_dir, "gt_urdf": sim.capture_dir / "gt" / "object" / "object.urdf",
              "model": modelled.out / "model.json", "metrics": modelled.out / "metrics.json", **figures, **model_figures}
-    return {"result": sim, "model_result": modelled, **paths}
+    return {"result": sim, "model_result": modelled, "verify": report, **paths}
 
 
 # --- modeling: capture -> flow -> segmentation -> kinematics --------------------------------
@@ -271,6 +276,10 @@ class ModelConfig:
     """Stage isolation: feed the simulator's true flow to segmentation and kinematics (needs gt/)."""
     gt_segmentation: bool = False
     """Stage isolation: feed the true part masks to kinematics (needs gt/)."""
+    reconstruct: ReconstructConfig = ReconstructConfig()
+    export: ExportConfig = ExportConfig()
+    shape: bool = True
+    """Reconstruct the part meshes and export the URDF (off: perception and kinematics only)."""
     figures: bool = True
     overwrite: bool = False
 
@@ -287,6 +296,8 @@ class ModelResult:
     joints: dict[int, JointEstimate]  # proposal index -> joint
     timing_s: dict[str, float]
     evaluation: ObjectEval | None
+    urdf: Path | None = None  # the exported URDF inside ``out``
+    shape_metrics: dict | None = None  # Chamfer and watertightness against ground truth
 
 
 _SEGMENTERS: dict[Path, Segmenter] = {}
@@ -377,9 +388,24 @@ def model(cfg: ModelConfig) -> ModelResult:
     timing["kinematics"] = time.perf_counter() - t
     timing["flow_segmentation_kinematics"] = timing["flow"] + timing["segmentation"] + timing["kinematics"]
 
-    evaluation = None
+    recon = parts = None
+    if cfg.shape:
+        t = time.perf_counter()
+        labels, part_joints, groups = part_labels(proposals.masks, joints)
+        recon = reconstruct(capture, points, labels, part_joints, cfg.cloud, cfg.reconstruct)
+        parts = {"base": recon.parts[0]} if 0 in recon.parts else {}
+        parts |= {f"part_{k}": recon.parts[k] for k in part_joints if k in recon.parts}
+        timing["reconstruction"] = time.perf_counter() - t
+
+    evaluation, shape_metrics = None, None
     if gt is not None:
+        if recon is not None:
+            gt_meshes = read_ground_truth(folder, load_meshes=True)
+            shape_metrics = evaluate_shape(parts, recon.whole, {n: (0 if n == "base" else int(n[5:])) for n in parts},
+                                           pre.sampled.labels, labels, gt_meshes)
         evaluation = evaluate_object(pre.sampled.labels, gt, proposals, moving, joints, flow, flow_true, timing)
+        if shape_metrics is not None:
+            evaluation.metrics.update(shape_metrics)
 
     doc = {
         "capture": str(folder),
@@ -397,8 +423,34 @@ def model(cfg: ModelConfig) -> ModelResult:
     }
     if not moving.any():
         doc["warning"] = "no proposal follows the observed motion; no joint was estimated"
+    if recon is not None:
+        doc["reconstruction"] = {
+            "voxel_m": recon.voxel, "frames": recon.frames, "notes": recon.notes, "timing_s": recon.timing_s,
+            "T_world_base": recon.T_world_base.tolist(), "extent_m": recon.extent.tolist(),
+            "parts": {n: {"proposals": [] if n == "base" else groups[int(n[5:])],
+                          "volume_m3": float(m.volume), "watertight": bool(m.is_watertight and m.is_winding_consistent)}
+                      for n, m in parts.items()}}
+    export_result: dict = {}
 
     def fill(dst: Path) -> None:
+        if recon is not None:
+            t_export = time.perf_counter()
+            if "base" not in parts:
+                raise EstimationError(f"{folder}: the reconstruction has no static base to export")
+            movable = [ExportPart(n, m, part_joints[int(n[5:])]) for n, m in parts.items() if n != "base"]
+            result = export_urdf(parts["base"], movable, dst, recon.T_world_base, cfg.export)
+            write_replay(dst, ReplaySpec(K=capture.post.K, T_world_cam=capture.post.T_world_cam,
+                                         T_world_base=recon.T_world_base,
+                                         joint_states={result.joint_names[p.name]: p.joint.delta for p in movable},
+                                         observed=post.dense.points))
+            timing["export"] = time.perf_counter() - t_export
+            timing["reconstruction_export"] = timing["reconstruction"] + timing["export"]
+            export_result.update(urdf=result.urdf)
+            doc["export"] = {"urdf": result.urdf.name, "masses_kg": result.masses_kg,
+                             "collision_pieces": result.n_collision_pieces, "decomposition_s": result.decomposition_s,
+                             "joints": result.joint_names, "hull_fallback": result.hull_fallback, "notes": result.notes}
+            if evaluation is not None:
+                evaluation.metrics["timing_s"] = timing
         (dst / "model.json").write_text(json.dumps(doc, indent=2))
         np.savez_compressed(dst / "perception.npz", points=points, flow=flow, masks=proposals.masks,
                             semantic=np.array([s.value for s in proposals.semantic]), scores=proposals.scores,
@@ -406,10 +458,13 @@ def model(cfg: ModelConfig) -> ModelResult:
         if evaluation is not None:
             (dst / "metrics.json").write_text(json.dumps(evaluation.metrics, indent=2))
         if cfg.figures:
-            from siam.evaluate.figures import model_figures
+            from siam.evaluate.figures import mesh_figures, model_figures
 
             model_figures(capture.pre, points, flow, proposals, moving, joints, dst / "figures")
+            if parts:
+                mesh_figures(capture.pre, parts, dst / "figures")
         write_config(dst, cfg, None)
 
     out = write_atomically(cfg.out, fill, overwrite=cfg.overwrite)
-    return ModelResult(out, points, flow, proposals, moving, joints, timing, evaluation)
+    urdf = out / export_result["urdf"].name if "urdf" in export_result else None
+    return ModelResult(out, points, flow, proposals, moving, joints, timing, evaluation, urdf, shape_metrics)

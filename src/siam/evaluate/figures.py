@@ -168,3 +168,52 @@ def model_figures(frame: RGBDFrame, points: np.ndarray, flow: np.ndarray, propos
             ax.text(*e_uv[1], f"{e.type.value} {value:.3g} {unit_name}", color=colour, fontsize=10)
     paths["axes"] = _save(fig, folder / "axes.png")
     return paths
+
+
+def _raycast(meshes: list, T_world_cam: np.ndarray, K, scale: float = 0.5) -> np.ndarray:
+    """Shaded render of ``meshes`` (one colour each) from a pinhole camera (OpenCV axes)."""
+    import open3d as o3d
+    import open3d.core as o3c
+
+    scene = o3d.t.geometry.RaycastingScene()
+    for m in meshes:
+        scene.add_triangles(o3c.Tensor(np.asarray(m.vertices, np.float32)), o3c.Tensor(np.asarray(m.faces, np.uint32)))
+    W, H = int(K.width * scale), int(K.height * scale)
+    u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
+    rays = np.stack([(u / scale - K.cx) / K.fx, (v / scale - K.cy) / K.fy, np.ones_like(u)], axis=-1).reshape(-1, 3)
+    dirs = rays @ T_world_cam[:3, :3].T
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    origins = np.broadcast_to(T_world_cam[:3, 3], dirs.shape)
+    hit = scene.cast_rays(o3c.Tensor(np.hstack([origins, dirs]).astype(np.float32)))
+    ids = hit["geometry_ids"].numpy().astype(np.int64)
+    normals = hit["primitive_normals"].numpy()
+    shade = 0.35 + 0.65 * np.abs(np.sum(normals * dirs, axis=1))
+    palette = np.array([plt.get_cmap("tab10")(i)[:3] for i in range(10)])
+    image = np.ones((len(ids), 3))
+    ok = ids < len(meshes)
+    image[ok] = palette[ids[ok] % 10] * shade[ok, None]
+    image[ok & (ids == 0)] = 0.75 * shade[ok & (ids == 0), None]  # the base in grey
+    return image.reshape(H, W, 3)
+
+
+def mesh_figures(frame: RGBDFrame, parts: dict[str, object], folder: Path) -> dict[str, Path]:
+    """Renders of the part meshes (base grey, one colour per moving part): from the capture's
+    camera and from 60 degrees round the object."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    names = ["base"] + sorted(n for n in parts if n != "base")
+    meshes = [parts[n] for n in names if n in parts]
+    centre = np.vstack([m.vertices for m in meshes]).mean(axis=0)
+    a = np.radians(60.0)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    around = np.eye(4)
+    around[:3, :3] = R @ frame.T_world_cam[:3, :3]
+    around[:3, 3] = centre + R @ (frame.T_world_cam[:3, 3] - centre)
+    paths = {}
+    for key, T in (("mesh_camera", frame.T_world_cam), ("mesh_around", around)):
+        fig, ax = plt.subplots(figsize=(8, 6))
+        ax.imshow(_raycast(meshes, T, frame.K))
+        ax.set_title(f"reconstructed part meshes ({', '.join(names)}; base grey)")
+        ax.axis("off")
+        paths[key] = _save(fig, folder / f"{key}.png")
+    return paths

@@ -101,3 +101,60 @@ def finite_or_none(x):
     if isinstance(x, float) and not np.isfinite(x):
         return None
     return x
+
+
+SHAPE_SAMPLES = 10_000
+"""Surface samples per mesh for the Chamfer distance (DESIGN.md)."""
+
+
+def _surface(mesh, seed: int) -> np.ndarray:
+    import trimesh
+
+    return trimesh.sample.sample_surface(mesh, SHAPE_SAMPLES, seed=seed)[0]
+
+
+def evaluate_shape(parts: dict[str, object], whole, part_labels: dict[str, int], point_gt: np.ndarray,
+                   point_part: np.ndarray, gt: GroundTruth, seed: int = 0) -> dict:
+    """Chamfer distances of the reconstruction against the ground-truth meshes (pre configuration).
+
+    Each reconstructed moving part is compared with the ground-truth part most of its points lie
+    on; the base with every ground-truth part no moving part took (a door that did not move is
+    part of the base until an interaction shows otherwise).
+
+    Args:
+        parts: link name -> closed mesh (world); ``"base"`` is the static base.
+        whole: the whole fused mesh.
+        part_labels: link name -> the label its points carry in ``point_part``.
+        point_gt: N ground-truth part ids of the sampled pre cloud.
+        point_part: N part labels of the same points (0 = base).
+    """
+    import trimesh
+
+    names = {p.id: p.name for p in gt.parts}
+    matched: dict[str, int] = {}
+    for link, lab in part_labels.items():
+        if link == "base":
+            continue
+        ids = point_gt[(point_part == lab) & (point_gt >= 0)]
+        if len(ids):
+            matched[link] = int(np.bincount(ids).argmax())
+    taken = set(matched.values()) - {0}
+    base_gt = [m for pid, m in gt.meshes.items() if pid not in taken]
+    truth = {link: gt.meshes[pid] for link, pid in matched.items() if pid in gt.meshes and pid != 0}
+    if base_gt:
+        truth["base"] = trimesh.util.concatenate(base_gt)
+    gt_whole = trimesh.util.concatenate(list(gt.meshes.values()))
+    diagonal = float(np.linalg.norm(gt_whole.bounds[1] - gt_whole.bounds[0]))
+    whole_a, whole_b = _surface(whole, seed), _surface(gt_whole, seed + 1)
+    chamfer_parts, unit_parts = {}, {}
+    for link, mesh in parts.items():
+        if link in truth:
+            a, b = _surface(mesh, seed), _surface(truth[link], seed + 1)
+            chamfer_parts[link] = M.chamfer_distance_mm(a, b)
+            unit_parts[link] = M.chamfer_l2_unit_x1000(a, b, diagonal)
+    return finite_or_none({
+        "chamfer_mm": {"whole": M.chamfer_distance_mm(whole_a, whole_b), "parts": chamfer_parts},
+        "chamfer_l2_unit_x1000": {"whole": M.chamfer_l2_unit_x1000(whole_a, whole_b, diagonal), "parts": unit_parts},
+        "watertight": {link: bool(m.is_watertight and m.is_winding_consistent) for link, m in parts.items()},
+        "matched_gt_part": {link: names[pid] for link, pid in matched.items()} | {"base": "base + parts no moving part took"},
+    })

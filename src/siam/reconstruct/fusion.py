@@ -62,6 +62,9 @@ class ReconstructConfig:
     before the part moved (rays that later pass through its old place do not prove it empty)."""
     use_views: bool = True
     """Fuse the views taken along the interaction (off: pre and post only)."""
+    height_map: bool = True
+    """Unseen space is occupied only below an observed surface of its column (the top of a
+    cabinet, a pot's lid): the space behind a door frame or beside a round pot stays empty."""
     wall_thickness: float | None = 0.02
     """Hollow-shell prior: cabinets, safes, ovens, pots are panels round an empty inside, so
     unseen space deeper than this behind the surface is empty (None: solid)."""
@@ -251,6 +254,18 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     return out
 
 
+def _below_observed(points: np.ndarray, grid: np.ndarray, lo_idx: np.ndarray, shape: tuple, voxel: float) -> np.ndarray:
+    """Grid voxels at or below the highest observed point of their column (gaps of a few voxels
+    in the height map closed)."""
+    ij = np.round(points[:, :2] / voxel).astype(np.int64) - lo_idx[:2]
+    ok = np.all((ij >= 0) & (ij < np.array(shape[:2])), axis=1)
+    top = np.full(shape[:2], -np.inf)
+    np.maximum.at(top, tuple(ij[ok].T), points[ok, 2])
+    floor = np.where(np.isfinite(top), top, -1e9)
+    floor = ndimage.grey_closing(ndimage.grey_dilation(floor, size=3), size=5)
+    return grid[:, 2] <= floor.repeat(shape[2]) + voxel
+
+
 def hollow(field: np.ndarray, measured: np.ndarray, voxel: float, cfg: ReconstructConfig) -> np.ndarray:
     """The hollow-shell prior: unseen space deeper than ``cfg.wall_thickness`` behind the
     surface of ``field < 0`` is empty (measured voxels keep their value)."""
@@ -358,6 +373,8 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     axes = [origin[i] + voxel * np.arange(shape[i], dtype=np.float32) for i in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
     inside = box.contains(grid, 0.0)
+    if cfg.height_map:
+        inside &= _below_observed(back, grid, lo_idx, shape, voxel)
 
     # TSDF fusion (Open3D VoxelBlockGrid).
     trunc = cfg.trunc_voxels
@@ -411,7 +428,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     # voxel so unseen faces come out flat rather than stair-stepped; cut to the extent box by its
     # signed distance; the floor band (removed from the clouds) continues the column above it.
     t = time.perf_counter()
-    occupied = (~free).reshape(shape)
+    occupied = (inside & ~free).reshape(shape)
     band = int(np.ceil((cloud.floor_margin + cfg.carve_margin) / voxel))
     floor_k = int(np.floor((cloud.floor_z - origin[2]) / voxel))
     top = min(max(floor_k + band, 0), shape[2] - 1)

@@ -14,21 +14,26 @@ from siam.types import JointEstimate, JointType
 STATIC = 0
 
 
+def _tree(points: np.ndarray) -> cKDTree:
+    # Marching-cubes vertices sit on grid lines; the median-balanced build is slow on them.
+    return cKDTree(points, balanced_tree=False, compact_nodes=False)
+
+
 def vertex_labels(vertices: np.ndarray, points: np.ndarray, point_labels: np.ndarray, labels: list[int],
                   neighbours: int, reach: float) -> np.ndarray:
     """Majority vote of the proposal points over their ``neighbours`` nearest vertices; vertices
     no point voted for take the label of the nearest vertex that got votes within ``reach``, else
     they are static (the unseen back of an object)."""
     k = min(neighbours, len(vertices))
-    _, nn = cKDTree(vertices).query(points, k=k)
+    _, nn = _tree(vertices).query(points, k=k, workers=-1)
     nn = nn.reshape(len(points), k)
-    votes = np.zeros((len(vertices), len(labels)), np.int32)
+    votes = np.zeros((len(vertices), len(labels)), np.int64)
     for i, lab in enumerate(labels):
-        np.add.at(votes[:, i], nn[point_labels == lab].ravel(), 1)
+        votes[:, i] = np.bincount(nn[point_labels == lab].ravel(), minlength=len(vertices))
     out = np.asarray(labels)[votes.argmax(axis=1)]
     voted = votes.sum(axis=1) > 0
     if (~voted).any() and voted.any():
-        d, j = cKDTree(vertices[voted]).query(vertices[~voted])
+        d, j = _tree(vertices[voted]).query(vertices[~voted], workers=-1)
         out[~voted] = np.where(d <= reach, out[voted][j], STATIC)
     return out
 
@@ -43,7 +48,7 @@ def voxel_labels(coords: np.ndarray, vertices: np.ndarray, vlabels: np.ndarray, 
         v = vertices[vlabels == lab]
         if len(v) == 0:
             continue
-        d, _ = cKDTree(v).query(coords, workers=-1)
+        d, _ = _tree(v).query(coords, workers=-1)
         if lab != STATIC:
             d[d > cfg.part_reach] = np.inf
         dist[:, i] = d
@@ -74,13 +79,19 @@ def _swept(own: np.ndarray, axis: np.ndarray, origin: np.ndarray, voxel: float, 
     return out
 
 
+def _volume(mesh) -> float:
+    """Signed volume of a closed triangle mesh (divergence theorem)."""
+    v = mesh.vertices[mesh.faces]
+    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
+
+
 def _largest_pieces(mesh, share: float):
     import trimesh
 
     pieces = mesh.split(only_watertight=False)
     if len(pieces) <= 1:
         return mesh
-    volumes = np.array([abs(p.volume) for p in pieces])
+    volumes = np.array([abs(_volume(p)) for p in pieces])
     keep = [p for p, v in zip(pieces, volumes) if v >= share * volumes.max()]
     return trimesh.util.concatenate(keep)
 
