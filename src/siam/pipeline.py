@@ -13,13 +13,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import tyro
+from scipy.spatial import cKDTree
 
 from siam.capture import check_output_folder, read_capture, read_ground_truth, write_atomically, write_capture
 from siam.errors import EstimationError, InvalidInputError, NoMotionError
 from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
 from siam.export import ExportConfig, ExportPart, ReplaySpec, VerifyConfig, export_urdf, verify, write_replay
 from siam.evaluate.truth import true_flow, true_instances
-from siam.kinematics.solver import KinematicsConfig, estimate_joint
+from siam.kinematics.solver import KinematicsConfig, estimate_joint, refine_joint
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
 from siam.objects.external import copy_model_files
@@ -374,12 +375,22 @@ def model(cfg: ModelConfig) -> ModelResult:
     moving = np.array([point_moving[m].mean() >= cfg.min_moving_share for m in proposals.masks], bool)
     joints: dict[int, JointEstimate] = {}
     failures: dict[int, str] = {}
+    refinements: dict[int, dict] = {}
+    dense_owner = None
     for k in np.nonzero(moving)[0]:
         m = proposals.masks[k]
         try:
             joints[int(k)] = estimate_joint(points[m], flow[m], cfg.kinematics)
         except EstimationError as exc:
             failures[int(k)] = str(exc)
+            continue
+        if cfg.kinematics.refine_dense and not cfg.gt_flow:
+            if dense_owner is None:  # each dense pre point belongs where its nearest sampled point does
+                dense_owner = cKDTree(points).query(pre.dense.points)[1]
+            part_dense = pre.dense.points[m[dense_owner]]
+            if len(part_dense) >= 20:
+                joints[int(k)], refinements[int(k)] = refine_joint(joints[int(k)], part_dense, post.dense.points,
+                                                                   cfg.kinematics)
     # A moving proposal's type is decided by its motion (the paper classifies in kinematic
     # induction); the network's label stays for proposals that did not move.
     network_semantic = list(proposals.semantic)
@@ -417,7 +428,8 @@ def model(cfg: ModelConfig) -> ModelResult:
         "parts": [{"proposal": k, "semantic": proposals.semantic[k].value,
                    "network_semantic": network_semantic[k].value, "score": float(proposals.scores[k]),
                    "n_points": int(proposals.masks[k].sum()), "moving": bool(moving[k]),
-                   "joint": _joint_json(joints.get(k)), "joint_error": failures.get(k)}
+                   "joint": _joint_json(joints.get(k)), "joint_error": failures.get(k),
+                   "joint_refinement": refinements.get(k)}
                   for k in range(len(proposals.scores))],
         "timing_s": timing,
     }

@@ -45,6 +45,11 @@ class BenchConfig:
     """Also run the stage-isolation variants (ground-truth flow, ground-truth segmentation)."""
     ablation: bool = False
     """Also run the energy ablation (paper Table 3): the full pipeline with one term switched off."""
+    verify: bool = True
+    """Check every exported URDF with ``siam verify`` (MuJoCo and PyBullet)."""
+    reuse_captures: bool = False
+    """Model the captures already in out/captures (an earlier run with the same seeds) instead of
+    simulating them again; their simulation times are then not re-measured."""
 
 
 def split_categories(split: str) -> tuple[str, ...]:
@@ -81,9 +86,12 @@ def run_bench(cfg: BenchConfig) -> dict:
         dst = out / "captures" / f"{cat}_{seed}"
         t0 = time.perf_counter()
         try:
-            r = simulate(SimulateConfig(out=dst, category=cat, seed=seed, depth_noise=cfg.depth_noise, overwrite=True))
-            row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
-                   "reason": r.reason, "error": None}
+            if cfg.reuse_captures and (dst / "capture.json").is_file():
+                row = _reused_row(dst, cat, seed)
+            else:
+                r = simulate(SimulateConfig(out=dst, category=cat, seed=seed, depth_noise=cfg.depth_noise, overwrite=True))
+                row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
+                       "reason": r.reason, "error": None}
         except SiamError as exc:
             row = {"category": cat, "seed": seed, "wall_s": time.perf_counter() - t0, "moved": False, "fraction": None,
                    "reason": "", "error": f"{type(exc).__name__}: {exc}"}
@@ -95,7 +103,9 @@ def run_bench(cfg: BenchConfig) -> dict:
                 flags = VARIANTS[variant]
                 try:
                     res = model(ModelConfig(capture=dst, out=out / "models" / variant / f"{cat}_{seed}", figures=False,
-                                            overwrite=True, **flags))
+                                            overwrite=True, shape=variant == "siam", **flags))
+                    if variant == "siam" and cfg.verify and res.urdf is not None:
+                        res.evaluation.metrics["verify"] = _verify_row(res.urdf)
                     evals[variant].append((cat, res.evaluation))
                     row["model"][variant] = res.evaluation.metrics
                 except SiamError as exc:
@@ -112,7 +122,7 @@ def run_bench(cfg: BenchConfig) -> dict:
             "n": len(r),
             "success_rate": float(np.mean([x["success"] for x in r])) if r else None,
             "errors": sum(x["error"] is not None for x in r),
-            "wall_s": _stats([x["wall_s"] for x in r]),
+            "wall_s": _stats([x["wall_s"] for x in r if x["wall_s"] is not None]),
             "moved_fraction": _stats([x["fraction"] for x in r if x["fraction"] is not None]),
             "model": {v: summarise([e for c, e in evals[v] if c == cat]) for v in evals if evals[v]},
         }
@@ -121,12 +131,13 @@ def run_bench(cfg: BenchConfig) -> dict:
         "stage": "simulate + model" if cfg.model else "simulate",
         "n_objects": len(rows),
         "machine": f"{platform.machine()}, {__import__('os').cpu_count()} cores, {platform.python_version()}",
+        "captures": "reused from an earlier run" if cfg.reuse_captures else "simulated",
         "date": time.strftime("%Y-%m-%d"),
         "depth_noise": cfg.depth_noise,
         "overall": {
             "success_rate": float(np.mean([x["success"] for x in rows])) if rows else None,
             "errors": sum(x["error"] is not None for x in rows),
-            "wall_s": _stats([x["wall_s"] for x in rows]),
+            "wall_s": _stats([x["wall_s"] for x in rows if x["wall_s"] is not None]),
             "moved_fraction": _stats([x["fraction"] for x in rows if x["fraction"] is not None]),
             "model": {g: {v: summarise([e for c, e in evals[v] if c in members]) for v in evals if evals[v]}
                       for g, members in groups.items() if members},
@@ -138,6 +149,35 @@ def run_bench(cfg: BenchConfig) -> dict:
     (out / "table.md").write_text(format_table(summary))
     write_config(out, cfg, None)
     return summary
+
+
+def _reused_row(capture: Path, cat: str, seed: int) -> dict:
+    """A simulation row for a capture written by an earlier run (no wall time)."""
+    from siam.capture import read_ground_truth
+
+    doc = json.loads((capture / "capture.json").read_text())
+    gt = read_ground_truth(capture, load_meshes=False)
+    fraction = None
+    if gt.moved_part is not None:
+        j = gt.joint_of(gt.moved_part)
+        fraction = abs(j.delta) / j.range if j.range > 0 else None
+    return {"category": cat, "seed": seed, "wall_s": None, "moved": bool(doc["moved"]), "fraction": fraction,
+            "reason": doc.get("moved_reason", ""), "error": None}
+
+
+def _verify_row(urdf: Path) -> dict:
+    """``siam verify`` of one exported URDF: pass per engine, the replay distance, what failed."""
+    from siam.export.verify import VerifyConfig, verify
+
+    try:
+        report = verify(VerifyConfig(urdf=urdf))
+    except SiamError as exc:
+        return {"mujoco": False, "pybullet": False, "replay_mm": None, "failed": [f"{type(exc).__name__}: {exc}"]}
+    out = {engine: all(r.passed for r in report.rows if r.engine == engine) for engine in ("mujoco", "pybullet")}
+    replay = [r.value for r in report.rows if r.check == "replay" and r.value is not None]
+    out["replay_mm"] = float(np.mean(replay)) if replay else None
+    out["failed"] = [f"{r.engine} {r.check}: {r.detail}" for r in report.rows if not r.passed]
+    return out
 
 
 ISOLATION = {
@@ -194,6 +234,30 @@ def summarise(evals: list[ObjectEval | None]) -> dict:
         "time_segmentation_s": timing("segmentation"),
         "time_kinematics_s": timing("kinematics"),
         "time_flow_segmentation_kinematics_s": timing("flow_segmentation_kinematics"),
+        **_shape_summary(ok),
+    }
+
+
+def _shape_summary(ok: list[ObjectEval]) -> dict:
+    """Chamfer, watertightness, verify pass rates and reconstruction time over the objects that
+    have them (the full pipeline only)."""
+    shaped = [e.metrics for e in ok if "chamfer_mm" in e.metrics]
+    if not shaped:
+        return {}
+    parts = [v for m in shaped for k, v in m["chamfer_mm"]["parts"].items() if k != "base" and v is not None]
+    water = [w for m in shaped for w in m["watertight"].values()]
+    checked = [m["verify"] for m in shaped if "verify" in m]
+    return {
+        "chamfer_whole_mm": _stats([m["chamfer_mm"]["whole"] for m in shaped if m["chamfer_mm"]["whole"] is not None]),
+        "chamfer_moving_parts_mm": _stats(parts),
+        "chamfer_base_mm": _stats([m["chamfer_mm"]["parts"]["base"] for m in shaped if "base" in m["chamfer_mm"]["parts"]]),
+        "chamfer_l2_unit_x1000_whole": _stats([m["chamfer_l2_unit_x1000"]["whole"] for m in shaped]),
+        "watertight_rate": float(np.mean(water)) if water else None,
+        "verify_mujoco_rate": float(np.mean([v["mujoco"] for v in checked])) if checked else None,
+        "verify_pybullet_rate": float(np.mean([v["pybullet"] for v in checked])) if checked else None,
+        "replay_mm": _stats([v["replay_mm"] for v in checked if v["replay_mm"] is not None]),
+        "time_reconstruction_export_s": _stats([m["timing_s"]["reconstruction_export"] for m in shaped
+                                                if "reconstruction_export" in m["timing_s"]]),
     }
 
 
@@ -236,12 +300,22 @@ def format_table(summary: dict) -> str:
              _fmt(s["flow_epe3d_moving_m"]["mean"], ".4f")),
             ("Time, flow + segmentation + kinematics, median (s)", lambda s: "-" if not s else
              _fmt(s["time_flow_segmentation_kinematics_s"]["median"], ".2f")),
+            ("Shape reconstruction, Chamfer distance mean (mm): moving parts, whole", lambda s: "-" if not s or
+             "chamfer_whole_mm" not in s else
+             f"{_fmt(s['chamfer_moving_parts_mm']['mean'], '.1f')}, {_fmt(s['chamfer_whole_mm']['mean'], '.1f')}"),
+            ("Part meshes watertight", lambda s: "-" if not s or "watertight_rate" not in s else
+             _fmt(s["watertight_rate"], ".0%")),
+            ("siam verify passed: MuJoCo / PyBullet", lambda s: "-" if not s or s.get("verify_mujoco_rate") is None
+             else f"{_fmt(s['verify_mujoco_rate'], '.0%')} / {_fmt(s['verify_pybullet_rate'], '.0%')}"),
+            ("Time, reconstruction + export, median (s)", lambda s: "-" if not s or "time_reconstruction_export_s" not in s
+             else _fmt(s["time_reconstruction_export_s"]["median"], ".1f")),
         ]
         lines += [head, sep]
         for title, fn in sections:
             lines.append(f"| **{title}** |" + " |" * (len(cats) + 3))
             for v in variants:
-                if v != "siam" and "flow" in title.lower() and "EPE" in title:
+                if v != "siam" and (("flow" in title.lower() and "EPE" in title) or title.startswith(
+                        ("Shape", "Part meshes", "siam verify", "Time, reconstruction"))):
                     continue
                 lines.append(f"| {VARIANT_NAMES[v]} | {cells(v, fn)} |")
         lines.append("")

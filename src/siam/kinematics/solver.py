@@ -42,6 +42,15 @@ class KinematicsConfig:
     """Prismatic: translating the points reproduces the flow (Eq. 11)."""
     rigid_init: bool = True
     """Start from the rigid fit; off, start from a generic guess (ablation only)."""
+    refine_dense: bool = True
+    """After the energies, align the part's dense pre-interaction points to the dense
+    post-interaction cloud (trimmed ICP from the estimate) and keep the joint that fits better."""
+    refine_trim: float = 0.6
+    """Share of closest correspondences the refinement fits (the rest: occluded or revealed)."""
+    refine_max_turn_deg: float = 5.0
+    refine_max_shift_m: float = 0.03
+    """The refinement may turn the axis and move it at most this much (and change the state by
+    at most half); beyond, ICP found another fit and the energies' estimate stands."""
     min_rotation_deg: float = 4.0
     """A rigid fit rotating more than this is revolute, else prismatic."""
     min_flow: float = 0.002
@@ -233,3 +242,52 @@ def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig =
         moved = points + axis * delta
     residual = float(np.linalg.norm(points + flow - moved, axis=1).mean())
     return JointEstimate(type=jtype, axis=axis, origin=origin, delta=delta, residual=residual, status=status)
+
+
+def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.ndarray,
+                 cfg: KinematicsConfig = KinematicsConfig(), iterations: int = 30) -> tuple[JointEstimate, dict]:
+    """Refine a joint against the dense clouds: trimmed ICP of the part's pre-interaction points
+    onto the post-interaction cloud, started from the joint's motion, read back as a joint of the
+    same type. The refined joint is kept only when its trimmed fit is better.
+
+    Returns:
+        the joint to use, and what the refinement found (residuals before and after, kept or not).
+    """
+    from scipy.spatial import cKDTree
+
+    from siam.geometry import apply, joint_transform
+    from siam.perceive.flow import trimmed_icp
+
+    tree = cKDTree(post_points)
+    k = max(3, int(cfg.refine_trim * len(part_points)))
+
+    def residual(T: np.ndarray) -> float:
+        d, _ = tree.query(apply(T, part_points))
+        return float(np.mean(np.partition(d, k - 1)[:k]))
+
+    T0 = joint_transform(joint.type, joint.axis, joint.origin, joint.delta)
+    T = trimmed_icp(part_points, tree, post_points, T0, iterations, cfg.refine_trim)
+    centroid = part_points.mean(axis=0)
+    if joint.type is JointType.REVOLUTE:
+        screw = screw_from_motion(T, centroid, 0.0)
+        axis, origin, delta = screw.axis, screw.origin, screw.delta
+        if screw.type is not JointType.REVOLUTE or axis @ joint.axis < 0.9:
+            return joint, {"kept": False, "reason": "the fit stopped rotating about the estimated axis"}
+    else:
+        t = T[:3, 3]
+        delta = float(np.linalg.norm(t))
+        axis, origin = (t / delta if delta > 0 else joint.axis), None
+        if axis @ joint.axis < 0.9:
+            return joint, {"kept": False, "reason": "the fit left the estimated direction"}
+    from siam.evaluate.metrics import axis_angle_error_deg, line_distance
+
+    turn = axis_angle_error_deg(axis, joint.axis)
+    shift = line_distance(origin, axis, joint.origin, joint.axis) if origin is not None else 0.0
+    if turn > cfg.refine_max_turn_deg or shift > cfg.refine_max_shift_m or abs(delta - joint.delta) > 0.5 * joint.delta:
+        # ICP slid into another basin (a flap sliding along its own plane): the estimate stands.
+        return joint, {"kept": False, "reason": f"the fit moved too far from the estimate (axis {turn:.1f} deg, "
+                       f"{shift * 1000:.0f} mm, state {joint.delta:.4f} -> {delta:.4f})"}
+    refined = JointEstimate(joint.type, axis, origin, delta, joint.residual, joint.status)
+    before, after = residual(T0), residual(joint_transform(joint.type, axis, origin, delta))
+    kept = after < before
+    return (refined if kept else joint), {"kept": kept, "residual_before_m": before, "residual_after_m": after}
