@@ -376,21 +376,22 @@ def model(cfg: ModelConfig) -> ModelResult:
     joints: dict[int, JointEstimate] = {}
     failures: dict[int, str] = {}
     refinements: dict[int, dict] = {}
-    dense_owner = None
     for k in np.nonzero(moving)[0]:
         m = proposals.masks[k]
         try:
             joints[int(k)] = estimate_joint(points[m], flow[m], cfg.kinematics)
         except EstimationError as exc:
             failures[int(k)] = str(exc)
-            continue
-        if cfg.kinematics.refine_dense and not cfg.gt_flow:
-            if dense_owner is None:  # each dense pre point belongs where its nearest sampled point does
-                dense_owner = cKDTree(points).query(pre.dense.points)[1]
-            part_dense = pre.dense.points[m[dense_owner]]
+    if cfg.kinematics.refine_dense and not cfg.gt_flow and joints:
+        # Proposals moving by one joint are one part: refine that joint once, on all their points.
+        owner = cKDTree(points).query(pre.dense.points)[1]  # a dense point goes where its nearest sample does
+        _, part_joints, groups = part_labels(proposals.masks, joints)
+        for part, members in groups.items():
+            part_dense = pre.dense.points[proposals.masks[members].any(axis=0)[owner]]
             if len(part_dense) >= 20:
-                joints[int(k)], refinements[int(k)] = refine_joint(joints[int(k)], part_dense, post.dense.points,
-                                                                   cfg.kinematics)
+                refined, info = refine_joint(part_joints[part], part_dense, post.dense.points, cfg.kinematics)
+                for k in members:
+                    joints[k], refinements[k] = refined, info
     # A moving proposal's type is decided by its motion (the paper classifies in kinematic
     # induction); the network's label stays for proposals that did not move.
     network_semantic = list(proposals.semantic)

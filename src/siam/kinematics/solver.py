@@ -248,7 +248,8 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
                  cfg: KinematicsConfig = KinematicsConfig(), iterations: int = 30) -> tuple[JointEstimate, dict]:
     """Refine a joint against the dense clouds: trimmed ICP of the part's pre-interaction points
     onto the post-interaction cloud, started from the joint's motion, read back as a joint of the
-    same type. The refined joint is kept only when its trimmed fit is better.
+    same type (revolute: axis, origin and angle; prismatic: the travel along the estimated axis).
+    The refined joint is kept only when its trimmed fit is better.
 
     Returns:
         the joint to use, and what the refinement found (residuals before and after, kept or not).
@@ -274,11 +275,9 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
         if screw.type is not JointType.REVOLUTE or axis @ joint.axis < 0.9:
             return joint, {"kept": False, "reason": "the fit stopped rotating about the estimated axis"}
     else:
-        t = T[:3, 3]
-        delta = float(np.linalg.norm(t))
-        axis, origin = (t / delta if delta > 0 else joint.axis), None
-        if axis @ joint.axis < 0.9:
-            return joint, {"kept": False, "reason": "the fit left the estimated direction"}
+        # A drawer front is a plane ICP can slide along, sideways: only the travel is refined.
+        axis, origin = joint.axis, None
+        delta = float(T[:3, 3] @ axis)
     from siam.evaluate.metrics import axis_angle_error_deg, line_distance
 
     turn = axis_angle_error_deg(axis, joint.axis)
