@@ -132,3 +132,33 @@ def test_empty_depth_and_wrong_intrinsics_are_named(small_capture, tmp_path, cap
     assert main(["model", str(cap), "--out", str(tmp_path / "m")]) == 2
     err = capsys.readouterr().err
     assert "320" in err and "160" in err
+
+
+def test_a_failed_export_leaves_no_model_folder(small_capture, tmp_path, capsys, monkeypatch):
+    from siam import pipeline
+    from siam.errors import ExportError
+
+    def broken(*args, **kwargs):
+        raise ExportError("object.urdf: the re-loaded URDF does not validate (injected)")
+
+    monkeypatch.setattr(pipeline, "export_urdf", broken)
+    out = tmp_path / "model"
+    assert main(["model", str(small_capture.capture_dir), "--out", str(out)]) == 2
+    assert "does not validate (injected)" in capsys.readouterr().err
+    assert not out.exists() and list(tmp_path.iterdir()) == []  # no temporary sibling either
+
+
+def test_verify_cli_exit_codes(small_capture, tmp_path, capsys):
+    out = tmp_path / "model"
+    assert main(["model", str(small_capture.capture_dir), "--out", str(out), "--no-figures"]) == 0
+    capsys.readouterr()
+    assert main(["verify", str(out / "object.urdf")]) == 0
+    table = capsys.readouterr().out
+    assert table.count(" pass ") >= 8 and "all checks passed" in table
+    assert main(["verify", str(tmp_path / "nothing.urdf")]) == 2
+    assert "nothing.urdf" in capsys.readouterr().err
+    # A mesh reference leaving the model folder is refused before any engine runs.
+    urdf = out / "object.urdf"
+    urdf.write_text(urdf.read_text().replace('filename="meshes/base.obj"', 'filename="../base.obj"'))
+    assert main(["verify", str(urdf)]) == 2
+    assert "../base.obj" in capsys.readouterr().err

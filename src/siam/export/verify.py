@@ -651,7 +651,8 @@ def _check_sweep(engine: str, sim: _Sim, model: _Model, cfg: VerifyConfig) -> li
 def _check_replay(engine: str, sim: _Sim, model: _Model, replay: ReplaySpec | None, cfg: VerifyConfig) -> CheckRow:
     """Pose the model at the post-interaction joint states, ray-cast the capture camera and
     compare with the observed points: symmetric Chamfer distance in mm (mean of the two mean
-    nearest-neighbour distances), both clouds cropped to the observed bounding box + margin."""
+    nearest-neighbour distances), both clouds cropped to the observed bounding box + margin (not
+    below the observed cloud's lowest point)."""
     if replay is None:
         return CheckRow(engine, "replay", True, None, "mm", f"skipped: no {REPLAY_NAME} next to the URDF")
     q = _home(model)
@@ -669,6 +670,9 @@ def _check_replay(engine: str, sim: _Sim, model: _Model, replay: ReplaySpec | No
     rendered = _raycast_points(meshes, replay.K, replay.T_world_cam)
     lo = replay.observed.min(axis=0) - cfg.crop_margin_m
     hi = replay.observed.max(axis=0) + cfg.crop_margin_m
+    # The observed cloud stops at the floor band its cut removed (a box's bottom, a plinth);
+    # the model is compared above the same height, not below it.
+    lo[2] = replay.observed[:, 2].min()
     rendered = rendered[np.all((rendered >= lo) & (rendered <= hi), axis=1)]
     if len(rendered) == 0:
         return CheckRow(engine, "replay", False, None, "mm", "the model casts no points near the observed cloud")

@@ -69,6 +69,8 @@ class ReconstructConfig:
     """Hollow-shell prior: cabinets, safes, ovens, pots are panels round an empty inside, so
     unseen space deeper than this behind the surface is empty (None: solid)."""
     seal_voxels: int = 3
+    min_cavity_m3: float = 2e-4
+    """Closed pockets of seen free space smaller than this (about 6 cm across) are filled as noise."""
     """Openings narrower than about twice this many voxels do not connect a cavity to the outside."""
     mesh_vote_neighbours: int = 50
     """Mesh vertices each part-proposal point votes for (the paper's 50)."""
@@ -286,7 +288,9 @@ def _mesh_from_field(field: np.ndarray, origin: np.ndarray, voxel: float):
     padded = np.pad(field, 1, constant_values=1.0)
     padded[np.abs(padded) < 1e-6] = 1e-6  # no vertex exactly on the level: MC would emit degenerate faces
     verts, faces, _, _ = marching_cubes(padded, level=0.0, spacing=(voxel, voxel, voxel))
-    mesh = trimesh.Trimesh(verts + origin - voxel, faces, process=True)
+    # No vertex merging: two MC vertices at one position (where two sheets of surface touch) are
+    # distinct vertices of a closed surface; merging them makes edges with four faces.
+    mesh = trimesh.Trimesh(verts + origin - voxel, faces, process=False)
     if mesh.volume < 0:
         mesh.invert()
     return mesh
@@ -449,7 +453,13 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     sealed = ndimage.binary_closing(~empty, structure=cross, iterations=cfg.seal_voxels, border_value=0)
     outside = ndimage.binary_fill_holes(sealed | ~empty) == 0  # empty space reachable past the seals
     outside = ndimage.binary_dilation(outside, structure=cross, iterations=cfg.seal_voxels, mask=empty)
-    field[empty & ~outside] = -1.0
+    pockets, n_pockets = ndimage.label(empty & ~outside)
+    if n_pockets:
+        # Small pockets are noise; a large one is an inside some frame saw (a box's inside seen
+        # past its opened lid, a drawer's inside): it stays empty.
+        sizes = np.bincount(pockets.ravel())[1:] * voxel ** 3
+        small = np.concatenate([[False], sizes < cfg.min_cavity_m3])
+        field[small[pockets]] = -1.0
     solid = _mesh_from_field(field, origin, voxel)  # the surface the proposal points vote on
     timing["mesh"] = time.perf_counter() - t
 
