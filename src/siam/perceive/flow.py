@@ -121,11 +121,13 @@ def _circle_rotation(path: np.ndarray) -> np.ndarray | None:
     return joint_transform(JointType.REVOLUTE, normal, center, float(angle))
 
 
-def _observed_depth(frame: RGBDFrame, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def observed_depth(frame: RGBDFrame, points: np.ndarray, T_cam_world: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Depth the camera of ``frame`` saw along each point's ray (0 = no reading or out of view),
-    and the point's own depth in that camera."""
-    T_cam_world = np.linalg.inv(frame.T_world_cam)
-    cam = points @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
+    and the point's own depth in that camera (``T_cam_world``: the camera's inverse pose, given
+    when it is already known or when the points live in a moved part's frame)."""
+    if T_cam_world is None:
+        T_cam_world = np.linalg.inv(frame.T_world_cam)
+    cam = points @ T_cam_world[:3, :3].T.astype(points.dtype) + T_cam_world[:3, 3].astype(points.dtype)
     K = frame.K
     z = cam[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -145,7 +147,7 @@ def _evidence(points: np.ndarray, frame: RGBDFrame, tree: cKDTree, tol: float) -
     within ``tol``), HIDDEN (no reading, or something nearer the camera covers it) or
     CONTRADICTED (the camera saw past it, so nothing is there)."""
     d, _ = tree.query(points, distance_upper_bound=tol)
-    seen, z = _observed_depth(frame, points)
+    seen, z = observed_depth(frame, points)
     out = np.full(len(points), HIDDEN, dtype=np.int8)
     out[(seen > z + tol)] = CONTRADICTED
     out[np.isfinite(d)] = EXPLAINED

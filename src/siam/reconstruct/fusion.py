@@ -25,6 +25,7 @@ from scipy.spatial import ConvexHull, cKDTree
 from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform
 from siam.perceive.cloud import CloudConfig, backproject
+from siam.perceive.flow import observed_depth
 from siam.types import Capture, JointEstimate, JointType, RGBDFrame
 
 STATIC = 0
@@ -184,20 +185,6 @@ def _motion_ratios(capture: Capture, joint: JointEstimate, times: list[float], n
     return out
 
 
-def _observed_depth(frame: RGBDFrame, points: np.ndarray, T_cam_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Measured depth along each point's ray (0 where none) and the point's own depth."""
-    cam = points @ T_cam_world[:3, :3].T.astype(points.dtype) + T_cam_world[:3, 3].astype(points.dtype)
-    z = cam[:, 2]
-    K = frame.K
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.floor(cam[:, 0] / z * K.fx + K.cx + 0.5)
-        v = np.floor(cam[:, 1] / z * K.fy + K.cy + 0.5)
-    ok = (z > 1e-3) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-    seen = np.zeros(len(points), np.float32)
-    seen[ok] = frame.depth[v[ok].astype(np.int64), u[ok].astype(np.int64)]
-    return seen, z
-
-
 @dataclass
 class _Frame:
     name: str
@@ -237,7 +224,7 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     allowed = np.zeros((n, len(labels)), bool)
     for i, lab in enumerate(labels):
         y = x if lab == STATIC else apply(np.linalg.inv(f.motions[lab]), x)
-        seen, z = _observed_depth(pre, y, T_pre)
+        seen, z = observed_depth(pre, y, T_pre)
         allowed[:, i] = ~((seen > 0) & (seen > z + cfg.near))
         d, _ = refs[lab].query(y, distance_upper_bound=cfg.near) if lab in refs else (np.full(n, np.inf), None)
         cost[:, i] = np.where(allowed[:, i], d, np.inf)
@@ -423,7 +410,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     protected = protected.ravel()
     for f in frames:
         test = np.flatnonzero(~free & inside & (~protected if f.moved else True))
-        seen, z = _observed_depth(f.frame, grid[test], np.linalg.inv(f.frame.T_world_cam))
+        seen, z = observed_depth(f.frame, grid[test], np.linalg.inv(f.frame.T_world_cam))
         margin = cfg.carve_margin + cfg.carve_margin_per_m2 * seen ** 2
         free[test[(seen > 0) & (z < seen - margin)]] = True
     timing["carve"] = time.perf_counter() - t

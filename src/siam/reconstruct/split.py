@@ -20,12 +20,10 @@ def _tree(points: np.ndarray) -> cKDTree:
 
 
 def vertex_labels(vertices: np.ndarray, points: np.ndarray, point_labels: np.ndarray, labels: list[int],
-                  neighbours: int, reach: float, normals: np.ndarray | None = None) -> np.ndarray:
+                  neighbours: int, reach: float) -> np.ndarray:
     """Majority vote of the proposal points over their ``neighbours`` nearest vertices; vertices
-    no point voted for take the label of the nearest vertex that got votes within ``reach`` when
-    it faces the same or the opposite way (the back of a lid or a door: normals within 60 degrees
-    of parallel), not across (a lid's label does not run down the box's unseen sides); else they
-    are static (the unseen back of an object)."""
+    no point voted for take the label of the nearest vertex that got votes within ``reach``, else
+    they are static (the unseen back of an object)."""
     k = min(neighbours, len(vertices))
     _, nn = _tree(vertices).query(points, k=k, workers=-1)
     nn = nn.reshape(len(points), k)
@@ -36,10 +34,7 @@ def vertex_labels(vertices: np.ndarray, points: np.ndarray, point_labels: np.nda
     voted = votes.sum(axis=1) > 0
     if (~voted).any() and voted.any():
         d, j = _tree(vertices[voted]).query(vertices[~voted], workers=-1)
-        near = d <= reach
-        if normals is not None:
-            near &= np.einsum("ij,ij->i", normals[~voted], normals[voted][j]) > 0.5
-        out[~voted] = np.where(near, out[voted][j], STATIC)
+        out[~voted] = np.where(d <= reach, out[voted][j], STATIC)
     return out
 
 
@@ -109,7 +104,7 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
 
     labels = [STATIC] + sorted(moving)
     vlab = vertex_labels(np.asarray(whole.vertices), points, point_labels, labels, cfg.mesh_vote_neighbours,
-                         cfg.part_reach, np.asarray(whole.vertex_normals))
+                         cfg.part_reach)
     # Voxels pick their part on a grid twice as coarse (8x fewer nearest-vertex queries).
     coarse = field[::2, ::2, ::2] < 0.999
     ijk = np.argwhere(coarse)
