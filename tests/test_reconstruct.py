@@ -5,7 +5,6 @@ import pytest
 import trimesh
 
 from siam.evaluate.metrics import chamfer_distance_mm
-from siam.geometry import joint_transform
 from siam.reconstruct import ReconstructConfig, reconstruct
 from siam.reconstruct.split import part_labels, same_motion, vertex_labels
 from siam.types import (
@@ -17,7 +16,6 @@ from siam.types import (
     GraspSource,
     JointEstimate,
     JointType,
-    PartProposals,
     RGBDFrame,
     SolverStatus,
 )

@@ -641,7 +641,7 @@ def _check_sweep(engine: str, sim: _Sim, model: _Model, cfg: VerifyConfig) -> li
                 reached_lo = min(reached_lo, q[k])
         short = max(j.upper - reached_hi, reached_lo - j.lower, 0.0) / j.range
         ok = finite and short <= cfg.reach_tolerance
-        detail = (f"non-finite state during the sweep" if not finite else
+        detail = ("non-finite state during the sweep" if not finite else
                   f"reached [{reached_lo:.4g}, {reached_hi:.4g}] of [{j.lower:.4g}, {j.upper:.4g}] {j.unit}")
         rows.append(CheckRow(engine, f"sweep {j.name}", ok, 100.0 * short if finite else None,
                              "% range short", detail))

@@ -90,7 +90,7 @@ class Reconstruction:
     """Closed meshes in the world frame at the pre-interaction configuration."""
 
     whole: object  # trimesh.Trimesh, the whole object's closed surface
-    parts: dict[int, object]  # 0 = static base, k = moving proposal index -> trimesh.Trimesh
+    parts: dict[int, object]  # 0 = static base, k = moving part -> trimesh.Trimesh
     T_world_base: np.ndarray  # upright frame at the bottom centre of the extent, x towards the camera
     extent: np.ndarray  # 3 full side lengths of the extent box, in T_world_base axes
     voxel: float
@@ -290,8 +290,8 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     Args:
         capture: the capture (pre, post, views, trajectory).
         points: N x 3 sampled pre-interaction cloud (world) the proposals were made on.
-        point_labels: N part labels of ``points``: 0 static, k a moving proposal with a joint.
-        joints: moving proposal index -> estimated joint (world frame).
+        point_labels: N part labels of ``points``: 0 static, k a moving part (``part_labels``).
+        joints: moving part -> its estimated joint (world frame).
 
     Raises:
         EstimationError: nothing to reconstruct (no occupied voxel).
@@ -327,7 +327,6 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
         frames.append(_Frame(name, fr, motions, moved=bool(moving) and r > 0))
 
     # Reference surfaces: the dense pre cloud, each point labelled like its nearest sampled point.
-    pre_world, _ = backproject(pre)
     loose = _upright_box(points, cloud.floor_z, pre.T_world_cam[:3, 3], cfg.frame_margin)
     for f in frames:
         gripper = None
@@ -356,6 +355,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     box = _upright_box(back, cloud.floor_z, pre.T_world_cam[:3, 3], cfg.extent_margin)
     corners = box.corners()
     volume = float(np.prod(box.hi - box.lo))
+    # The grid is the world-axis box round the yawed extent (up to 2x its volume): 1.35^3 ~ 2.5.
     voxel = max(cfg.min_voxel, (volume / cfg.max_voxels) ** (1 / 3) * 1.35)
     lo_idx = np.floor(corners.min(axis=0) / voxel).astype(int) - 2
     hi_idx = np.ceil(corners.max(axis=0) / voxel).astype(int) + 2

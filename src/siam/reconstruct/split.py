@@ -98,7 +98,7 @@ def _largest_pieces(mesh, share: float):
 
 def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, voxel: float, whole, points: np.ndarray,
                 point_labels: np.ndarray, moving: dict[int, JointEstimate], cfg) -> dict[int, object]:
-    """Closed mesh per part (0 = static base, k = moving proposal) from the fused solid field
+    """Closed mesh per part (0 = static base, k = moving part) from the fused solid field
     (``measured``: voxels the TSDF observed; each part is hollowed on its own)."""
     from siam.reconstruct.fusion import _mesh_from_field, hollow
 
