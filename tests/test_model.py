@@ -113,6 +113,14 @@ def test_bench_summary_counts_failures(small_capture, tmp_path):
     s = summarise([r.evaluation, None])
     assert s["n"] == 2 and s["failed"] == 1 and s["type_accuracy"] == 0.5
     assert s["ap50_all"] == pytest.approx(1.0)
+    # The shape rows come from the objects that were reconstructed, the verify rows from those checked.
+    metrics = r.evaluation.metrics
+    assert s["chamfer_whole_mm"]["mean"] == pytest.approx(metrics["chamfer_mm"]["whole"])
+    assert s["watertight_rate"] == 1.0 and s["verify_mujoco_rate"] is None
+    metrics["verify"] = {"mujoco": True, "pybullet": False, "replay_mm": 4.0, "failed": ["pybullet sweep"]}
+    s = summarise([r.evaluation])
+    assert s["verify_mujoco_rate"] == 1.0 and s["verify_pybullet_rate"] == 0.0 and s["replay_mm"]["mean"] == 4.0
+    assert s["time_reconstruction_export_s"]["max"] == pytest.approx(metrics["timing_s"]["reconstruction_export"])
 
 
 def test_empty_depth_and_wrong_intrinsics_are_named(small_capture, tmp_path, capsys):
