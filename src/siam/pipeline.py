@@ -18,8 +18,8 @@ from scipy.spatial import cKDTree
 from siam.capture import check_output_folder, read_capture, read_ground_truth, write_atomically, write_capture
 from siam.errors import EstimationError, InvalidInputError, NoMotionError
 from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
-from siam.export import ExportConfig, ExportPart, ReplaySpec, VerifyConfig, export_urdf, verify, write_replay
 from siam.evaluate.truth import true_flow, true_instances
+from siam.export import ExportConfig, ExportPart, ReplaySpec, VerifyConfig, export_urdf, verify, write_replay
 from siam.kinematics.solver import KinematicsConfig, estimate_joint, refine_joint
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
@@ -405,16 +405,15 @@ def model(cfg: ModelConfig) -> ModelResult:
         t = time.perf_counter()
         labels, part_joints, groups = part_labels(proposals.masks, joints)
         recon = reconstruct(capture, points, labels, part_joints, cfg.cloud, cfg.reconstruct)
-        parts = {"base": recon.parts[0]} if 0 in recon.parts else {}
-        parts |= {f"part_{k}": recon.parts[k] for k in part_joints if k in recon.parts}
+        part_of = {"base": 0} | {f"part_{k}": k for k in part_joints}  # URDF link name -> part id
+        parts = {name: recon.parts[k] for name, k in part_of.items() if k in recon.parts}
         timing["reconstruction"] = time.perf_counter() - t
 
     evaluation, shape_metrics = None, None
     if gt is not None:
         if recon is not None:
             gt_meshes = read_ground_truth(folder, load_meshes=True)
-            shape_metrics = evaluate_shape(parts, recon.whole, {n: (0 if n == "base" else int(n[5:])) for n in parts},
-                                           pre.sampled.labels, labels, gt_meshes)
+            shape_metrics = evaluate_shape(parts, recon.whole, part_of, pre.sampled.labels, labels, gt_meshes)
         evaluation = evaluate_object(pre.sampled.labels, gt, proposals, moving, joints, flow, flow_true, timing)
         if shape_metrics is not None:
             evaluation.metrics.update(shape_metrics)
@@ -440,7 +439,7 @@ def model(cfg: ModelConfig) -> ModelResult:
         doc["reconstruction"] = {
             "voxel_m": recon.voxel, "frames": recon.frames, "notes": recon.notes, "timing_s": recon.timing_s,
             "T_world_base": recon.T_world_base.tolist(), "extent_m": recon.extent.tolist(),
-            "parts": {n: {"proposals": [] if n == "base" else groups[int(n[5:])],
+            "parts": {n: {"proposals": groups.get(part_of[n], []),
                           "volume_m3": float(m.volume), "watertight": bool(m.is_watertight and m.is_winding_consistent)}
                       for n, m in parts.items()}}
     export_result: dict = {}
@@ -450,7 +449,7 @@ def model(cfg: ModelConfig) -> ModelResult:
             t_export = time.perf_counter()
             if "base" not in parts:
                 raise EstimationError(f"{folder}: the reconstruction has no static base to export")
-            movable = [ExportPart(n, m, part_joints[int(n[5:])]) for n, m in parts.items() if n != "base"]
+            movable = [ExportPart(n, m, part_joints[part_of[n]]) for n, m in parts.items() if n != "base"]
             result = export_urdf(parts["base"], movable, dst, recon.T_world_base, cfg.export)
             write_replay(dst, ReplaySpec(K=capture.post.K, T_world_cam=capture.post.T_world_cam,
                                          T_world_base=recon.T_world_base,
