@@ -51,8 +51,8 @@ class ExportConfig:
     """How meshes become links, inertials, joint limits and collision pieces."""
 
     density_kg_m3: float = 400.0
-    """Density of each link's enclosed volume (light wood), kg/m^3. Reconstructed parts are closed
-    solids, so a hollow drawer comes out heavier than the real one."""
+    """Density of each link's enclosed volume (light wood), kg/m^3. Reconstructed parts are 2 cm
+    shells round an empty inside (the hollow prior) or solid slabs (doors, lids)."""
     min_mass_kg: float = 0.05
     """Mass given to a part whose volume is degenerate (or below this mass), kg."""
     observed_fraction: float = 0.4
