@@ -70,9 +70,9 @@ class ReconstructConfig:
     """Hollow-shell prior: cabinets, safes, ovens, pots are panels round an empty inside, so
     unseen space deeper than this behind the surface is empty (None: solid)."""
     seal_voxels: int = 3
+    """Openings narrower than about twice this many voxels do not connect a cavity to the outside."""
     min_cavity_m3: float = 2e-4
     """Closed pockets of seen free space smaller than this (about 6 cm across) are filled as noise."""
-    """Openings narrower than about twice this many voxels do not connect a cavity to the outside."""
     mesh_vote_neighbours: int = 50
     """Mesh vertices each part-proposal point votes for (the paper's 50)."""
     part_reach: float = 0.04
@@ -243,11 +243,18 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     return out
 
 
+def _voxel_index(points: np.ndarray, lo_idx: np.ndarray, shape: tuple, voxel: float) -> tuple[np.ndarray, np.ndarray]:
+    """Grid index of the voxel nearest each point (grid point i sits at ``(lo_idx + i) * voxel``),
+    and which points fall inside the grid; ``shape`` may cover the first axes only."""
+    n = len(shape)
+    ijk = np.round(points[:, :n] / voxel).astype(np.int64) - lo_idx[:n]
+    return ijk, np.all((ijk >= 0) & (ijk < np.array(shape)), axis=1)
+
+
 def _below_observed(points: np.ndarray, grid: np.ndarray, lo_idx: np.ndarray, shape: tuple, voxel: float) -> np.ndarray:
     """Grid voxels at or below the highest observed point of their column (gaps of a few voxels
     in the height map closed)."""
-    ij = np.round(points[:, :2] / voxel).astype(np.int64) - lo_idx[:2]
-    ok = np.all((ij >= 0) & (ij < np.array(shape[:2])), axis=1)
+    ij, ok = _voxel_index(points, lo_idx, shape[:2], voxel)
     top = np.full(shape[:2], -np.inf)
     np.maximum.at(top, tuple(ij[ok].T), points[ok, 2])
     floor = np.where(np.isfinite(top), top, -1e9)
@@ -389,8 +396,8 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     coords, idx = vbg.voxel_coordinates_and_flattened_indices()
     tsdf = vbg.attribute("tsdf").reshape((-1,))[idx].numpy()
     weight = vbg.attribute("weight").reshape((-1,))[idx].numpy()
-    ijk = np.round(coords.numpy() / voxel).astype(int) - lo_idx
-    ok = (weight > 0) & np.all((ijk >= 0) & (ijk < np.array(shape)), axis=1)
+    ijk, ok = _voxel_index(coords.numpy(), lo_idx, shape, voxel)
+    ok &= weight > 0
     observed_tsdf = np.full(shape, np.nan, np.float32)
     observed_tsdf[tuple(ijk[ok].T)] = tsdf[ok]
     timing["tsdf"] = time.perf_counter() - t
@@ -403,8 +410,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     if moving:
         seeds = np.zeros(shape, bool)
         sel = pre_labels != STATIC
-        s_ijk = np.round(pre_pts[sel] / voxel).astype(int) - lo_idx
-        s_ok = np.all((s_ijk >= 0) & (s_ijk < np.array(shape)), axis=1)
+        s_ijk, s_ok = _voxel_index(pre_pts[sel], lo_idx, shape, voxel)
         seeds[tuple(s_ijk[s_ok].T)] = True
         protected = ndimage.distance_transform_edt(~seeds) * voxel <= cfg.part_thickness
     protected = protected.ravel()
@@ -432,9 +438,8 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     field = np.maximum(field, np.clip(box_sdf / (trunc * voxel), -1.0, 1.0))
     if not (field < 0).any():
         raise EstimationError("reconstruction: no occupied voxel; the object was not observed")
-    # A cavity no ray reached from outside is inside the object (a drawer seen open in later
-    # frames leaves measured free space behind its front in the pre configuration); gaps
-    # narrower than about two voxels (between a drawer and its carcass) do not count as openings.
+    # Empty pockets closed off from the outside (gaps narrower than about two voxels, between a
+    # drawer and its carcass, do not count as openings) are filled when small, see below.
     cross = ndimage.generate_binary_structure(3, 1)
     empty = field >= 0
     sealed = ndimage.binary_closing(~empty, structure=cross, iterations=cfg.seal_voxels, border_value=0)
