@@ -335,7 +335,7 @@ def model(cfg: ModelConfig) -> ModelResult:
     timing: dict[str, float] = {}
     t = time.perf_counter()
     capture = read_capture(folder, with_labels=has_gt)
-    gt = read_ground_truth(folder, load_meshes=False) if has_gt else None
+    gt = read_ground_truth(folder, load_meshes=cfg.shape) if has_gt else None  # meshes for the Chamfer distance
     timing["read"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -412,8 +412,7 @@ def model(cfg: ModelConfig) -> ModelResult:
     evaluation, shape_metrics = None, None
     if gt is not None:
         if recon is not None:
-            gt_meshes = read_ground_truth(folder, load_meshes=True)
-            shape_metrics = evaluate_shape(parts, recon.whole, part_of, pre.sampled.labels, labels, gt_meshes)
+            shape_metrics = evaluate_shape(parts, recon.whole, part_of, pre.sampled.labels, labels, gt)
         evaluation = evaluate_object(pre.sampled.labels, gt, proposals, moving, joints, flow, flow_true, timing)
         if shape_metrics is not None:
             evaluation.metrics.update(shape_metrics)
