@@ -91,15 +91,19 @@ def trimmed_icp(src: np.ndarray, tree: cKDTree, target: np.ndarray, T0: np.ndarr
     return T
 
 
-def _grasp_path(trajectory: EETrajectory | None) -> np.ndarray | None:
-    """End-effector positions while the gripper was closed on the part (None when never)."""
+def grasp_interval(trajectory: EETrajectory | None) -> tuple[int, int] | None:
+    """First and last trajectory rows with the gripper closed on the part (None when it closed
+    on fewer than three rows, or there is no trajectory)."""
     if trajectory is None:
         return None
-    closed = trajectory.gripper > 0.5
-    if closed.sum() < 3:
-        return None
-    idx = np.nonzero(closed)[0]
-    return trajectory.positions[idx[0]: idx[-1] + 1]
+    idx = np.nonzero(trajectory.gripper > 0.5)[0]
+    return (int(idx[0]), int(idx[-1])) if len(idx) >= 3 else None
+
+
+def _grasp_path(trajectory: EETrajectory | None) -> np.ndarray | None:
+    """End-effector positions while the gripper was closed on the part (None when never)."""
+    held = grasp_interval(trajectory)
+    return None if held is None else trajectory.positions[held[0]: held[1] + 1]
 
 
 def _circle_rotation(path: np.ndarray) -> np.ndarray | None:

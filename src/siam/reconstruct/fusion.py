@@ -25,7 +25,7 @@ from scipy.spatial import ConvexHull, cKDTree
 from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform
 from siam.perceive.cloud import CloudConfig, backproject
-from siam.perceive.flow import observed_depth
+from siam.perceive.flow import grasp_interval, observed_depth
 from siam.types import Capture, JointEstimate, JointType, RGBDFrame
 
 STATIC = 0
@@ -155,11 +155,11 @@ def _motion_ratios(capture: Capture, joint: JointEstimate, times: list[float], n
     """Share of the observed motion reached at each time, from the end-effector path while the
     gripper was closed (None: unknown, the frame is not fused)."""
     tr = capture.trajectory
-    closed = np.nonzero(tr.gripper > 0.5)[0] if tr is not None else np.array([], int)
-    if len(closed) < 3:
+    held = grasp_interval(tr)
+    if held is None:
         notes.append("the gripper never closed in the trajectory: views during the interaction are not fused")
         return [None] * len(times)
-    t0, t1 = tr.t[closed[0]], tr.t[closed[-1]]
+    t0, t1 = tr.t[held[0]], tr.t[held[1]]
 
     def progress(t: float) -> float:
         p0, p = _interp_position(tr, t0), _interp_position(tr, t)
