@@ -38,16 +38,14 @@ def look_at(eye, target) -> np.ndarray:
 
 
 def depth_image(meshes, T_world_cam) -> np.ndarray:
-    import open3d as o3d
     import open3d.core as o3c
 
-    scene = o3d.t.geometry.RaycastingScene()
-    for m in meshes:
-        scene.add_triangles(o3c.Tensor(np.asarray(m.vertices, np.float32)), o3c.Tensor(np.asarray(m.faces, np.uint32)))
+    from siam.raycast import camera_rays, mesh_scene
+
+    scene = mesh_scene(meshes)
     u, v = np.meshgrid(np.arange(K.width), np.arange(K.height))
-    cam = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u, float)], axis=-1).reshape(-1, 3)
-    dirs = cam @ T_world_cam[:3, :3].T
-    rays = np.hstack([np.broadcast_to(T_world_cam[:3, 3], dirs.shape), dirs]).astype(np.float32)
+    origins, dirs = camera_rays(K, T_world_cam, u, v)
+    rays = np.hstack([origins, dirs]).astype(np.float32)
     t = scene.cast_rays(o3c.Tensor(rays))["t_hit"].numpy()  # along unnormalised dirs: t is the z depth
     return np.where(np.isfinite(t), t, 0.0).reshape(K.height, K.width).astype(np.float32)
 

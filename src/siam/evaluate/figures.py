@@ -172,18 +172,15 @@ def model_figures(frame: RGBDFrame, points: np.ndarray, flow: np.ndarray, propos
 
 def _raycast(meshes: list, T_world_cam: np.ndarray, K, scale: float = 0.5) -> np.ndarray:
     """Shaded render of ``meshes`` (one colour each) from a pinhole camera (OpenCV axes)."""
-    import open3d as o3d
     import open3d.core as o3c
 
-    scene = o3d.t.geometry.RaycastingScene()
-    for m in meshes:
-        scene.add_triangles(o3c.Tensor(np.asarray(m.vertices, np.float32)), o3c.Tensor(np.asarray(m.faces, np.uint32)))
+    from siam.raycast import camera_rays, mesh_scene
+
+    scene = mesh_scene(meshes)
     W, H = int(K.width * scale), int(K.height * scale)
     u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
-    rays = np.stack([(u / scale - K.cx) / K.fx, (v / scale - K.cy) / K.fy, np.ones_like(u)], axis=-1).reshape(-1, 3)
-    dirs = rays @ T_world_cam[:3, :3].T
+    origins, dirs = camera_rays(K, T_world_cam, u / scale, v / scale)
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    origins = np.broadcast_to(T_world_cam[:3, 3], dirs.shape)
     hit = scene.cast_rays(o3c.Tensor(np.hstack([origins, dirs]).astype(np.float32)))
     ids = hit["geometry_ids"].numpy().astype(np.int64)
     normals = hit["primitive_normals"].numpy()

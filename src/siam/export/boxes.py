@@ -32,12 +32,11 @@ class MovingLink:
 
 def occupancy(mesh: trimesh.Trimesh, centres: np.ndarray) -> np.ndarray:
     """Which points lie inside the closed ``mesh`` (ray parity, Open3D/Embree)."""
-    import open3d as o3d
     import open3d.core as o3c
 
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3c.Tensor(np.asarray(mesh.vertices, np.float32)), o3c.Tensor(np.asarray(mesh.faces, np.uint32)))
-    return scene.compute_occupancy(o3c.Tensor(centres.astype(np.float32))).numpy().astype(bool)
+    from siam.raycast import mesh_scene
+
+    return mesh_scene([mesh]).compute_occupancy(o3c.Tensor(centres.astype(np.float32))).numpy().astype(bool)
 
 
 def merge_boxes(filled: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:

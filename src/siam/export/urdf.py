@@ -524,8 +524,9 @@ def _concavity(piece: trimesh.Trimesh, hull: trimesh.Trimesh, spacing: float) ->
     """Largest distance from ``hull``'s surface to ``piece`` (how far the hull bridges empty space)."""
     import open3d as o3d
 
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(piece.vertices.astype(np.float32)), o3d.core.Tensor(piece.faces.astype(np.uint32)))
+    from siam.raycast import mesh_scene
+
+    scene = mesh_scene([piece])
     n = int(np.clip(hull.area / spacing**2, 200, 20_000))
     samples = np.vstack([trimesh.sample.sample_surface(hull, n, seed=0)[0], hull.triangles_center])
     return float(scene.compute_distance(o3d.core.Tensor(samples.astype(np.float32))).numpy().max())

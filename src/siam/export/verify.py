@@ -690,15 +690,12 @@ def _raycast_points(meshes: list[trimesh.Trimesh], K: CameraIntrinsics, T_world_
     """World points the camera (OpenCV: x right, y down, z forward) sees on ``meshes``."""
     import open3d as o3d
 
-    scene = o3d.t.geometry.RaycastingScene()
-    for mesh in meshes:
-        scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-                            o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)))
+    from siam.raycast import camera_rays, mesh_scene
+
+    scene = mesh_scene(meshes)
     v, u = np.mgrid[0:K.height, 0:K.width]
     # Pixel centres at integer coordinates, as the capture's back-projection assumes.
-    rays_cam = np.stack([(u.ravel() - K.cx) / K.fx, (v.ravel() - K.cy) / K.fy, np.ones(u.size)], axis=1)
-    dirs = rays_cam @ T_world_cam[:3, :3].T
-    origins = np.broadcast_to(T_world_cam[:3, 3], dirs.shape)
+    origins, dirs = camera_rays(K, T_world_cam, u, v)
     rays = o3d.core.Tensor(np.hstack([origins, dirs]).astype(np.float32))
     t_hit = scene.cast_rays(rays)["t_hit"].numpy().astype(np.float64)
     hit = np.isfinite(t_hit)
