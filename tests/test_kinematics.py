@@ -8,8 +8,9 @@ from hypothesis import strategies as st
 from siam.errors import EstimationError
 from siam.evaluate import metrics as M
 from siam.geometry import apply, joint_transform
-from siam.kinematics.solver import KinematicsConfig, estimate_joint, rigid_fit, screw_from_motion
-from siam.types import JointType, SolverStatus, unit
+from siam.kinematics.solver import KinematicsConfig, estimate_joint, refine_joint, rigid_fit, screw_from_motion
+from siam.perceive.flow import pin_to_grasp
+from siam.types import JointEstimate, JointType, SolverStatus, unit
 
 
 def _slab(rng, n=300):
@@ -104,3 +105,37 @@ def test_bad_inputs_raise():
         estimate_joint(np.zeros((3, 3)), np.zeros((3, 3)))
     with pytest.raises(EstimationError, match="did not move"):
         estimate_joint(np.random.default_rng(0).normal(size=(50, 3)), np.zeros((50, 3)))
+
+
+def test_pin_to_grasp_moves_only_a_missing_motion():
+    T = joint_transform(JointType.REVOLUTE, np.array([0.0, 1.0, 0.0]), np.zeros(3), 0.5)
+    start = np.array([0.3, 0.0, 0.0])
+    end = apply(T, start[None])[0]
+    assert pin_to_grasp(T, (start, end + [0.003, 0.0, 0.0]), 0.005) is T  # within tolerance
+    assert pin_to_grasp(T, None, 0.005) is T
+    off = np.array([0.0, 0.0, 0.012])
+    pinned = pin_to_grasp(T, (start, end + off), 0.005)
+    assert np.allclose(pinned[:3, :3], T[:3, :3]) and np.allclose(apply(pinned, start[None])[0], end + off)
+
+
+def test_refine_pins_a_lid_whose_views_share_no_surface():
+    """A lid seen from above before it opens and from below after: ICP lays the top face onto the
+    underside, a thickness off; the grasped point's path puts the hinge back."""
+    rng = np.random.default_rng(3)
+    thickness, angle = 0.012, 0.6
+    axis, origin = np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 0.0])  # hinge along the back edge
+    top = np.column_stack([rng.uniform(0.0, 0.3, 3000), rng.uniform(-0.2, 0.2, 3000), np.full(3000, thickness)])
+    underside = top - [0.0, 0.0, thickness]
+    T_true = joint_transform(JointType.REVOLUTE, axis, origin, angle)
+    post = apply(T_true, underside)
+    handle = np.array([0.32, 0.0, thickness / 2])
+    truth = JointEstimate(JointType.REVOLUTE, axis, origin, angle, 0.0, SolverStatus.CONVERGED)
+    cfg = KinematicsConfig()
+    unpinned, _ = refine_joint(truth, top, post, cfg)
+    assert M.line_distance(unpinned.origin, unpinned.axis, origin, axis) > 0.01  # slid onto the underside
+    anchor = (handle, apply(T_true, handle[None])[0] + rng.normal(0.0, 0.001, 3))
+    pinned, info = refine_joint(truth, top, post, cfg, anchor=anchor, pin=0.005)
+    assert info["pinned_to_grasp"]
+    # 1 mm of grasp noise per axis, over 2 sin(angle / 2) = 0.59: a few millimetres at most.
+    assert M.line_distance(pinned.origin, pinned.axis, origin, axis) < 0.006
+    assert abs(pinned.delta - angle) < np.radians(0.5)

@@ -25,7 +25,7 @@ from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
 from siam.objects.external import copy_model_files
 from siam.perceive.cloud import CloudConfig, object_cloud
-from siam.perceive.flow import FlowConfig, estimate_flow
+from siam.perceive.flow import FlowConfig, estimate_flow, grasp_anchor
 from siam.perceive.segment import Segmenter, split_by_motion
 from siam.perceive.train import DEFAULT_WEIGHTS
 from siam.reconstruct import ReconstructConfig, reconstruct
@@ -386,10 +386,15 @@ def model(cfg: ModelConfig) -> ModelResult:
         # Proposals moving by one joint are one part: refine that joint once, on all their points.
         owner = cKDTree(points).query(pre.dense.points)[1]  # a dense point goes where its nearest sample does
         _, part_joints, groups = part_labels(proposals.masks, joints)
+        anchor = grasp_anchor(capture.trajectory) if cfg.flow.use_trajectory else None
+        # The gripper held the part whose sampled points lie nearest where it closed (within 5 cm).
+        gap, held_point = cKDTree(points).query(anchor[0]) if anchor is not None else (np.inf, -1)
         for part, members in groups.items():
             part_dense = pre.dense.points[proposals.masks[members].any(axis=0)[owner]]
             if len(part_dense) >= 20:
-                refined, info = refine_joint(part_joints[part], part_dense, post.dense.points, cfg.kinematics)
+                held = gap < 0.05 and bool(proposals.masks[members, held_point].any())
+                refined, info = refine_joint(part_joints[part], part_dense, post.dense.points, cfg.kinematics,
+                                             anchor=anchor if held else None, pin=cfg.flow.grasp_pin)
                 for k in members:
                     joints[k], refinements[k] = refined, info
     # A moving proposal's type is decided by its motion (the paper classifies in kinematic

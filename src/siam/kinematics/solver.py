@@ -245,11 +245,15 @@ def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig =
 
 
 def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.ndarray,
-                 cfg: KinematicsConfig = KinematicsConfig(), iterations: int = 30) -> tuple[JointEstimate, dict]:
+                 cfg: KinematicsConfig = KinematicsConfig(), iterations: int = 30,
+                 anchor: tuple[np.ndarray, np.ndarray] | None = None, pin: float = 0.0) -> tuple[JointEstimate, dict]:
     """Refine a joint against the dense clouds: trimmed ICP of the part's pre-interaction points
     onto the post-interaction cloud, started from the joint's motion, read back as a joint of the
     same type (revolute: axis, origin and angle; prismatic: the travel along the estimated axis).
-    The refined joint is kept only when its trimmed fit is better.
+    The refined joint is kept only when its trimmed fit is better. With an ``anchor`` (the grasped
+    point's start and end) the fit's translation is pinned to it when it misses by more than
+    ``pin`` metres (``pin_to_grasp``): the rotation comes from the surfaces, the translation from
+    the held point.
 
     Returns:
         the joint to use, and what the refinement found (residuals before and after, kept or not).
@@ -257,7 +261,7 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
     from scipy.spatial import cKDTree
 
     from siam.geometry import apply, joint_transform
-    from siam.perceive.flow import trimmed_icp
+    from siam.perceive.flow import pin_to_grasp, trimmed_icp
 
     tree = cKDTree(post_points)
     k = max(3, int(cfg.refine_trim * len(part_points)))
@@ -267,7 +271,9 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
         return float(np.mean(np.partition(d, k - 1)[:k]))
 
     T0 = joint_transform(joint.type, joint.axis, joint.origin, joint.delta)
-    T = trimmed_icp(part_points, tree, post_points, T0, iterations, cfg.refine_trim)
+    T_fit = trimmed_icp(part_points, tree, post_points, T0, iterations, cfg.refine_trim)
+    before, after = residual(T0), residual(T_fit)
+    T = pin_to_grasp(T_fit, anchor, pin)
     centroid = part_points.mean(axis=0)
     if joint.type is JointType.REVOLUTE:
         screw = screw_from_motion(T, centroid, 0.0)
@@ -287,6 +293,6 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
         return joint, {"kept": False, "reason": f"the fit moved too far from the estimate (axis {turn:.1f} deg, "
                        f"{shift * 1000:.0f} mm, state {joint.delta:.4f} -> {delta:.4f})"}
     refined = JointEstimate(joint.type, axis, origin, delta, joint.residual, joint.status)
-    before, after = residual(T0), residual(joint_transform(joint.type, axis, origin, delta))
     kept = after < before
-    return (refined if kept else joint), {"kept": kept, "residual_before_m": before, "residual_after_m": after}
+    return (refined if kept else joint), {"kept": kept, "residual_before_m": before, "residual_after_m": after,
+                                          "pinned_to_grasp": T is not T_fit}

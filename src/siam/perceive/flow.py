@@ -18,6 +18,9 @@ cannot download) we estimate the one rigid motion and which points follow it:
 4. *Assignment*: each sampled point follows the motion or stands still, whichever the post frame
    supports; ties are voted by decided neighbours. Then one ICP refinement on the whole moving
    part, kept only if it scores at least as well, and a final assignment.
+5. *Grasp pin*: when the motion still carries the grasped point more than 5 mm from where the
+   gripper let go (a box lid's top face fitted onto its underside), its translation is corrected
+   by that miss; the surfaces' rotation stands.
 
 Measured against a neural-scene-flow-prior fit on simulated captures (docs/benchmarks.md), this
 is 5-100x more accurate on moving points at about a hundredth of the time.
@@ -59,6 +62,10 @@ class FlowConfig:
     """How far (m) a motion may carry the grasped point from where the gripper took it."""
     icp_seed: int = 0
     """Seed of the ICP point subsets."""
+    grasp_pin: float = 0.005
+    """When the motion carries the grasped point farther than this (m) from where the gripper let
+    go, it is shifted to carry it there exactly (the held point followed the part to within 1-3 mm
+    in simulation, while views before and after need not share a surface). 0: never."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +111,32 @@ def _grasp_path(trajectory: EETrajectory | None) -> np.ndarray | None:
     """End-effector positions while the gripper was closed on the part (None when never)."""
     held = grasp_interval(trajectory)
     return None if held is None else trajectory.positions[held[0]: held[1] + 1]
+
+
+def grasp_anchor(trajectory: EETrajectory | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """Where the gripper took the part and where it let go (end-effector positions): a rigid
+    grasp means the part's motion carries the first onto the second."""
+    path = _grasp_path(trajectory)
+    return None if path is None else (path[0], path[-1])
+
+
+def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, tolerance: float) -> np.ndarray:
+    """``T`` shifted to carry the grasped point exactly where the gripper let go, when it misses
+    by more than ``tolerance`` (m); else ``T`` itself.
+
+    Two views of a part can share no surface: a box lid shows its top before it opens and its
+    underside after, and a surface fit lays the one onto the other, a lid's thickness off. The
+    rotation of such a fit is right (the faces are parallel), its translation is not, and the
+    held point says by how much.
+    """
+    if anchor is None or tolerance <= 0:
+        return T
+    miss = anchor[1] - apply(T, anchor[0][None])[0]
+    if np.linalg.norm(miss) <= tolerance:
+        return T
+    out = T.copy()
+    out[:3, 3] += miss
+    return out
 
 
 def _circle_rotation(path: np.ndarray) -> np.ndarray | None:
@@ -269,6 +302,10 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
         if s_ref >= support:
             T, support, name = T_ref, s_ref, f"{name} + part refinement"
             moving = _assign(P, T, post_frame, tree_post, cfg)
+    T_pinned = pin_to_grasp(T, grasp_anchor(trajectory) if cfg.use_trajectory else None, cfg.grasp_pin)
+    if T_pinned is not T:
+        T, name = T_pinned, f"{name} + grasp pin"
+        moving = _assign(P, T, post_frame, tree_post, cfg)
     flow = np.where(moving[:, None], apply(T, P) - P, 0.0)
     return FlowEstimate(SceneFlow(points=P, flow=flow), moving, T, len(left), float(support), name,
                         SolverStatus.CONVERGED, centroid, len(arrived))
