@@ -388,8 +388,11 @@ class _MujocoSim:
         self.d.qfrc_applied[:] = 0.0
         if targets is not None:
             q, qd = self.state()
+            # Inertia-scaled PD plus what gravity, Coriolis and the joint's own damping take away:
+            # the drive tests the model's range, not its damping (a light lid with the exported
+            # damping would lag a 3 s sweep).
             self.d.qfrc_applied[self._dadr] = self._gains * _pd(q, qd, targets) \
-                + self.d.qfrc_bias[self._dadr]
+                + self.d.qfrc_bias[self._dadr] - self.d.qfrc_passive[self._dadr]
         self._mj.mj_step(self.m, self.d)
 
     def state(self) -> tuple[np.ndarray, np.ndarray]:
