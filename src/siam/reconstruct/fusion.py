@@ -243,6 +243,12 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     return out
 
 
+def _seen_past(frame: RGBDFrame, where: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
+    """Which points the frame's camera saw past (a depth reading beyond them by the carve margin)."""
+    seen, z = observed_depth(frame, where, np.linalg.inv(frame.T_world_cam))
+    return (seen > 0) & (z < seen - (cfg.carve_margin + cfg.carve_margin_per_m2 * seen ** 2))
+
+
 def _voxel_index(points: np.ndarray, lo_idx: np.ndarray, shape: tuple, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     """Grid index of the voxel nearest each point (grid point i sits at ``(lo_idx + i) * voxel``),
     and which points fall inside the grid; ``shape`` may cover the first axes only."""
@@ -403,7 +409,9 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     timing["tsdf"] = time.perf_counter() - t
 
     # Space carving: every depth pixel proves the space in front of it empty. Near a moving
-    # part's old place only frames taken before it moved count.
+    # part's old place a frame taken after it moved proves a voxel empty only when it sees past
+    # both where the voxel is (no static surface there) and where each moving part's motion has
+    # carried it (no part surface either): the space a lid covered, seen from below once it opened.
     t = time.perf_counter()
     free = np.zeros(len(grid), bool)
     protected = np.zeros(shape, bool)
@@ -415,10 +423,13 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
         protected = ndimage.distance_transform_edt(~seeds) * voxel <= cfg.part_thickness
     protected = protected.ravel()
     for f in frames:
-        test = np.flatnonzero(~free & inside & (~protected if f.moved else True))
-        seen, z = observed_depth(f.frame, grid[test], np.linalg.inv(f.frame.T_world_cam))
-        margin = cfg.carve_margin + cfg.carve_margin_per_m2 * seen ** 2
-        free[test[(seen > 0) & (z < seen - margin)]] = True
+        test = np.flatnonzero(~free & inside)
+        empty = _seen_past(f.frame, grid[test], cfg)
+        if f.moved:
+            near = protected[test]
+            for M in f.motions.values():
+                empty[near] &= _seen_past(f.frame, apply(M, grid[test[near]]), cfg)
+        free[test[empty]] = True
     timing["carve"] = time.perf_counter() - t
 
     # The field: measured TSDF where observed; elsewhere occupied unless carved, smoothed over a
@@ -456,7 +467,16 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     timing["mesh"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    parts = split_parts(field, measured, origin, voxel, solid, points, point_labels, moving, cfg)
+
+    def seen_empty(part: int, where: np.ndarray) -> np.ndarray:
+        """A frame taken after the part moved saw past where its motion carried these points."""
+        out = np.zeros(len(where), bool)
+        for f in frames:
+            if f.moved:
+                out |= _seen_past(f.frame, apply(f.motions[part], where), cfg)
+        return out
+
+    parts = split_parts(field, measured, origin, voxel, solid, points, point_labels, moving, cfg, seen_empty)
     whole = _mesh_from_field(hollow(field, measured, voxel, cfg), origin, voxel)
     timing["split"] = time.perf_counter() - t
 

@@ -5,6 +5,8 @@ reaches) and each part is meshed on its own, so each part mesh is closed by cons
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
@@ -39,9 +41,10 @@ def vertex_labels(vertices: np.ndarray, points: np.ndarray, point_labels: np.nda
 
 
 def voxel_labels(coords: np.ndarray, vertices: np.ndarray, vlabels: np.ndarray, moving: dict[int, JointEstimate],
-                 cfg) -> np.ndarray:
+                 cfg, seen_empty: Callable[[int, np.ndarray], np.ndarray] | None = None) -> np.ndarray:
     """Label of each voxel centre: the part of the nearest vertex; a moving part reaches at most
-    ``cfg.part_reach`` behind its surface."""
+    ``cfg.part_reach`` behind its surface, and never to a voxel that ``seen_empty(part, coords)``
+    says a frame saw past where the part's motion carried it (the wall under a lid's front edge)."""
     labels = [STATIC] + sorted(moving)
     dist = np.full((len(coords), len(labels)), np.inf)
     for i, lab in enumerate(labels):
@@ -51,6 +54,9 @@ def voxel_labels(coords: np.ndarray, vertices: np.ndarray, vlabels: np.ndarray, 
         d, _ = _tree(v).query(coords, workers=-1)
         if lab != STATIC:
             d[d > cfg.part_reach] = np.inf
+            if seen_empty is not None:
+                near = np.flatnonzero(np.isfinite(d))
+                d[near[seen_empty(lab, coords[near])]] = np.inf
         dist[:, i] = d
     return np.asarray(labels)[np.argmin(dist, axis=1)]
 
@@ -97,9 +103,11 @@ def _largest_pieces(mesh, share: float):
 
 
 def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, voxel: float, whole, points: np.ndarray,
-                point_labels: np.ndarray, moving: dict[int, JointEstimate], cfg) -> dict[int, object]:
+                point_labels: np.ndarray, moving: dict[int, JointEstimate], cfg,
+                seen_empty: Callable[[int, np.ndarray], np.ndarray] | None = None) -> dict[int, object]:
     """Closed mesh per part (0 = static base, k = moving part) from the fused solid field
-    (``measured``: voxels the TSDF observed; each part is hollowed on its own)."""
+    (``measured``: voxels the TSDF observed; each part is hollowed on its own; ``seen_empty``: see
+    ``voxel_labels``)."""
     from siam.reconstruct.fusion import _mesh_from_field, hollow
 
     labels = [STATIC] + sorted(moving)
@@ -108,7 +116,7 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
     # Voxels pick their part on a grid twice as coarse (8x fewer nearest-vertex queries).
     coarse = field[::2, ::2, ::2] < 0.999
     ijk = np.argwhere(coarse)
-    lab = voxel_labels(origin + ijk * 2 * voxel, np.asarray(whole.vertices), vlab, moving, cfg)
+    lab = voxel_labels(origin + ijk * 2 * voxel, np.asarray(whole.vertices), vlab, moving, cfg, seen_empty)
     coarse_labels = np.full(coarse.shape, -1, np.int64)
     coarse_labels[tuple(ijk.T)] = lab
     label_grid = np.repeat(np.repeat(np.repeat(coarse_labels, 2, 0), 2, 1), 2, 2)[:field.shape[0], :field.shape[1], :field.shape[2]]
