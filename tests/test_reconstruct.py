@@ -153,3 +153,22 @@ def test_proposals_with_one_motion_are_one_part():
     assert groups == {1: [0, 1], 2: [2]}  # part ids from 1: 0 is the static base
     assert joints[1] is a and joints[2] is c
     np.testing.assert_array_equal(labels, [1] * 7 + [2] * 3)
+
+
+def test_a_lid_lifted_off_is_not_swept_into_its_pot():
+    """The drawer prior (a prismatic part owns the inside behind its front) is for parts sliding
+    sideways; a lid lifted upwards keeps to its own slab."""
+    body = box((0.3, -0.15, 0.0), (0.6, 0.15, 0.2))
+    lid = box((0.3, -0.15, 0.2), (0.6, 0.15, 0.22))
+    delta = 0.05
+    lifted = lid.copy()
+    lifted.apply_translation((0, 0, delta))
+    capture = make_capture([body, lid, FLOOR], [body, lifted, FLOOR], [])
+    points = object_points(capture)
+    labels = np.where(points[:, 2] > 0.2 + 1e-3, 1, 0)
+    joint = JointEstimate(type=JointType.PRISMATIC, axis=np.array([0.0, 0, 1.0]), origin=None, delta=delta,
+                          residual=0.0, status=SolverStatus.CONVERGED)
+    rec = reconstruct(capture, points, labels, {1: joint}, cfg=ReconstructConfig(wall_thickness=None))
+    assert rec.parts[1].is_watertight
+    lo, hi = rec.parts[1].bounds
+    assert lo[2] > 0.15 and hi[2] < 0.24  # the lid's slab, not the pot below it

@@ -79,8 +79,9 @@ class ReconstructConfig:
     """A moving part extends at most this far behind its observed surface (doors and lids are
     slabs; a drawer reaches further only by the prismatic sweep)."""
     prismatic_sweep: bool = True
-    """A prismatic part (drawer) owns the unseen inside behind its front, swept against its axis
-    to one wall short of the back (drawers run nearly the carcass's depth)."""
+    """A prismatic part sliding sideways (a drawer: axis within 45 degrees of horizontal) owns the
+    unseen inside behind its front, swept against its axis to one wall short of the back (drawers
+    run nearly the carcass's depth). A part lifting off upwards (a pot's lid) is not swept."""
     min_component_share: float = 0.02
     """Mesh pieces smaller than this share of a part's largest piece (by volume) are dropped."""
 

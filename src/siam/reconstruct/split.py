@@ -120,15 +120,15 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
     coarse_labels = np.full(coarse.shape, -1, np.int64)
     coarse_labels[tuple(ijk.T)] = lab
     label_grid = np.repeat(np.repeat(np.repeat(coarse_labels, 2, 0), 2, 1), 2, 2)[:field.shape[0], :field.shape[1], :field.shape[2]]
-    if cfg.prismatic_sweep and any(j.type is JointType.PRISMATIC for j in moving.values()):
+    drawers = {k: j for k, j in moving.items() if j.type is JointType.PRISMATIC and abs(j.axis[2]) < np.sqrt(0.5)}
+    if cfg.prismatic_sweep and drawers:
         depth_in = ndimage.distance_transform_edt(field < 0) * voxel
         deep = (field < 0) & (depth_in > (cfg.wall_thickness or cfg.part_reach))
         reach = float(np.linalg.norm(np.array(field.shape) * voxel))
-        for k, j in moving.items():
-            if j.type is JointType.PRISMATIC:
-                front = (label_grid == k) & ~deep
-                label_grid[(label_grid == k) & deep] = STATIC
-                label_grid[_swept(front, j.axis, origin, voxel, reach) & deep & (label_grid == STATIC)] = k
+        for k, j in drawers.items():
+            front = (label_grid == k) & ~deep
+            label_grid[(label_grid == k) & deep] = STATIC
+            label_grid[_swept(front, j.axis, origin, voxel, reach) & deep & (label_grid == STATIC)] = k
     parts = {}
     for p in labels:
         own = label_grid == p
