@@ -139,6 +139,11 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
         hi = np.minimum(np.argwhere(occupied).max(axis=0) + 3, field.shape)
         crop = tuple(slice(a, b) for a, b in zip(lo, hi))
         f = np.where(own[crop], field[crop], 1.0).astype(np.float32)
+        if p != STATIC and seen_empty is not None:
+            # Carve the part in its own frame: what a frame saw past where the part's motion
+            # carried it is not part (a pulled-out drawer's open tray, seen from above).
+            cells = np.argwhere(f < 0)
+            f[tuple(cells[seen_empty(p, origin + (cells + lo) * voxel)].T)] = 1.0
         # Voids enclosed by the part are inside it (a closed drawer holds no observed cavity).
         filled = ndimage.binary_fill_holes(f < 0)
         f[filled & (f >= 0)] = -1.0
