@@ -267,7 +267,7 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
     k = max(3, int(cfg.refine_trim * len(part_points)))
 
     def residual(T: np.ndarray) -> float:
-        d, _ = tree.query(apply(T, part_points))
+        d, _ = tree.query(apply(T, part_points), workers=-1)
         return float(np.mean(np.partition(d, k - 1)[:k]))
 
     T0 = joint_transform(joint.type, joint.axis, joint.origin, joint.delta)

@@ -89,7 +89,7 @@ def trimmed_icp(src: np.ndarray, tree: cKDTree, target: np.ndarray, T0: np.ndarr
     k = max(3, int(trim * len(src)))
     for _ in range(iterations):
         moved = apply(T, src)
-        d, j = tree.query(moved)
+        d, j = tree.query(moved, workers=-1)
         keep = np.argpartition(d, k - 1)[:k]
         T_step = kabsch(moved[keep], target[j[keep]])
         T = T_step @ T
@@ -183,7 +183,7 @@ def _evidence(points: np.ndarray, frame: RGBDFrame, tree: cKDTree, tol: float) -
     """Per point, what ``frame`` says about a surface there: EXPLAINED (a measured point is
     within ``tol``), HIDDEN (no reading, or something nearer the camera covers it) or
     CONTRADICTED (the camera saw past it, so nothing is there)."""
-    d, _ = tree.query(points, distance_upper_bound=tol)
+    d, _ = tree.query(points, distance_upper_bound=tol, workers=-1)
     seen, z = observed_depth(frame, points)
     out = np.full(len(points), HIDDEN, dtype=np.int8)
     out[(seen > z + tol)] = CONTRADICTED
