@@ -6,7 +6,7 @@ import trimesh
 
 from siam.evaluate.metrics import chamfer_distance_mm
 from siam.reconstruct import ReconstructConfig, reconstruct
-from siam.reconstruct.split import part_labels, same_motion, vertex_labels
+from siam.reconstruct.split import part_labels, same_motion, vertex_labels, voxel_labels
 from siam.types import (
     CameraIntrinsics,
     Capture,
@@ -172,3 +172,20 @@ def test_a_lid_lifted_off_is_not_swept_into_its_pot():
     assert rec.parts[1].is_watertight
     lo, hi = rec.parts[1].bounds
     assert lo[2] > 0.15 and hi[2] < 0.24  # the lid's slab, not the pot below it
+
+
+def test_a_voxel_seen_empty_in_the_parts_frame_is_not_part():
+    """Voxels near a moving part's surface join it, unless a frame after the motion saw past
+    where the motion carried them (then they stay with the base)."""
+    vertices = np.array([[0.0, 0, 0], [0.1, 0, 0]])
+    vlabels = np.array([1, 0])
+    coords = np.array([[0.01, 0, 0], [0.02, 0, 0], [0.09, 0, 0]])
+    joint = JointEstimate(JointType.REVOLUTE, np.array([0.0, 0, 1.0]), np.zeros(3), 0.3, 0.0, SolverStatus.CONVERGED)
+    cfg = ReconstructConfig()
+    np.testing.assert_array_equal(voxel_labels(coords, vertices, vlabels, {1: joint}, cfg), [1, 1, 0])
+
+    def seen_empty(part, where):
+        assert part == 1
+        return where[:, 0] > 0.015
+
+    np.testing.assert_array_equal(voxel_labels(coords, vertices, vlabels, {1: joint}, cfg, seen_empty), [1, 0, 0])
