@@ -116,6 +116,7 @@ def test_pin_to_grasp_moves_only_a_missing_motion():
     off = np.array([0.0, 0.0, 0.012])
     pinned = pin_to_grasp(T, (start, end + off), 0.005)
     assert np.allclose(pinned[:3, :3], T[:3, :3]) and np.allclose(apply(pinned, start[None])[0], end + off)
+    assert pin_to_grasp(T, (start, end + 3 * off), 0.005, 0.025) is T  # 36 mm: the grasp slipped
 
 
 def test_refine_pins_a_lid_whose_views_share_no_surface():

@@ -394,7 +394,8 @@ def model(cfg: ModelConfig) -> ModelResult:
             if len(part_dense) >= 20:
                 held = gap < 0.05 and bool(proposals.masks[members, held_point].any())
                 refined, info = refine_joint(part_joints[part], part_dense, post.dense.points, cfg.kinematics,
-                                             anchor=anchor if held else None, pin=cfg.flow.grasp_pin)
+                                             anchor=anchor if held else None, pin=cfg.flow.grasp_pin,
+                                             pin_limit=cfg.flow.grasp_tolerance)
                 for k in members:
                     joints[k], refinements[k] = refined, info
     # A moving proposal's type is decided by its motion (the paper classifies in kinematic

@@ -246,14 +246,15 @@ def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig =
 
 def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.ndarray,
                  cfg: KinematicsConfig = KinematicsConfig(), iterations: int = 30,
-                 anchor: tuple[np.ndarray, np.ndarray] | None = None, pin: float = 0.0) -> tuple[JointEstimate, dict]:
+                 anchor: tuple[np.ndarray, np.ndarray] | None = None, pin: float = 0.0,
+                 pin_limit: float = np.inf) -> tuple[JointEstimate, dict]:
     """Refine a joint against the dense clouds: trimmed ICP of the part's pre-interaction points
     onto the post-interaction cloud, started from the joint's motion, read back as a joint of the
     same type (revolute: axis, origin and angle; prismatic: the travel along the estimated axis).
     The refined joint is kept only when its trimmed fit is better. With an ``anchor`` (the grasped
     point's start and end) the fit's translation is pinned to it when it misses by more than
-    ``pin`` metres (``pin_to_grasp``): the rotation comes from the surfaces, the translation from
-    the held point.
+    ``pin`` and at most ``pin_limit`` metres (``pin_to_grasp``): the rotation comes from the
+    surfaces, the translation from the held point.
 
     Returns:
         the joint to use, and what the refinement found (residuals before and after, kept or not).
@@ -273,7 +274,7 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
     T0 = joint_transform(joint.type, joint.axis, joint.origin, joint.delta)
     T_fit = trimmed_icp(part_points, tree, post_points, T0, iterations, cfg.refine_trim)
     before, after = residual(T0), residual(T_fit)
-    T = pin_to_grasp(T_fit, anchor, pin)
+    T = pin_to_grasp(T_fit, anchor, pin, pin_limit)
     centroid = part_points.mean(axis=0)
     if joint.type is JointType.REVOLUTE:
         screw = screw_from_motion(T, centroid, 0.0)

@@ -63,9 +63,10 @@ class FlowConfig:
     icp_seed: int = 0
     """Seed of the ICP point subsets."""
     grasp_pin: float = 0.005
-    """When the motion carries the grasped point farther than this (m) from where the gripper let
-    go, it is shifted to carry it there exactly (the held point followed the part to within 1-3 mm
-    in simulation, while views before and after need not share a surface). 0: never."""
+    """When the motion carries the grasped point farther than this (m), but no farther than
+    ``grasp_tolerance``, from where the gripper let go, it is shifted to carry it there exactly
+    (the held point followed the part to within 1-3 mm in simulation, while views before and
+    after need not share a surface). 0: never."""
 
 
 @dataclass(frozen=True)
@@ -120,9 +121,11 @@ def grasp_anchor(trajectory: EETrajectory | None) -> tuple[np.ndarray, np.ndarra
     return None if path is None else (path[0], path[-1])
 
 
-def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, tolerance: float) -> np.ndarray:
+def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, tolerance: float,
+                 limit: float = np.inf) -> np.ndarray:
     """``T`` shifted to carry the grasped point exactly where the gripper let go, when it misses
-    by more than ``tolerance`` (m); else ``T`` itself.
+    by more than ``tolerance`` and at most ``limit`` (m; a larger miss means the grasp slipped or
+    held another part, and the surfaces are trusted instead); else ``T`` itself.
 
     Two views of a part can share no surface: a box lid shows its top before it opens and its
     underside after, and a surface fit lays the one onto the other, a lid's thickness off. The
@@ -132,7 +135,7 @@ def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, to
     if anchor is None or tolerance <= 0:
         return T
     miss = anchor[1] - apply(T, anchor[0][None])[0]
-    if np.linalg.norm(miss) <= tolerance:
+    if not tolerance < np.linalg.norm(miss) <= limit:
         return T
     out = T.copy()
     out[:3, 3] += miss
@@ -302,7 +305,8 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
         if s_ref >= support:
             T, support, name = T_ref, s_ref, f"{name} + part refinement"
             moving = _assign(P, T, post_frame, tree_post, cfg)
-    T_pinned = pin_to_grasp(T, grasp_anchor(trajectory) if cfg.use_trajectory else None, cfg.grasp_pin)
+    T_pinned = pin_to_grasp(T, grasp_anchor(trajectory) if cfg.use_trajectory else None, cfg.grasp_pin,
+                            cfg.grasp_tolerance)
     if T_pinned is not T:
         T, name = T_pinned, f"{name} + grasp pin"
         moving = _assign(P, T, post_frame, tree_post, cfg)
