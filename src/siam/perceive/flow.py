@@ -18,9 +18,9 @@ cannot download) we estimate the one rigid motion and which points follow it:
 4. *Assignment*: each sampled point follows the motion or stands still, whichever the post frame
    supports; ties are voted by decided neighbours. Then one ICP refinement on the whole moving
    part, kept only if it scores at least as well, and a final assignment.
-5. *Grasp pin*: when the motion still carries the grasped point more than 5 mm from where the
-   gripper let go (a box lid's top face fitted onto its underside), its translation is corrected
-   by that miss; the surfaces' rotation stands.
+5. *Grasp pin*: when the motion still carries the grasped point 5-25 mm from where the gripper
+   let go (a box lid's top face fitted onto its underside), its translation is corrected by that
+   miss; the surfaces' rotation stands.
 
 Measured against a neural-scene-flow-prior fit on simulated captures (docs/benchmarks.md), this
 is 5-100x more accurate on moving points at about a hundredth of the time.
