@@ -1,7 +1,8 @@
 """Cut the fused mesh into per-part meshes, as in the paper: every point of a part proposal lets
 its 50 nearest mesh vertices vote, each vertex takes the majority label; then every voxel of the
 solid takes the label of the nearest vertex (with a per-joint-type prior on how deep a part
-reaches) and each part is meshed on its own, so each part mesh is closed by construction."""
+reaches, and only where the frames taken after the motion allow it) and each part is meshed on
+its own, so each part mesh is closed by construction."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from scipy.spatial import cKDTree
 from siam.types import JointEstimate, JointType
 
 STATIC = 0
+DRAWER_MAX_SIN_TILT = np.sqrt(0.5)  # a prismatic axis within 45 degrees of horizontal slides like a drawer
 
 
 def _tree(points: np.ndarray) -> cKDTree:
@@ -120,7 +122,7 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
     coarse_labels = np.full(coarse.shape, -1, np.int64)
     coarse_labels[tuple(ijk.T)] = lab
     label_grid = np.repeat(np.repeat(np.repeat(coarse_labels, 2, 0), 2, 1), 2, 2)[:field.shape[0], :field.shape[1], :field.shape[2]]
-    drawers = {k: j for k, j in moving.items() if j.type is JointType.PRISMATIC and abs(j.axis[2]) < np.sqrt(0.5)}
+    drawers = {k: j for k, j in moving.items() if j.type is JointType.PRISMATIC and abs(j.axis[2]) < DRAWER_MAX_SIN_TILT}
     if cfg.prismatic_sweep and drawers:
         depth_in = ndimage.distance_transform_edt(field < 0) * voxel
         deep = (field < 0) & (depth_in > (cfg.wall_thickness or cfg.part_reach))
