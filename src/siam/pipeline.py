@@ -384,11 +384,12 @@ def model(cfg: ModelConfig) -> ModelResult:
             failures[int(k)] = str(exc)
     if cfg.kinematics.refine_dense and not cfg.gt_flow and joints:
         # Proposals moving by one joint are one part: refine that joint once, on all their points.
-        owner = cKDTree(points).query(pre.dense.points)[1]  # a dense point goes where its nearest sample does
+        sampled = cKDTree(points)
+        owner = sampled.query(pre.dense.points)[1]  # a dense point goes where its nearest sample does
         _, part_joints, groups = part_labels(proposals.masks, joints)
         anchor = grasp_anchor(capture.trajectory) if cfg.flow.use_trajectory else None
         # The gripper held the part whose sampled points lie nearest where it closed (within 5 cm).
-        gap, held_point = cKDTree(points).query(anchor[0]) if anchor is not None else (np.inf, -1)
+        gap, held_point = sampled.query(anchor[0]) if anchor is not None else (np.inf, -1)
         for part, members in groups.items():
             part_dense = pre.dense.points[proposals.masks[members].any(axis=0)[owner]]
             if len(part_dense) >= 20:

@@ -19,10 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from siam.errors import EstimationError
-from siam.geometry import kabsch
+from siam.evaluate.metrics import axis_angle_error_deg, line_distance
+from siam.geometry import apply, joint_transform, kabsch
+from siam.perceive.flow import pin_to_grasp, trimmed_icp
 from siam.types import JointEstimate, JointType, SolverStatus, unit
 
 
@@ -259,11 +262,6 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
     Returns:
         the joint to use, and what the refinement found (residuals before and after, kept or not).
     """
-    from scipy.spatial import cKDTree
-
-    from siam.geometry import apply, joint_transform
-    from siam.perceive.flow import pin_to_grasp, trimmed_icp
-
     tree = cKDTree(post_points)
     k = max(3, int(cfg.refine_trim * len(part_points)))
 
@@ -285,8 +283,6 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
         # A drawer front is a plane ICP can slide along, sideways: only the travel is refined.
         axis, origin = joint.axis, None
         delta = float(T[:3, 3] @ axis)
-    from siam.evaluate.metrics import axis_angle_error_deg, line_distance
-
     turn = axis_angle_error_deg(axis, joint.axis)
     shift = line_distance(origin, axis, joint.origin, joint.axis) if origin is not None else 0.0
     if turn > cfg.refine_max_turn_deg or shift > cfg.refine_max_shift_m or abs(delta - joint.delta) > 0.5 * joint.delta:

@@ -305,8 +305,7 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
         if s_ref >= support:
             T, support, name = T_ref, s_ref, f"{name} + part refinement"
             moving = _assign(P, T, post_frame, tree_post, cfg)
-    T_pinned = pin_to_grasp(T, grasp_anchor(trajectory) if cfg.use_trajectory else None, cfg.grasp_pin,
-                            cfg.grasp_tolerance)
+    T_pinned = pin_to_grasp(T, None if path is None else (path[0], path[-1]), cfg.grasp_pin, cfg.grasp_tolerance)
     if T_pinned is not T:
         T, name = T_pinned, f"{name} + grasp pin"
         moving = _assign(P, T, post_frame, tree_post, cfg)
