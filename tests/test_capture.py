@@ -4,7 +4,8 @@ import shutil
 import numpy as np
 import pytest
 
-from siam.capture import read_capture, validate_capture, write_atomically, write_capture
+from siam.capture import read_capture, validate_capture, write_capture
+from siam.outputs import write_atomically
 from siam.errors import CaptureFormatError, InvalidInputError
 from siam.types import (CameraIntrinsics, Capture, CaptureMeta, EETrajectory, GraspProposal, GraspSource, RGBDFrame)
 
@@ -34,7 +35,7 @@ def synthetic_capture(seed=0, n_views=2) -> Capture:
 
 
 def write(capture, path):
-    return write_atomically(path, lambda f: write_capture(capture, f))
+    return write_atomically(path, lambda f: write_capture(capture, f), "capture")
 
 
 def test_round_trip(tmp_path):
@@ -100,7 +101,7 @@ def test_atomic_write_leaves_nothing_on_failure_and_keeps_existing(tmp_path):
         raise RuntimeError("boom")
 
     with pytest.raises(RuntimeError):
-        write_atomically(tmp_path / "out", failing)
+        write_atomically(tmp_path / "out", failing, "capture")
     assert not (tmp_path / "out").exists()
     assert list(tmp_path.iterdir()) == []
     write(synthetic_capture(), tmp_path / "out")
@@ -108,7 +109,7 @@ def test_atomic_write_leaves_nothing_on_failure_and_keeps_existing(tmp_path):
     with pytest.raises(InvalidInputError, match="--overwrite"):
         write(synthetic_capture(1), tmp_path / "out")
     with pytest.raises(RuntimeError):
-        write_atomically(tmp_path / "out", failing, overwrite=True)
+        write_atomically(tmp_path / "out", failing, "capture", overwrite=True)
     assert (tmp_path / "out" / "capture.json").read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     shutil.rmtree(tmp_path / "out")

@@ -527,7 +527,22 @@ def test_engine_load_failure_is_a_failed_row(model_copy, monkeypatch):
         def __init__(self, model, cfg):
             raise RuntimeError("no such engine build")
 
-    # siam.export.verify is also the function's name; fetch the module itself.
-    monkeypatch.setitem(importlib.import_module("siam.export.verify").ENGINES, "mujoco", Broken)
-    report = verify(VerifyConfig(urdf=model_copy / "object.urdf", engines=("mujoco",)))
-    assert [(r.check, r.passed) for r in report.rows] == [("load", False)] and "no such engine" in report.rows[0].detail
+    class Rows:
+        def __init__(self):
+            self.rows, self.checks = [], []
+
+        def start(self, check):
+            self.checks.append(check)
+
+        def add(self, row):
+            self.rows.append(row)
+
+    # siam.export.verify is also the function's name; fetch the module itself. The engine runs
+    # in this process here (verify would run it in a child, which has the real ENGINES).
+    module = importlib.import_module("siam.export.verify")
+    monkeypatch.setitem(module.ENGINES, "mujoco", Broken)
+    channel = Rows()
+    module._check_engine(channel, "mujoco", module._read_model(model_copy / "object.urdf"), None,
+                         VerifyConfig(urdf=model_copy / "object.urdf", engines=("mujoco",)))
+    assert channel.checks == ["load"]
+    assert [(r.check, r.passed) for r in channel.rows] == [("load", False)] and "no such engine" in channel.rows[0].detail

@@ -16,16 +16,14 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import shutil
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-from siam.errors import CaptureFormatError, ContractError, InvalidInputError, format_problems
+from siam.errors import CaptureFormatError, ContractError, format_problems
+from siam.outputs import write_json
 from siam.types import (
     CameraIntrinsics,
     Capture,
@@ -44,45 +42,6 @@ FORMAT = "siam-capture"
 FORMAT_VERSION = 1
 DEPTH_SCALE_M = 0.001  # metres per depth PNG unit
 TRAJECTORY_COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "gripper", "force")
-
-
-# --- atomic folders -------------------------------------------------------------------------
-
-
-def check_output_folder(out: Path, overwrite: bool) -> None:
-    """Refuse to replace a non-empty ``out`` unless ``overwrite``; call before any long work."""
-    out = Path(out)
-    if out.exists() and not overwrite and (not out.is_dir() or any(out.iterdir())):
-        raise InvalidInputError(f"{out}: output folder exists and is not empty; pass --overwrite to replace it")
-
-
-def write_atomically(out: Path, fill: Callable[[Path], None], overwrite: bool = False) -> Path:
-    """Create ``out`` by filling a temporary sibling folder and renaming it into place.
-
-    A failure leaves no partial ``out``; an existing ``out`` is kept unless ``overwrite`` and the
-    new folder is complete.
-    """
-    out = Path(out)
-    check_output_folder(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; the finished folder gets normal permissions
-    try:
-        fill(tmp)
-        if out.exists():
-            old = out.with_name(f".{out.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out
 
 
 # --- images ---------------------------------------------------------------------------------
@@ -120,7 +79,7 @@ def write_capture(capture: Capture, folder: Path, ground_truth: GroundTruth | No
                   object_files: Callable[[Path], None] | None = None, source: str = "") -> None:
     """Write ``capture`` (and optionally its ground truth) into an existing empty ``folder``.
 
-    Use :func:`write_atomically` around it to get all-or-nothing semantics.
+    Use :func:`siam.outputs.write_atomically` around it to get all-or-nothing semantics.
     """
     folder = Path(folder)
     frames = {"pre": capture.pre, "post": capture.post}
@@ -154,16 +113,22 @@ def write_capture(capture: Capture, folder: Path, ground_truth: GroundTruth | No
         "seed": meta.seed,
         "depth_noise": meta.depth_noise,
         "sim": meta.sim,
-        "trajectory": "ee_trajectory.csv",
+        "trajectory": None if capture.trajectory is None else "ee_trajectory.csv",
     }
-    (folder / "capture.json").write_text(json.dumps(doc, indent=2))
+    write_json(folder / "capture.json", doc)
     tr = capture.trajectory
+    if tr is None:
+        return _write_extras(folder, capture, ground_truth, object_files, source)
     with open(folder / "ee_trajectory.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(TRAJECTORY_COLUMNS)
         for row in zip(tr.t, tr.positions, tr.quaternions, tr.gripper, tr.force):
             w.writerow([f"{row[0]:.4f}", *(f"{v:.6f}" for v in row[1]), *(f"{v:.6f}" for v in row[2]),
                         f"{row[3]:.4f}", f"{row[4]:.4f}"])
+    _write_extras(folder, capture, ground_truth, object_files, source)
+
+
+def _write_extras(folder: Path, capture: Capture, ground_truth: GroundTruth | None, object_files, source: str) -> None:
     if ground_truth is not None:
         _write_ground_truth(folder / "gt", capture, ground_truth, object_files, source)
 
@@ -205,19 +170,23 @@ def _write_ground_truth(gt_dir: Path, capture: Capture, gt: GroundTruth, object_
         "meshes": meshes,
         "object_files": "gt/object/" if object_files is not None else None,
     }
-    (gt_dir / "joints.json").write_text(json.dumps(doc, indent=2))
+    write_json(gt_dir / "joints.json", doc)
 
 
 # --- reading and validation -----------------------------------------------------------------
+
+
+def _reject_constant(name: str):
+    raise ValueError(f"{name} is not a JSON number")
 
 
 def _load_json(path: Path) -> dict:
     if not path.is_file():
         raise CaptureFormatError(f"{path}: file is missing")
     try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CaptureFormatError(f"{path}: not valid JSON ({exc})") from exc
+        doc = json.loads(path.read_bytes().decode("utf-8"), parse_constant=_reject_constant)
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise CaptureFormatError(f"{path}: not valid JSON ({type(exc).__name__}: {str(exc)[:200]})") from exc
     if not isinstance(doc, dict):
         raise CaptureFormatError(f"{path}: expected a JSON object, got {type(doc).__name__}")
     return doc
@@ -234,6 +203,15 @@ def _field(doc: dict, key: str, problems: list[str], where: str, kind=None):
     return value
 
 
+def _inside(folder: Path, rel, where: str, problems: list[str]) -> Path | None:
+    """``folder / rel`` when ``rel`` is a relative path that stays inside the capture folder."""
+    if not isinstance(rel, str) or not rel or Path(rel).is_absolute() \
+            or not (folder / rel).resolve().is_relative_to(folder.resolve()):
+        problems.append(f"{where}: expected a file name relative to the capture folder, got {rel!r}")
+        return None
+    return folder / rel
+
+
 def _read_frame(folder: Path, entry, K: CameraIntrinsics, depth_scale: float, where: str,
                 problems: list[str], labels_path: Path | None) -> RGBDFrame | None:
     if not isinstance(entry, dict):
@@ -243,8 +221,10 @@ def _read_frame(folder: Path, entry, K: CameraIntrinsics, depth_scale: float, wh
     depth_rel = _field(entry, "depth", problems, where, str)
     pose = _field(entry, "T_world_cam", problems, where, list)
     t = _field(entry, "t", problems, where, (int, float))
-    rgb = _read_png(folder / rgb_rel, problems, f"{where}.rgb") if rgb_rel else None
-    depth = _read_png(folder / depth_rel, problems, f"{where}.depth") if depth_rel else None
+    rgb_path = _inside(folder, rgb_rel, f"{where}.rgb", problems) if rgb_rel is not None else None
+    depth_path = _inside(folder, depth_rel, f"{where}.depth", problems) if depth_rel is not None else None
+    rgb = _read_png(rgb_path, problems, f"{where}.rgb") if rgb_path else None
+    depth = _read_png(depth_path, problems, f"{where}.depth") if depth_path else None
     labels = _read_png(labels_path, problems, f"{where} labels") if labels_path is not None else None
     if rgb is None or depth is None or pose is None or t is None:
         return None
@@ -285,14 +265,16 @@ def read_capture(folder: Path, with_labels: bool = False) -> Capture:
         CaptureFormatError: a file is missing, unreadable, or inconsistent with capture.json.
     """
     folder = Path(folder)
-    if not folder.is_dir():
+    if not folder.exists():
         raise CaptureFormatError(f"{folder}: capture folder does not exist")
+    if not folder.is_dir():
+        raise CaptureFormatError(f"{folder}: expected a capture folder, got a file")
     doc = _load_json(folder / "capture.json")
     where = f"{folder / 'capture.json'}"
     problems: list[str] = []
     if doc.get("format") != FORMAT:
         problems.append(f"format: expected {FORMAT!r}, got {doc.get('format')!r}")
-    if doc.get("format_version") != FORMAT_VERSION:
+    if type(doc.get("format_version")) is not int or doc["format_version"] != FORMAT_VERSION:
         problems.append(f"format_version: expected {FORMAT_VERSION}, got {doc.get('format_version')!r}")
     K = None
     intr = _field(doc, "intrinsics", problems, "capture", dict)
@@ -308,7 +290,7 @@ def read_capture(folder: Path, with_labels: bool = False) -> Capture:
     labels_doc = {}
     if with_labels:
         gt_doc = _load_json(folder / "gt" / "joints.json")
-        labels_doc = gt_doc.get("labels", {})
+        labels_doc = gt_doc.get("labels") if isinstance(gt_doc.get("labels"), dict) else {}
 
     def label_path(key: str, i: int | None = None) -> Path | None:
         if not with_labels:
@@ -338,18 +320,22 @@ def read_capture(folder: Path, with_labels: bool = False) -> Capture:
             if v is not None:
                 views.append(v)
     grasp = _read_grasp(doc, problems)
-    trajectory = _read_trajectory(folder / str(doc.get("trajectory", "ee_trajectory.csv")), problems)
+    trajectory = None  # "trajectory": null: the robot logged none
+    traj_name = doc.get("trajectory", "ee_trajectory.csv")
+    if traj_name is not None:
+        traj_path = _inside(folder, traj_name, "trajectory", problems)
+        trajectory = _read_trajectory(traj_path, problems) if traj_path is not None else None
     meta = None
     moved = _field(doc, "moved", problems, "capture", bool)
     reason = _field(doc, "moved_reason", problems, "capture", str)
-    robot = (doc.get("robot") or {}).get("name")
-    obj = (doc.get("object") or {}).get("name")
+    robot = doc["robot"].get("name") if isinstance(doc.get("robot"), dict) else None
+    obj = doc["object"].get("name") if isinstance(doc.get("object"), dict) else None
     if robot is None:
         problems.append("robot.name: field is missing")
     if moved is not None and reason is not None and robot is not None and grasp is not None:
         meta = CaptureMeta(robot=robot, object_name=str(obj), grasp_source=grasp.source, moved=moved,
                            moved_reason=reason, seed=doc.get("seed"), depth_noise=bool(doc.get("depth_noise", True)),
-                           sim=bool(doc.get("sim", False)), format_version=int(doc.get("format_version", 0)))
+                           sim=bool(doc.get("sim", False)), format_version=FORMAT_VERSION)  # checked above
     if problems:
         raise CaptureFormatError(format_problems(where, problems))
     try:
@@ -381,7 +367,7 @@ def _read_grasp(doc: dict, problems: list[str]) -> GraspProposal | None:
         )
     except KeyError as exc:
         problems.append(f"grasp.{exc.args[0]}: field is missing")
-    except ValueError as exc:
+    except (ValueError, TypeError) as exc:
         problems.append(f"grasp: {exc}")
     except ContractError as exc:
         problems.append(f"grasp: {exc}")
@@ -392,8 +378,11 @@ def _read_trajectory(path: Path, problems: list[str]) -> EETrajectory | None:
     if not path.is_file():
         problems.append(f"trajectory: file {path} is missing")
         return None
-    with open(path, newline="") as f:
-        rows = list(csv.reader(f))
+    try:
+        rows = list(csv.reader(path.read_bytes().decode("utf-8").splitlines()))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        problems.append(f"{path}: not a readable UTF-8 CSV file ({type(exc).__name__}: {str(exc)[:200]})")
+        return None
     if not rows or tuple(rows[0]) != TRAJECTORY_COLUMNS:
         problems.append(f"{path}: expected header {','.join(TRAJECTORY_COLUMNS)}, got {','.join(rows[0]) if rows else 'an empty file'}")
         return None

@@ -125,15 +125,16 @@ def _run(cmd) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["train"]:
-        if len(argv) < 2 or argv[1] not in TRAINABLE:
-            print(f"siam train: expected one of {', '.join(TRAINABLE)}, got {argv[1] if len(argv) > 1 else 'nothing'}",
-                  file=sys.stderr)
-            return 2
-        cmd = tyro.cli(TRAINABLE[argv[1]], args=argv[2:], prog=f"siam train {argv[1]}")
-    else:
-        cmd = tyro.cli(Command, args=argv, config=(tyro.conf.OmitArgPrefixes,))
+    if argv[:1] == ["train"] and (len(argv) < 2 or argv[1] not in TRAINABLE):
+        print(f"siam: error: train: expected one of {', '.join(TRAINABLE)}, got {argv[1] if len(argv) > 1 else 'nothing'}",
+              file=sys.stderr)
+        return 2
     try:
+        # Parsing builds the configs, whose __post_init__ checks every value.
+        if argv[:1] == ["train"]:
+            cmd = tyro.cli(TRAINABLE[argv[1]], args=argv[2:], prog=f"siam train {argv[1]}")
+        else:
+            cmd = tyro.cli(Command, args=argv, config=(tyro.conf.OmitArgPrefixes,))
         return _run(cmd)
     except SiamError as exc:
         print(f"siam: error: {exc}", file=sys.stderr)

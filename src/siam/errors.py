@@ -23,6 +23,10 @@ class CaptureFormatError(InvalidInputError):
     """A capture folder is missing a file or holds inconsistent data."""
 
 
+class InconsistentCaptureError(InvalidInputError):
+    """The parts of a capture do not belong together: its model does not explain it."""
+
+
 class ObjectFormatError(InvalidInputError):
     """An object description (URDF, MJCF) does not parse or describes no articulated object."""
 

@@ -9,21 +9,21 @@ true flow, and per-point part, joint-type and instance labels. Seen categories o
 
 from __future__ import annotations
 
-import json
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from siam.capture import check_output_folder, write_atomically
+from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.geometry import apply, joint_transform
 from siam.objects.asset import write_urdf
 from siam.objects.registry import SEEN, generate
+from siam.outputs import check_output_folder, write_atomically, write_json
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.sim.interaction import fit_distance, look_at_camera
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
@@ -38,6 +38,8 @@ SEMANTIC = {None: 0, JointType.REVOLUTE: 1, JointType.PRISMATIC: 2}
 class GenerateConfig:
     """``siam generate``: render training pairs for the segmentation network."""
 
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "n", "pairs_per_object", "width"})
+
     out: Path
     """Output folder (pairs.npz and config.json)."""
     split: Literal["train", "val"] = "train"
@@ -50,6 +52,9 @@ class GenerateConfig:
     height: int = 480
     depth_noise: bool = True
     overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 def _place_camera(scene, T_world_cam: np.ndarray) -> None:
@@ -149,7 +154,7 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
     """Render ``cfg.n`` training pairs into ``cfg.out/pairs.npz`` (all or nothing)."""
     if cfg.n < 1 or cfg.pairs_per_object < 1:
         raise InvalidInputError(f"generate: expected n >= 1 and pairs_per_object >= 1, got {cfg.n}, {cfg.pairs_per_object}")
-    check_output_folder(cfg.out, cfg.overwrite)
+    check_output_folder(cfg.out, cfg.overwrite, kind="dataset")
     K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
     noise = DepthNoiseConfig(enabled=cfg.depth_noise)
     seed0 = TRAIN_SEED_BASE if cfg.split == "train" else 500_000
@@ -173,6 +178,6 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
         from siam.pipeline import write_config
 
         write_config(folder, cfg, seed0)
-        (folder / "README.json").write_text(json.dumps({"pairs": len(pairs), "split": cfg.split}, indent=2))
+        write_json(folder / "README.json", {"pairs": len(pairs), "split": cfg.split})
 
-    return write_atomically(cfg.out, fill, overwrite=cfg.overwrite)
+    return write_atomically(cfg.out, fill, "dataset", overwrite=cfg.overwrite)

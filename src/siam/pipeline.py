@@ -2,34 +2,38 @@
 
 from __future__ import annotations
 
-import json
 import shutil
 import subprocess
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field, is_dataclass
+from dataclasses import asdict, dataclass, field, is_dataclass, replace
 from pathlib import Path
+from typing import ClassVar
 
 import mujoco
 import numpy as np
 import tyro
 from scipy.spatial import cKDTree
 
-from siam.capture import check_output_folder, read_capture, read_ground_truth, write_atomically, write_capture
-from siam.errors import EstimationError, InvalidInputError, NoMotionError
+from siam.capture import read_capture, read_ground_truth, write_capture
+from siam.config_check import check_config
+from siam.errors import EstimationError, InconsistentCaptureError, InvalidInputError, NoMotionError, format_problems
 from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
 from siam.evaluate.truth import true_flow, true_instances
 from siam.export import ExportConfig, ExportPart, ReplaySpec, VerifyConfig, export_urdf, verify, write_replay
+from siam.geometry import apply, joint_transform
 from siam.kinematics.solver import KinematicsConfig, estimate_joint, refine_joint
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
 from siam.objects.external import copy_model_files
+from siam.outputs import check_output_folder, prepare_run_folder, write_atomically, write_json, write_marker
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.perceive.flow import FlowConfig, estimate_flow, grasp_anchor
 from siam.perceive.segment import Segmenter, split_by_motion
 from siam.perceive.train import DEFAULT_WEIGHTS
 from siam.reconstruct import ReconstructConfig, reconstruct
 from siam.reconstruct.split import part_labels
+from siam.selfcheck import Check, SelfCheckConfig, held_point_checks, replay_check, trajectory_check
 from siam.sim.interaction import InteractionConfig, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
@@ -42,6 +46,7 @@ from siam.types import (
     JointEstimate,
     JointType,
     PartProposals,
+    RGBDFrame,
     SceneFlow,
     SolverStatus,
 )
@@ -54,6 +59,9 @@ DEFAULT_DEMO_PART = "drawer_1_0"
 @dataclass(frozen=True)
 class SimulateConfig:
     """Simulate one interaction with an object and write a capture folder (with gt/)."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "width"})
+    SIGNED: ClassVar[frozenset[str]] = frozenset({"yaw_deg"})
 
     out: Path
     """Capture folder to create."""
@@ -82,6 +90,9 @@ class SimulateConfig:
 
     def sources(self) -> int:
         return sum(x is not None for x in (self.category, self.urdf, self.mjcf))
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 @dataclass(frozen=True)
@@ -118,7 +129,7 @@ def write_config(folder: Path, config, seed: int | None) -> None:
     """``config.json`` next to every result: resolved config, seed, git commit."""
     doc = {"config": _jsonable(config), "config_type": type(config).__name__, "seed": seed, "git_commit": git_commit(),
            "siam_version": __import__("siam").__version__}
-    (Path(folder) / "config.json").write_text(json.dumps(doc, indent=2))
+    write_json(Path(folder) / "config.json", doc)
 
 
 def _set_initial_state(scene: Scene, asset: Asset | None) -> None:
@@ -158,7 +169,8 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
     t0 = time.perf_counter()
     if cfg.sources() != 1:
         raise InvalidInputError("simulate: give exactly one of --category, --urdf, --mjcf")
-    check_output_folder(cfg.out, cfg.overwrite)
+    inputs = [p for p in (cfg.urdf, cfg.mjcf) if p is not None]
+    check_output_folder(cfg.out, cfg.overwrite, inputs, kind="capture")
     K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
     rng = np.random.default_rng(cfg.seed)
     workdir = Path(tempfile.mkdtemp(prefix="siam-object-"))
@@ -212,7 +224,7 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
             write_capture(capture, folder, gt, object_files, source)
             write_config(folder, cfg, cfg.seed)
 
-        out = write_atomically(cfg.out, fill, overwrite=cfg.overwrite)
+        out = write_atomically(cfg.out, fill, "capture", overwrite=cfg.overwrite, inputs=inputs)
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
     fraction = None
@@ -233,12 +245,15 @@ class DemoConfig:
     views: int = 8
     depth_noise: bool = True
 
+    def __post_init__(self) -> None:
+        check_config(self)
+
 
 def demo(cfg: DemoConfig) -> dict:
     """Run the demo: simulate, model, verify; returns the named outputs."""
     from siam.evaluate.figures import capture_figures
 
-    out = Path(cfg.out)
+    out = prepare_run_folder(Path(cfg.out), kind="demo")
     sim = simulate(SimulateConfig(out=out / "capture", category="storage", seed=cfg.seed, part=DEFAULT_DEMO_PART,
                                   views=cfg.views, depth_noise=cfg.depth_noise, overwrite=True,
                                   storage_layout=DEFAULT_DEMO_LAYOUT))
@@ -247,6 +262,7 @@ def demo(cfg: DemoConfig) -> dict:
     modelled = model(ModelConfig(capture=sim.capture_dir, out=out / "model", overwrite=True))
     report = verify(VerifyConfig(urdf=modelled.urdf))
     write_config(out, cfg, cfg.seed)
+    write_marker(out, "demo")
     model_figures = {f"model {p.stem}": p for p in sorted((modelled.out / "figures").glob("*.png"))}
     paths = {"urdf": modelled.urdf, "capture": sim.capture_dir, "gt_urdf": sim.capture_dir / "gt" / "object" / "object.urdf",
              "model": modelled.out / "model.json", "metrics": modelled.out / "metrics.json", **figures, **model_figures}
@@ -259,6 +275,8 @@ def demo(cfg: DemoConfig) -> dict:
 @dataclass(frozen=True)
 class ModelConfig:
     """Model an articulated object from one capture folder."""
+
+    SHARES: ClassVar[frozenset[str]] = frozenset({"min_moving_share"})
 
     capture: tyro.conf.Positional[Path]
     """Capture folder written by ``siam simulate`` or a robot."""
@@ -283,6 +301,19 @@ class ModelConfig:
     """Reconstruct the part meshes and export the URDF (off: perception and kinematics only)."""
     figures: bool = True
     overwrite: bool = False
+    """Replace ``--out`` when it is a model folder siam wrote (never the capture, nor a folder
+    holding files siam did not write)."""
+    selfcheck: SelfCheckConfig = SelfCheckConfig()
+    accept_inconsistent: bool = False
+    """Write the model even when it does not explain its capture (the failed checks are recorded
+    in model.json under ``consistency``); otherwise such a capture is an error."""
+    without_trajectory: bool = False
+    """Model from the clouds alone, for a robot that logs no end-effector trajectory (or to ignore
+    the one it logged): no grasp-path motion hypotheses, no grasp pin, no held-point checks, no
+    views fused during the interaction. Less accurate: see the benchmark's no-trajectory row."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 @dataclass(frozen=True)
@@ -319,6 +350,36 @@ def _joint_json(e: JointEstimate | None) -> dict | None:
             "residual_m": e.residual, "status": e.status.value}
 
 
+
+def _held_checks(capture: Capture, cfg: ModelConfig, folder: Path) -> list[Check]:
+    """The trajectory is usable and its held point lies on the surfaces observed then."""
+    checks = [trajectory_check(capture.trajectory, cfg.selfcheck)]
+    if checks[0].passed:
+        checks += held_point_checks(capture.trajectory, capture.pre, capture.post, capture.views, cfg.selfcheck)
+    return checks
+
+
+def _replay_check(pre_dense: np.ndarray, post: RGBDFrame, points: np.ndarray, proposals: PartProposals,
+                  joints: dict[int, JointEstimate], cfg: SelfCheckConfig) -> Check:
+    """Move each dense pre point with the part of its nearest sampled point and compare with what
+    the post frame saw."""
+    labels, part_joints, _ = part_labels(proposals.masks, joints)
+    owner = labels[cKDTree(points).query(pre_dense)[1]]
+    predicted = pre_dense.copy()
+    for part, e in part_joints.items():
+        mine = owner == part
+        predicted[mine] = apply(joint_transform(e.type, e.axis, e.origin, e.delta), pre_dense[mine])
+    return replay_check(predicted, post, cfg)
+
+
+def _require_consistent(checks: list[Check], cfg: ModelConfig, folder: Path) -> None:
+    failed = [c for c in checks if not c.passed]
+    if failed and not cfg.accept_inconsistent:
+        raise InconsistentCaptureError(format_problems(
+            f"{folder}: the model does not explain its capture (pass --accept-inconsistent to write it anyway)",
+            [c.message() for c in failed]))
+
+
 def model(cfg: ModelConfig) -> ModelResult:
     """Capture folder -> part proposals and joints, written to ``cfg.out`` (all or nothing).
 
@@ -327,14 +388,25 @@ def model(cfg: ModelConfig) -> ModelResult:
         InvalidInputError: too few object points, bad depth, isolation flags without gt/.
         NoMotionError: nothing moved between the pre and post frames.
     """
-    check_output_folder(cfg.out, cfg.overwrite)
     folder = Path(cfg.capture)
+    inputs = [folder, cfg.weights]
+    check_output_folder(cfg.out, cfg.overwrite, inputs, kind="model")
     has_gt = (folder / "gt" / "joints.json").is_file()
     if (cfg.gt_flow or cfg.gt_segmentation) and not has_gt:
         raise InvalidInputError(f"{folder}: --gt-flow / --gt-segmentation need the capture's gt/ folder, which is missing")
     timing: dict[str, float] = {}
     t = time.perf_counter()
     capture = read_capture(folder, with_labels=has_gt)
+    if cfg.without_trajectory:
+        capture = replace(capture, trajectory=None)
+    elif capture.trajectory is None:
+        raise InvalidInputError(f"{folder}/capture.json: trajectory: the capture has no end-effector trajectory "
+                                "(\"trajectory\": null); pass --without-trajectory to model it from the clouds alone")
+    flow_cfg = replace(cfg.flow, use_trajectory=False) if cfg.without_trajectory else cfg.flow
+    checks = [] if cfg.without_trajectory else _held_checks(capture, cfg, folder)
+    # The trajectory and the pre frame stand alone; the post frame is judged after the flow, so
+    # that a part that did not move is reported as such.
+    _require_consistent([c for c in checks if c.name in ("trajectory", "held point, pre")], cfg, folder)
     gt = read_ground_truth(folder, load_meshes=cfg.shape) if has_gt else None  # meshes for the Chamfer distance
     timing["read"] = time.perf_counter() - t
 
@@ -345,7 +417,7 @@ def model(cfg: ModelConfig) -> ModelResult:
 
     t = time.perf_counter()
     points = pre.sampled.points
-    est = estimate_flow(pre, post, capture.pre, capture.post, capture.trajectory, cfg.flow)
+    est = estimate_flow(pre, post, capture.pre, capture.post, capture.trajectory, flow_cfg)
     flow_true = true_flow(points, pre.sampled.labels, gt) if gt is not None else None
     if cfg.gt_flow:
         flow, point_moving = flow_true, np.linalg.norm(flow_true, axis=1) > 1e-9
@@ -358,6 +430,7 @@ def model(cfg: ModelConfig) -> ModelResult:
                 f"needed), around {np.round(est.changed_centroid, 3).tolist()} in the world frame")
         flow, point_moving = est.flow.flow, est.moving
     timing["flow"] = time.perf_counter() - t
+    _require_consistent(checks, cfg, folder)  # after "nothing moved", the likelier diagnosis
 
     t = time.perf_counter()
     if cfg.gt_segmentation:
@@ -387,7 +460,7 @@ def model(cfg: ModelConfig) -> ModelResult:
         sampled = cKDTree(points)
         owner = sampled.query(pre.dense.points)[1]  # a dense point goes where its nearest sample does
         _, part_joints, groups = part_labels(proposals.masks, joints)
-        anchor = grasp_anchor(capture.trajectory) if cfg.flow.use_trajectory else None
+        anchor = grasp_anchor(capture.trajectory) if flow_cfg.use_trajectory else None
         # The gripper held the part whose sampled points lie nearest where it closed (within 5 cm).
         gap, held_point = sampled.query(anchor[0]) if anchor is not None else (np.inf, -1)
         for part, members in groups.items():
@@ -405,6 +478,8 @@ def model(cfg: ModelConfig) -> ModelResult:
     proposals = PartProposals(proposals.masks, [joints[k].type if k in joints else sem for k, sem in enumerate(network_semantic)],
                               proposals.scores)
     timing["kinematics"] = time.perf_counter() - t
+    checks.append(_replay_check(pre.dense.points, capture.post, points, proposals, joints, cfg.selfcheck))
+    _require_consistent(checks, cfg, folder)
     timing["flow_segmentation_kinematics"] = timing["flow"] + timing["segmentation"] + timing["kinematics"]
 
     recon = parts = None
@@ -438,6 +513,9 @@ def model(cfg: ModelConfig) -> ModelResult:
                    "joint_refinement": refinements.get(k)}
                   for k in range(len(proposals.scores))],
         "timing_s": timing,
+        "consistency": {"passed": all(c.passed for c in checks), "accepted_inconsistent": cfg.accept_inconsistent,
+                        "trajectory": "ignored (--without-trajectory)" if cfg.without_trajectory else "used",
+                        "checks": [c.to_json() for c in checks]},
     }
     if not moving.any():
         doc["warning"] = "no proposal follows the observed motion; no joint was estimated"
@@ -469,12 +547,12 @@ def model(cfg: ModelConfig) -> ModelResult:
                              "joints": result.joint_names, "hull_fallback": result.hull_fallback, "notes": result.notes}
             if evaluation is not None:
                 evaluation.metrics["timing_s"] = timing
-        (dst / "model.json").write_text(json.dumps(doc, indent=2))
+        write_json(dst / "model.json", doc)
         np.savez_compressed(dst / "perception.npz", points=points, flow=flow, masks=proposals.masks,
                             semantic=np.array([s.value for s in proposals.semantic]), scores=proposals.scores,
                             moving=moving)
         if evaluation is not None:
-            (dst / "metrics.json").write_text(json.dumps(evaluation.metrics, indent=2))
+            write_json(dst / "metrics.json", evaluation.metrics)
         if cfg.figures:
             from siam.evaluate.figures import mesh_figures, model_figures
 
@@ -483,6 +561,6 @@ def model(cfg: ModelConfig) -> ModelResult:
                 mesh_figures(capture.pre, parts, dst / "figures")
         write_config(dst, cfg, None)
 
-    out = write_atomically(cfg.out, fill, overwrite=cfg.overwrite)
+    out = write_atomically(cfg.out, fill, "model", overwrite=cfg.overwrite, inputs=inputs)
     urdf = out / export_result["urdf"].name if "urdf" in export_result else None
     return ModelResult(out, points, flow, proposals, moving, joints, timing, evaluation, urdf, shape_metrics)

@@ -236,7 +236,7 @@ class Capture:
     pre: RGBDFrame
     post: RGBDFrame
     views: list[RGBDFrame]
-    trajectory: EETrajectory
+    trajectory: EETrajectory | None  # None: the robot logged no end-effector trajectory
     grasp: GraspProposal
     meta: CaptureMeta
 

@@ -12,15 +12,18 @@ import platform
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 from tqdm import tqdm
 
+from siam.config_check import check_config
 from siam.errors import SiamError, UnknownNameError
 from siam.evaluate import metrics as M
 from siam.evaluate.report import ObjectEval, finite_or_none
 from siam.kinematics.solver import KinematicsConfig
 from siam.objects import CATEGORIES, SEEN, UNSEEN
+from siam.outputs import prepare_run_folder, write_json, write_marker
 
 TEST_SEED_BASE = 1_000_000  # test seeds: disjoint from training seeds, which start at 0
 SUCCESS_FRACTION = 0.05  # an interaction succeeds when the part moved >= 5% of its range
@@ -29,6 +32,8 @@ SUCCESS_FRACTION = 0.05  # an interaction succeeds when the part moved >= 5% of 
 @dataclass(frozen=True)
 class BenchConfig:
     """Benchmark simulation and modelling: ``siam bench --split all --per-category 10``."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"per_category"})
 
     out: Path = Path("bench/main")
     """Benchmark folder: captures/, summary.json, table.md."""
@@ -43,6 +48,9 @@ class BenchConfig:
     """Model every capture (off: the simulation benchmark alone)."""
     isolation: bool = True
     """Also run the stage-isolation variants (ground-truth flow, ground-truth segmentation)."""
+    trajectoryless: bool = True
+    """Also model every capture as if the robot had logged no end-effector trajectory
+    (``siam model --without-trajectory``): what a robot without one can expect."""
     ablation: bool = False
     """Also run the energy ablation (paper Table 3): the full pipeline with one term switched off."""
     verify: bool = True
@@ -50,6 +58,9 @@ class BenchConfig:
     reuse_captures: bool = False
     """Model the captures already in out/captures (an earlier run with the same seeds) instead of
     simulating them again; their simulation times are then not re-measured."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 def split_categories(split: str) -> tuple[str, ...]:
@@ -77,8 +88,8 @@ def run_bench(cfg: BenchConfig) -> dict:
     from siam.pipeline import ModelConfig, SimulateConfig, model, simulate, write_config
 
     cats = split_categories(cfg.split)
-    out = Path(cfg.out)
-    (out / "captures").mkdir(parents=True, exist_ok=True)
+    out = prepare_run_folder(Path(cfg.out), kind="bench")
+    (out / "captures").mkdir(exist_ok=True)
     rows = []
     evals: dict[str, list] = {v: [] for v in VARIANTS}
     jobs = [(c, s) for c in cats for s in test_seeds(cfg.per_category)]
@@ -98,7 +109,8 @@ def run_bench(cfg: BenchConfig) -> dict:
         row["success"] = bool(row["fraction"] is not None and row["fraction"] >= SUCCESS_FRACTION)
         if cfg.model and row["error"] is None:
             row["model"] = {}
-            variants = ["siam"] + (list(ISOLATION) if cfg.isolation else []) + (list(ABLATION) if cfg.ablation else [])
+            variants = ["siam"] + (list(ISOLATION) if cfg.isolation else []) \
+                + (list(ROBUSTNESS) if cfg.trajectoryless else []) + (list(ABLATION) if cfg.ablation else [])
             for variant in variants:
                 flags = VARIANTS[variant]
                 try:
@@ -145,9 +157,10 @@ def run_bench(cfg: BenchConfig) -> dict:
         "per_category": per_cat,
         "objects": rows,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary)
     (out / "table.md").write_text(format_table(summary))
     write_config(out, cfg, None)
+    write_marker(out, "bench")
     return summary
 
 
@@ -188,8 +201,10 @@ ABLATION = {
     f"no_{term}": {"kinematics": KinematicsConfig(**{f"use_{term}": False})}
     for term in ("ev", "ec", "ek_revolute", "eg", "ek_prismatic")
 } | {"no_rigid_init": {"kinematics": KinematicsConfig(rigid_init=False)}}
-VARIANTS = {"siam": {}, **ISOLATION, **ABLATION}
+ROBUSTNESS = {"no_trajectory": {"without_trajectory": True}}  # a robot that logs no end-effector path
+VARIANTS = {"siam": {}, **ISOLATION, **ROBUSTNESS, **ABLATION}
 VARIANT_NAMES = {"siam": "siam (ours)", "gt_flow": "GT flow -> seg + kin", "gt_segmentation": "GT seg -> kinematics",
+                 "no_trajectory": "siam, no trajectory logged",
                  **{v: f"ablation: {v.replace('_', ' ', 1)}" for v in ABLATION}}
 
 

@@ -19,10 +19,12 @@ import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import trimesh
 
+from siam.config_check import check_config
 from siam.errors import ExportError, InvalidInputError, format_problems
 from siam.geometry import apply, joint_transform
 from siam.objects.external import parse_xml_strict
@@ -49,6 +51,9 @@ class ExportPart:
 @dataclass(frozen=True)
 class ExportConfig:
     """How meshes become links, inertials, joint limits and collision pieces."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"box_pitch_m", "max_collision_pieces", "max_convex_hulls", "min_mass_kg", "vhacd_max_vertices", "vhacd_resolution"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"observed_fraction", "prismatic_max_extent_fraction"})
 
     density_kg_m3: float = 400.0
     """Density of each link's enclosed volume (light wood), kg/m^3. Reconstructed parts are 2 cm
@@ -107,6 +112,9 @@ class ExportConfig:
     """Base pieces are cut until they keep this gap (at most 80% of a part's actual inset) to
     every movable part's collision pieces at its lower, middle and upper joint positions; PyBullet
     jams a joint whose pieces come within its ~2 mm contact margin of the carcass, metres."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 @dataclass(frozen=True)

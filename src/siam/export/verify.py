@@ -11,7 +11,12 @@ import contextlib
 import json
 import math
 import os
+import pickle
+import signal
+import subprocess
 import sys
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -21,9 +26,8 @@ import trimesh
 import tyro
 
 from siam.errors import InvalidInputError, ObjectFormatError, UnknownNameError, format_problems
-from siam.export.urdf import mesh_reference_problems
-from siam.objects.external import parse_xml_strict
 from siam.types import CameraIntrinsics
+from siam.urdf_io import load_urdf
 
 REPLAY_NAME = "replay.json"
 REPLAY_POINTS_NAME = "replay_points.npy"
@@ -176,6 +180,9 @@ class VerifyConfig:
     crop_margin_m: float = 0.05
     """The replay compares points inside the observed cloud's bounding box grown by this, metres."""
 
+    def __post_init__(self) -> None:
+        _check_config(self)
+
 
 @dataclass(frozen=True)
 class CheckRow:
@@ -243,31 +250,17 @@ class _Model:
 
 
 def _read_model(path: Path) -> _Model:
-    """Parse and check the URDF at ``path``: strict XML, meshes inside its folder, movable joints.
+    """Parse and check the URDF at ``path`` (:func:`siam.urdf_io.validate_urdf`: strict XML, one
+    tree, finite numbers, positive masses and inertias, meshes inside its folder) and require
+    movable joints with limits.
 
     Raises:
-        InvalidInputError: ``path`` is not a file.
-        ObjectFormatError: it does not parse, references a mesh outside its folder or a missing
-            one, or has no revolute or prismatic joint with limits.
+        ObjectFormatError: ``path`` is no file, it does not parse or validate (every problem
+            named), or it has no revolute or prismatic joint with limits ``lower < upper``.
     """
-    import yourdfpy
-
     path = Path(path)
-    if not path.is_file():
-        raise InvalidInputError(f"urdf: expected an existing URDF file, got {path}")
-    root = parse_xml_strict(path, "URDF")  # yourdfpy silently recovers broken XML
-    if root.tag != "robot":
-        raise ObjectFormatError(f"{path}: URDF does not parse: expected a <robot> root element, got <{root.tag}>")
-    filenames = [m.get("filename", "") for m in root.iter("mesh")]
-    problems = mesh_reference_problems(path, filenames)
-    if problems:
-        raise ObjectFormatError(format_problems(str(path), problems))
-    folder = path.resolve().parent
-    mesh_paths = {f: (folder / f).resolve() for f in filenames}
-    try:
-        urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False)
-    except Exception as exc:  # yourdfpy raises lxml and its own errors; both mean "does not parse"
-        raise ObjectFormatError(f"{path}: URDF does not parse: {exc}") from exc
+    tree, urdf = load_urdf(path, meshes="inside")
+    mesh_paths = dict(tree.mesh_files)
     robot = urdf.robot
     joints, problems = [], []
     for j in robot.joints:
@@ -282,16 +275,12 @@ def _read_model(path: Path) -> _Model:
     if not joints and not problems:
         types = sorted({j.type for j in robot.joints}) or ["no joints"]
         problems.append(f"expected at least one movable (revolute or prismatic) joint, got {', '.join(types)}")
-    child_links = {j.child for j in robot.joints}
-    roots = [link.name for link in robot.links if link.name not in child_links]
-    if len(roots) != 1:
-        problems.append(f"expected one root link, got {roots}")
     if problems:
         raise ObjectFormatError(format_problems(str(path), problems))
     visuals = {link.name: [_visual_mesh(v, mesh_paths, path) for v in link.visuals if v.geometry is not None]
                for link in robot.links}
     return _Model(urdf=path, xml=path.read_bytes(), mesh_paths=mesh_paths, joints=joints,
-                  visuals={k: [m for m in v if m is not None] for k, v in visuals.items()}, root=roots[0])
+                  visuals={k: [m for m in v if m is not None] for k, v in visuals.items()}, root=tree.root)
 
 
 def _visual_mesh(visual, mesh_paths: dict[str, Path], urdf_path: Path) -> trimesh.Trimesh | None:
@@ -535,18 +524,18 @@ def verify(cfg: VerifyConfig) -> VerifyReport:
       observed joint states, both cropped to the observed box + ``crop_margin_m``; it passes
       at most ``replay_tolerance_mm``. Without the file the row says it was skipped (and passes).
 
+    The URDF is validated (:func:`siam.urdf_io.validate_urdf`) before any engine sees it, and
+    each engine runs in its own process (:func:`run_isolated`): an engine that crashes (a
+    segfault, an abort) fails the check it died in instead of taking this process with it.
+
     Returns:
         One row per check, joint and engine; a failing check is a row, not an exception.
 
     Raises:
-        InvalidInputError: the URDF file does not exist or ``replay.json`` is malformed.
-        ObjectFormatError: the URDF does not parse, references a mesh outside its folder or a
-            missing one, or has no movable joint.
-        UnknownNameError: an engine name is not one of ``ENGINES``.
+        InvalidInputError: ``replay.json`` is malformed.
+        ObjectFormatError: the URDF is no file, does not parse or validate, references a mesh
+            outside its folder or a missing one, or has no movable joint.
     """
-    unknown = [e for e in cfg.engines if e not in ENGINES]
-    if unknown:
-        raise UnknownNameError(f"engines: expected names from {sorted(ENGINES)}, got {unknown}")
     model = _read_model(cfg.urdf)
     replay = read_replay(model.urdf.parent)
     if replay is not None:
@@ -557,23 +546,206 @@ def verify(cfg: VerifyConfig) -> VerifyReport:
                                     f"{sorted(names)}, got unknown {extra}")
     rows: list[CheckRow] = []
     for engine in cfg.engines:
-        rows += _check_engine(engine, model, replay, cfg)
+        rows += run_isolated(engine, _check_engine, engine, model, replay, cfg)
     return VerifyReport(rows=rows)
 
 
-def _check_engine(engine: str, model: _Model, replay: ReplaySpec | None, cfg: VerifyConfig) -> list[CheckRow]:
+# Steps one check may take: a time step far below the durations would run for days.
+_MAX_STEPS = 10_000_000
+
+
+def _check_config(cfg: VerifyConfig) -> None:
+    """Raise naming every ``cfg`` field out of range (as its ``--flag``), expected and got.
+
+    Raises:
+        UnknownNameError: an engine is not one of ``ENGINES`` (with any other problems).
+        InvalidInputError: a duration, the time step or a tolerance is not finite or out of
+            range, or a check would take more than ``_MAX_STEPS`` steps.
+    """
+    problems = []
+
+    def number(field: str, lower: float, strict: bool, unit: str) -> float | None:
+        value = getattr(cfg, field)
+        flag = "--" + field.replace("_", "-")
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
+            and (value > lower if strict else value >= lower)
+        if not ok:
+            problems.append(f"{flag}: expected a finite number {'>' if strict else '>='} {lower:g}{unit}, got {value!r}")
+            return None
+        return float(value)
+
+    dt = number("timestep_s", 0.0, True, " s")
+    durations = {f: number(f, 0.0, True, " s") for f in ("gravity_s", "sweep_s")}
+    number("replay_tolerance_mm", 0.0, False, " mm")
+    number("limit_tolerance", 0.0, False, " (share of the range)")
+    number("reach_tolerance", 0.0, False, " (share of the range)")
+    number("max_speed", 0.0, True, " rad/s or m/s")
+    number("crop_margin_m", 0.0, False, " m")
+    for field, duration in durations.items():
+        if dt is not None and duration is not None and duration / dt > _MAX_STEPS:
+            problems.append(f"--{field.replace('_', '-')}: expected at most {_MAX_STEPS:.0e} time steps of "
+                            f"--timestep-s {dt:g}, got {duration / dt:.3g}")
+    engines = cfg.engines
+    unknown = []
+    if isinstance(engines, str) or not isinstance(engines, (tuple, list)) or not engines:
+        problems.append(f"--engines: expected one or more of {sorted(ENGINES)}, got {engines!r}")
+    else:
+        unknown = [e for e in engines if e not in ENGINES]
+        if unknown:
+            problems.append(f"--engines: expected names from {sorted(ENGINES)}, got {unknown}")
+        elif len(set(engines)) != len(engines):
+            problems.append(f"--engines: expected distinct names, got {list(engines)}")
+    if problems:
+        raise (UnknownNameError if unknown else InvalidInputError)(format_problems("verify", problems))
+
+
+# --- engine isolation -----------------------------------------------------------------------
+
+
+class _Channel(Protocol):
+    """Where an engine's checks report: the check about to run, then each finished row."""
+
+    def start(self, check: str) -> None: ...
+
+    def add(self, row: CheckRow) -> None: ...
+
+
+class _PipeChannel:
+    """The child's end: each report is one pickle, flushed, so the parent has it before a crash."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def start(self, check: str) -> None:
+        self.send(("start", check))
+
+    def add(self, row: CheckRow) -> None:
+        self.send(("row", row))
+
+    def send(self, message: tuple) -> None:
+        pickle.dump(message, self._stream)
+        self._stream.flush()
+
+
+class _ChildTraceback(Exception):
+    """The traceback text of an exception raised in an engine process."""
+
+
+# The child is a fresh interpreter (``python -c``), not a fork: a fork would inherit this
+# process's threads and GL state, and multiprocessing's spawn would re-run the caller's script.
+_CHILD_CODE = "from siam.export.verify import _child_main; _child_main()"
+
+
+def run_isolated(engine: str, target: Callable[..., None], *args) -> list[CheckRow]:
+    """Run ``target(channel, *args)`` in a new Python process and return the rows it reported.
+
+    ``target`` (a module-level function) reports through ``channel.start(check)`` before each
+    check and ``channel.add(row)`` after it. The child inherits the environment (``MUJOCO_GL``
+    and the rest) and ``sys.path``. When it dies before finishing, the rows it finished are
+    kept and the check it was in fails: ``CheckRow(engine, check, False, None, "", "engine
+    process died with signal 11 (SIGSEGV)")`` (or the exit status).
+
+    Args:
+        engine: the engine name the rows are for.
+        target: a function picklable by reference, called as ``target(channel, *args)``.
+        *args: picklable arguments.
+
+    Returns:
+        The rows, in the order reported.
+
+    Raises:
+        Exception: what ``target`` raised in the child, chained to the child's traceback text.
+    """
+    # sys.path first, as its own pickle: the child needs it to import ``target``'s module.
+    payload = pickle.dumps(list(sys.path)) + pickle.dumps((target, args), protocol=pickle.HIGHEST_PROTOCOL)
+    read_fd, write_fd = os.pipe()
+    rows: list[CheckRow] = []
+    check, outcome = "load", None
+    with os.fdopen(read_fd, "rb") as reports:
+        try:
+            child = subprocess.Popen([sys.executable, "-c", _CHILD_CODE, str(write_fd)], stdin=subprocess.PIPE,
+                                     pass_fds=(write_fd,))
+        finally:
+            os.close(write_fd)  # the parent keeps no write end, so a dead child reads as end of file
+        try:
+            with contextlib.suppress(BrokenPipeError):  # a child that died before reading it
+                child.stdin.write(payload)
+                child.stdin.close()
+            while outcome is None:
+                try:
+                    kind, item = pickle.load(reports)
+                except (EOFError, pickle.UnpicklingError):
+                    break
+                if kind == "start":
+                    check = item
+                elif kind == "row":
+                    rows.append(item)
+                else:
+                    outcome = (kind, item)
+            child.wait()
+        finally:
+            if child.poll() is None:  # interrupted: take the engine down with us
+                child.kill()
+                child.wait()
+    if outcome is not None and outcome[0] == "error":
+        exc, text = outcome[1]
+        raise exc from _ChildTraceback(text)
+    if outcome is None:
+        rows.append(CheckRow(engine, check, False, None, "", _death(child.returncode)))
+    return rows
+
+
+def _death(returncode: int) -> str:
+    """How a child process that did not finish ended."""
+    if returncode >= 0:
+        return f"engine process exited with status {returncode} before finishing"
+    try:
+        return f"engine process died with signal {-returncode} ({signal.Signals(-returncode).name})"
+    except ValueError:  # a signal number Python has no name for
+        return f"engine process died with signal {-returncode}"
+
+
+def _child_main() -> None:
+    """Entry point of an engine process: read sys.path and ``(target, args)`` from stdin, run
+    ``target``, report to the file descriptor named by ``sys.argv[1]``."""
+    stdin = sys.stdin.buffer
+    sys.path[:] = [*pickle.load(stdin), *(p for p in sys.path if p)]
+    with os.fdopen(int(sys.argv[1]), "wb") as stream:
+        channel = _PipeChannel(stream)
+        target, args = pickle.load(stdin)
+        try:
+            target(channel, *args)
+        except BaseException as exc:  # everything goes back to the parent, which re-raises it
+            text = traceback.format_exc()
+            try:
+                pickle.dumps(exc)
+            except Exception:  # an exception that does not pickle goes back as its text
+                exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+            channel.send(("error", (exc, text)))
+        else:
+            channel.send(("done", None))
+
+
+def _check_engine(channel: _Channel, engine: str, model: _Model, replay: ReplaySpec | None,
+                  cfg: VerifyConfig) -> None:
+    """Every check of one engine, reported through ``channel`` as it runs."""
+    channel.start("load")
     try:
         with _quiet_fds() if engine == "pybullet" else contextlib.nullcontext():
             sim = ENGINES[engine](model, cfg)
     except Exception as exc:  # any engine error while loading is the failed load check
-        return [CheckRow(engine, "load", False, None, "", f"{type(exc).__name__}: {exc}")]
+        channel.add(CheckRow(engine, "load", False, None, "", f"{type(exc).__name__}: {exc}"))
+        return
     try:
         n = len(model.joints)
-        rows = [CheckRow(engine, "load", True, None, "", f"{n} movable joint{'' if n == 1 else 's'}")]
-        rows += _check_gravity(engine, sim, model, cfg)
-        rows += _check_sweep(engine, sim, model, cfg)
-        rows.append(_check_replay(engine, sim, model, replay, cfg))
-        return rows
+        channel.add(CheckRow(engine, "load", True, None, "", f"{n} movable joint{'' if n == 1 else 's'}"))
+        channel.start("gravity")
+        for row in _check_gravity(engine, sim, model, cfg):
+            channel.add(row)
+        for row in _check_sweep(engine, sim, model, cfg, started=channel.start):
+            channel.add(row)
+        channel.start("replay")
+        channel.add(_check_replay(engine, sim, model, replay, cfg))
     finally:
         sim.close()
 
@@ -621,12 +793,15 @@ def _sweep_targets(start: float, j: _Joint, sweep_s: float, dt: float) -> tuple[
     return np.interp(t, knots_t, knots_q), int(np.searchsorted(t, knots_t[3]))
 
 
-def _check_sweep(engine: str, sim: _Sim, model: _Model, cfg: VerifyConfig) -> list[CheckRow]:
+def _check_sweep(engine: str, sim: _Sim, model: _Model, cfg: VerifyConfig,
+                 started=lambda check: None) -> list[CheckRow]:
     """Drive each joint lower -> upper -> lower (the others held at 0) with a PD drive; it must
-    come within reach_tolerance of the range to both limits and stay finite."""
+    come within reach_tolerance of the range to both limits and stay finite. ``started(check)``
+    hears of each joint's check before it runs."""
     rows = []
     home = _home(model)
     for k, j in enumerate(model.joints):
+        started(f"sweep {j.name}")
         sim.reset(home)
         path, turn = _sweep_targets(home[k], j, cfg.sweep_s, sim.dt)
         reached_hi, reached_lo, finite = -np.inf, np.inf, True

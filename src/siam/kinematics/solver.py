@@ -16,12 +16,14 @@ Each term can be switched off (the paper's Table 3 ablation). No learned weights
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from siam.config_check import check_config
 from siam.errors import EstimationError
 from siam.evaluate.metrics import axis_angle_error_deg, line_distance
 from siam.geometry import apply, joint_transform, kabsch
@@ -32,6 +34,9 @@ from siam.types import JointEstimate, JointType, SolverStatus, unit
 @dataclass(frozen=True)
 class KinematicsConfig:
     """Kinematic induction; the ``use_*`` switches are the energy ablation."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"ec_points", "max_iterations", "refine_trim"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"refine_trim"})
 
     use_ev: bool = True
     """Revolute: flow perpendicular to the axis (Eq. 6-7)."""
@@ -63,6 +68,9 @@ class KinematicsConfig:
     max_iterations: int = 100
     ec_seed: int = 0
     """Seed of the point subset for E_C."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 @dataclass(frozen=True)

@@ -5,32 +5,10 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from lxml import etree
+# Re-exported: the strict parser and the mesh path rule live with the URDF/MJCF validators.
+from siam.urdf_io import parse_xml_strict, resolve_relative
 
-from siam.errors import ObjectFormatError
-
-
-def parse_xml_strict(path: Path, what: str = "file"):
-    """The root element of ``path``; broken XML is an error (no recovering parser)."""
-    try:
-        return etree.parse(str(path), etree.XMLParser(recover=False)).getroot()
-    except (OSError, etree.XMLSyntaxError) as exc:
-        raise ObjectFormatError(f"{path}: {what} does not parse: {exc}") from exc
-
-
-def resolve_relative(fname: str, root: Path) -> str:
-    """A mesh path of a model file in folder ``root`` (relative, file:// or package://) as a path."""
-    if fname.startswith("package://"):
-        fname = fname[len("package://"):]
-        # package://<pkg>/rest: try the model folder itself, then with the package name stripped.
-        for candidate in (root / fname, root / fname.split("/", 1)[-1]):
-            if candidate.exists():
-                return str(candidate)
-        return str(root / fname)
-    if fname.startswith("file://"):
-        fname = fname[len("file://"):]
-    p = Path(fname)
-    return str(p if p.is_absolute() else root / p)
+__all__ = ["copy_model_files", "parse_xml_strict", "referenced_files", "resolve_relative"]
 
 
 def referenced_files(path: Path) -> list[Path]:

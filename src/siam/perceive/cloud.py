@@ -9,10 +9,12 @@ ride along per point for evaluation.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy import ndimage
 
+from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.types import PointCloud, RGBDFrame
 
@@ -20,6 +22,10 @@ from siam.types import PointCloud, RGBDFrame
 @dataclass(frozen=True)
 class CloudConfig:
     """How an object cloud is cut out of a depth image."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"blob_voxel", "max_depth", "min_points", "n_points", "voxel"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"min_blob_share"})
+    SIGNED: ClassVar[frozenset[str]] = frozenset({"floor_z"})
 
     n_points: int = 2048
     """Points kept by farthest-point sampling (the paper's 2,048)."""
@@ -39,6 +45,9 @@ class CloudConfig:
     """Blobs smaller than this share of the largest one are clutter."""
     min_points: int = 200
     """Fewer object points than this is an error (the object is not in view)."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 def backproject(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:

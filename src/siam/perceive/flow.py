@@ -29,10 +29,13 @@ is 5-100x more accurate on moving points at about a hundredth of the time.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from siam.camera import observed_depth
+from siam.config_check import check_config
 from siam.geometry import apply, joint_transform, kabsch
 from siam.perceive.cloud import ObjectCloud
 from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStatus, unit
@@ -41,6 +44,9 @@ from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStat
 @dataclass(frozen=True)
 class FlowConfig:
     """Rigid-motion-aware scene flow."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"grasp_tolerance", "icp_trim", "max_icp_points", "static_threshold", "vote_neighbours"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"icp_trim"})
 
     static_threshold: float = 0.008
     """A pre point with a post point this close (m) has not changed."""
@@ -67,6 +73,9 @@ class FlowConfig:
     ``grasp_tolerance``, from where the gripper let go, it is shifted to carry it there exactly
     (the held point followed the part to within 1-3 mm in simulation, while views before and
     after need not share a surface). 0: never."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 @dataclass(frozen=True)
@@ -159,24 +168,6 @@ def _circle_rotation(path: np.ndarray) -> np.ndarray | None:
     r0, r1 = path[0] - center, path[-1] - center
     angle = np.arctan2(np.dot(np.cross(r0, r1), normal), np.dot(r0, r1))
     return joint_transform(JointType.REVOLUTE, normal, center, float(angle))
-
-
-def observed_depth(frame: RGBDFrame, points: np.ndarray, T_cam_world: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Depth the camera of ``frame`` saw along each point's ray (0 = no reading or out of view),
-    and the point's own depth in that camera (``T_cam_world``: the camera's inverse pose, given
-    when it is already known or when the points live in a moved part's frame)."""
-    if T_cam_world is None:
-        T_cam_world = np.linalg.inv(frame.T_world_cam)
-    cam = points @ T_cam_world[:3, :3].T.astype(points.dtype) + T_cam_world[:3, 3].astype(points.dtype)
-    K = frame.K
-    z = cam[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.round(cam[:, 0] / z * K.fx + K.cx)
-        v = np.round(cam[:, 1] / z * K.fy + K.cy)
-    ok = (z > 0) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-    seen = np.zeros(len(points))
-    seen[ok] = frame.depth[v[ok].astype(int), u[ok].astype(int)]
-    return seen, z
 
 
 EXPLAINED, HIDDEN, CONTRADICTED = 0, 1, 2

@@ -241,14 +241,21 @@ class Segmenter:
     def load(cls, path: Path) -> Segmenter:
         """Load weights written by :meth:`save`."""
         path = Path(path)
+        if not path.exists():
+            raise InvalidInputError(f"--weights {path}: segmenter weights do not exist (train with `siam train segmenter`)")
         if not path.is_file():
-            raise InvalidInputError(f"{path}: segmenter weights do not exist (train with `siam train segmenter`)")
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        # The weights fix the architecture; clustering thresholds are not learned and come from
-        # the current defaults (chosen on the validation split, docs/benchmarks.md).
-        seg = cls(SegmenterConfig(**{k: state["config"][k] for k in ARCHITECTURE}))
-        seg.net_ = PointUNet(seg.cfg)
-        seg.net_.load_state_dict(state["weights"])
+            raise InvalidInputError(f"--weights {path}: expected a weights file, got a folder")
+        try:
+            # weights_only: a weights file is data; it may not run code when it is read.
+            state = torch.load(path, map_location="cpu", weights_only=True)
+            # The weights fix the architecture; clustering thresholds are not learned and come from
+            # the current defaults (chosen on the validation split, docs/benchmarks.md).
+            seg = cls(SegmenterConfig(**{k: state["config"][k] for k in ARCHITECTURE}))
+            seg.net_ = PointUNet(seg.cfg)
+            seg.net_.load_state_dict(state["weights"])
+        except Exception as exc:  # torch raises pickle, zip, key and size errors for foreign files
+            raise InvalidInputError(f"--weights {path}: expected segmenter weights written by `siam train segmenter`, "
+                                    f"got a file that does not load as such ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from exc
         seg.net_.eval()
         return seg
 

@@ -12,11 +12,13 @@ import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.geometry import rotation_about
 from siam.perceive.segment import (
@@ -37,6 +39,9 @@ DEFAULT_WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "segmente
 class TrainConfig:
     """``siam train segmenter``."""
 
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"batch", "iterations", "lr", "threads"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"score_start"})
+
     data: Path
     """Folder written by ``siam generate`` (pairs.npz)."""
     out: Path = DEFAULT_WEIGHTS
@@ -48,6 +53,9 @@ class TrainConfig:
     """Fraction of iterations after which the score head trains."""
     threads: int = 2
     seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 def _load_pairs(folder: Path) -> dict[str, np.ndarray]:

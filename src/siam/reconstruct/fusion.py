@@ -17,15 +17,18 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, cKDTree
 
+from siam.camera import observed_depth
+from siam.config_check import check_config
 from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform
 from siam.perceive.cloud import CloudConfig, backproject
-from siam.perceive.flow import grasp_interval, observed_depth
+from siam.perceive.flow import grasp_interval
 from siam.types import Capture, JointEstimate, JointType, RGBDFrame
 
 STATIC = 0
@@ -35,6 +38,9 @@ STATIC = 0
 @dataclass(frozen=True)
 class ReconstructConfig:
     """TSDF fusion, carving and meshing parameters (metres unless stated)."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"max_voxels", "mesh_vote_neighbours", "min_voxel", "outlier_neighbours", "trunc_voxels"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"min_component_share"})
 
     min_voxel: float = 0.004
     """Finest voxel; larger objects get larger voxels so the grid stays within max_voxels."""
@@ -84,6 +90,9 @@ class ReconstructConfig:
     run nearly the carcass's depth). A part lifting off upwards (a pot's lid) is not swept."""
     min_component_share: float = 0.02
     """Mesh pieces smaller than this share of a part's largest piece (by volume) are dropped."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 @dataclass

@@ -20,6 +20,7 @@ from siam.errors import ObjectFormatError
 from siam.sim.robot import ArmIndex, add_xarm
 from siam.sim.urdf_loader import add_urdf
 from siam.types import CameraIntrinsics, GTJoint, GTPart, JointType
+from siam.urdf_io import validate_mjcf
 
 OBJECT_PREFIX = "object/"
 OBJECT_DAMPING_MIN = 0.5  # N m s/rad or N s/m: parts come to rest when released
@@ -132,12 +133,18 @@ def new_spec() -> mujoco.MjSpec:
 
 def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | None = None,
                 mjcf: Path | None = None, object_name: str = "object") -> Scene:
-    """Compile the world with the object (from ``urdf`` or ``mjcf``) at ``T_world_object``."""
+    """Compile the world with the object (from ``urdf`` or ``mjcf``) at ``T_world_object``.
+
+    Raises:
+        ObjectFormatError: the object file fails :mod:`siam.urdf_io`'s validation (every problem
+            named), MuJoCo cannot compile it, or it is no fixed-base object with a movable joint.
+    """
     if (urdf is None) == (mjcf is None):
         raise ValueError("build_scene: give exactly one of urdf, mjcf")
     spec = new_spec()
     if urdf is not None:
-        add_urdf(spec, spec.worldbody, Path(urdf), OBJECT_PREFIX, T_world_object, joint_damping_min=OBJECT_DAMPING_MIN)
+        add_urdf(spec, spec.worldbody, Path(urdf), OBJECT_PREFIX, T_world_object, joint_damping_min=OBJECT_DAMPING_MIN,
+                 triangle_inequality=True)
     else:
         _attach_mjcf(spec, Path(mjcf), T_world_object)
     fovy = float(np.degrees(2 * np.arctan(K.height / 2 / K.fy)))
@@ -175,8 +182,7 @@ def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | No
 
 
 def _attach_mjcf(spec: mujoco.MjSpec, path: Path, T_world_object: np.ndarray) -> None:
-    if not path.is_file():
-        raise ObjectFormatError(f"{path}: MJCF file does not exist")
+    validate_mjcf(path)  # strict XML and finite numbers before MuJoCo's parser sees it
     try:
         child = mujoco.MjSpec.from_file(str(path))
         child.compile()

@@ -16,7 +16,7 @@ import numpy as np
 import trimesh
 
 from siam.errors import ObjectFormatError
-from siam.objects.external import parse_xml_strict, resolve_relative
+from siam.urdf_io import load_urdf, resolve_relative
 
 VISUAL_GROUP = 1
 
@@ -36,22 +36,6 @@ def _quat_wxyz(R: np.ndarray) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).ravel())
     return q
-
-
-def _load_urdf(path: Path, filename_handler: Callable[[str], str] | None):
-    import yourdfpy
-
-    if not path.is_file():
-        raise ObjectFormatError(f"{path}: URDF file does not exist")
-    handler = filename_handler or (lambda fname: resolve_relative(fname, path.parent))
-    # Strictly first: yourdfpy silently falls back to a recovering parser on broken XML.
-    root = parse_xml_strict(path, "URDF")
-    if root.tag != "robot":
-        raise ObjectFormatError(f"{path}: URDF does not parse: expected a <robot> root element, got <{root.tag}>")
-    try:
-        return yourdfpy.URDF.load(str(path), load_meshes=False, build_scene_graph=False, filename_handler=handler)
-    except Exception as exc:  # yourdfpy raises lxml and its own errors; both mean "does not parse"
-        raise ObjectFormatError(f"{path}: URDF does not parse: {exc}") from exc
 
 
 def _mesh_data(filename: str, scale, urdf_path: Path) -> trimesh.Trimesh:
@@ -79,6 +63,7 @@ def add_urdf(
     joint_damping_min: float = 0.0,
     gravcomp: bool = False,
     default_rgba=(0.7, 0.7, 0.7, 1.0),
+    triangle_inequality: bool = False,
 ) -> LoadedTree:
     """Add every link of the URDF at ``urdf_path`` below ``parent`` (visual geoms only).
 
@@ -91,26 +76,26 @@ def add_urdf(
         filename_handler: maps a URDF mesh filename to a path (e.g. for ``package://``).
         joint_damping_min: lower bound on joint damping (N m s/rad or N s/m).
         gravcomp: compensate gravity on every body (robots holding themselves up).
+        triangle_inequality: reject inertias that break the triangle inequality (off by default:
+            the scene compiles with ``balanceinertia``, and the xArm's shipped inertias break it).
 
     Raises:
-        ObjectFormatError: the file does not parse, a mesh is missing or a joint type is unsupported.
+        ObjectFormatError: the file fails :func:`siam.urdf_io.validate_urdf` (every problem
+            named: two parents, cycles, non-finite numbers, bad masses, missing meshes...), or
+            a mesh cannot be read.
     """
     urdf_path = Path(urdf_path)
-    urdf = _load_urdf(urdf_path, filename_handler)
+    handler = filename_handler or (lambda fname: resolve_relative(fname, urdf_path.parent))
+    # Validated before MuJoCo sees it: a link with two parents or a NaN crashes engines.
+    checked, urdf = load_urdf(urdf_path, meshes="resolve", filename_handler=handler,
+                              triangle_inequality=triangle_inequality)
     robot = urdf.robot
     links = {link.name: link for link in robot.links}
     children: dict[str, list] = {}
-    child_links = set()
     for j in robot.joints:
-        if j.parent not in links or j.child not in links:
-            raise ObjectFormatError(f"{urdf_path}: joint {j.name!r} connects unknown links {j.parent!r} -> {j.child!r}")
         children.setdefault(j.parent, []).append(j)
-        child_links.add(j.child)
-    roots = [name for name in links if name not in child_links]
-    if len(roots) != 1:
-        raise ObjectFormatError(f"{urdf_path}: expected one root link, got {roots}")
     materials = {m.name: m for m in robot.materials}
-    tree = LoadedTree(root=roots[0])
+    tree = LoadedTree(root=checked.root)
     mesh_count = [0]
 
     def rgba_of(visual) -> tuple:
@@ -141,7 +126,7 @@ def add_urdf(
                            conaffinity=0, group=VISUAL_GROUP, name=f"{prefix}{link.name}_visual_{k}")
             g = visual.geometry
             if g.mesh is not None:
-                filename = (filename_handler or (lambda f: resolve_relative(f, urdf_path.parent)))(g.mesh.filename)
+                filename = handler(g.mesh.filename)
                 mesh = _mesh_data(filename, g.mesh.scale, urdf_path)
                 name = f"{prefix}mesh_{mesh_count[0]}"
                 mesh_count[0] += 1
@@ -160,13 +145,9 @@ def add_urdf(
             tree.parent_link[j.child] = link.name
             if j.type in ("revolute", "continuous", "prismatic"):
                 axis = np.asarray(j.axis if j.axis is not None else [1.0, 0, 0], float)
-                if np.linalg.norm(axis) < 1e-9:
-                    raise ObjectFormatError(f"{urdf_path}: joint {j.name!r} has a zero axis")
                 kw = dict(name=f"{prefix}{j.name}", axis=axis / np.linalg.norm(axis),
                           type=mujoco.mjtJoint.mjJNT_SLIDE if j.type == "prismatic" else mujoco.mjtJoint.mjJNT_HINGE)
                 if j.type != "continuous" and j.limit is not None and j.limit.lower is not None and j.limit.upper is not None:
-                    if j.limit.lower > j.limit.upper:
-                        raise ObjectFormatError(f"{urdf_path}: joint {j.name!r} limits: lower {j.limit.lower} > upper {j.limit.upper}")
                     kw.update(range=[j.limit.lower, j.limit.upper], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
                 else:
                     kw.update(limited=mujoco.mjtLimited.mjLIMITED_FALSE)
@@ -180,11 +161,9 @@ def add_urdf(
                     spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=f"{prefix}{j.name}",
                                       name2=f"{prefix}{j.mimic.joint}", objtype=mujoco.mjtObj.mjOBJ_JOINT,
                                       data=[j.mimic.offset or 0.0, j.mimic.multiplier or 1.0] + [0.0] * 10)
-            elif j.type != "fixed":
-                raise ObjectFormatError(f"{urdf_path}: joint {j.name!r} has unsupported type {j.type!r} "
-                                        "(expected fixed, revolute, continuous or prismatic)")
             add_link(child, links[j.child])
 
-    root_body = parent.add_body(name=f"{prefix}{roots[0]}", pos=T_parent_root[:3, 3], quat=_quat_wxyz(T_parent_root[:3, :3]))
-    add_link(root_body, links[roots[0]])
+    root_body = parent.add_body(name=f"{prefix}{checked.root}", pos=T_parent_root[:3, 3],
+                                quat=_quat_wxyz(T_parent_root[:3, :3]))
+    add_link(root_body, links[checked.root])
     return tree

@@ -1,0 +1,42 @@
+"""Pinhole camera helpers shared by stages: what a frame's depth image says along a point's ray."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from siam.types import RGBDFrame
+
+
+def observed_depth(frame: RGBDFrame, points: np.ndarray, T_cam_world: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Depth the camera of ``frame`` saw along each point's ray (0 = no reading or out of view),
+    and the point's own depth in that camera (``T_cam_world``: the camera's inverse pose, given
+    when it is already known or when the points live in a moved part's frame)."""
+    if T_cam_world is None:
+        T_cam_world = np.linalg.inv(frame.T_world_cam)
+    cam = points @ T_cam_world[:3, :3].T.astype(points.dtype) + T_cam_world[:3, 3].astype(points.dtype)
+    K = frame.K
+    z = cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.round(cam[:, 0] / z * K.fx + K.cx)
+        v = np.round(cam[:, 1] / z * K.fy + K.cy)
+    ok = (z > 0) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    seen = np.zeros(len(points))
+    seen[ok] = frame.depth[v[ok].astype(int), u[ok].astype(int)]
+    return seen, z
+
+
+def depth_window(frame: RGBDFrame, point: np.ndarray, radius_px: int) -> tuple[np.ndarray | None, float]:
+    """The valid depth readings within ``radius_px`` pixels of where ``point`` (world) projects in
+    ``frame``, and the point's own depth; None when it projects behind the camera or outside
+    the image."""
+    T_cam_world = np.linalg.inv(frame.T_world_cam)
+    x, y, z = T_cam_world[:3, :3] @ np.asarray(point, float) + T_cam_world[:3, 3]
+    K = frame.K
+    if not z > 0:
+        return None, float(z)
+    u, v = x / z * K.fx + K.cx, y / z * K.fy + K.cy
+    if not (0 <= u < K.width and 0 <= v < K.height):
+        return None, float(z)
+    u0, v0 = int(round(u)), int(round(v))
+    patch = frame.depth[max(0, v0 - radius_px): v0 + radius_px + 1, max(0, u0 - radius_px): u0 + radius_px + 1]
+    return patch[patch > 0].astype(np.float64), float(z)

@@ -1,0 +1,148 @@
+"""Does a model explain the capture it came from? ``siam model`` runs these checks before it
+writes anything, so a capture whose parts do not belong together (a post frame of another
+object or camera pose, wrong intrinsics, a trajectory of another run) gives an error instead of a
+confident model.
+
+- ``trajectory``: the gripper is closed on at least ``min_grasp_rows`` rows of the trajectory.
+- ``held point, pre`` / ``held point, post``: where the gripper closed lies on (or behind) the
+  surface the pre frame observed, and where it let go on the post frame's: the camera may not
+  see farther than ``held_tolerance_m`` past it, and the point must project into the image. A
+  held point hidden behind something nearer is no evidence either way.
+- ``held point, views``: the same for the views taken while the gripper held the part, among
+  those that show the held point at all (a wrist camera usually does not: then no row).
+- ``replay``: the estimated joints carry the dense pre-interaction cloud where the post frame
+  saw surface (or something in front of it): the post camera may see past at most
+  ``max_replay_contradicted`` of the moved points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from siam.camera import depth_window, observed_depth
+from siam.config_check import check_config
+from siam.types import EETrajectory, RGBDFrame
+
+
+@dataclass(frozen=True)
+class SelfCheckConfig:
+    """Tolerances of the checks that a model explains its capture."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"held_tolerance_m", "held_window_px", "min_grasp_rows",
+                                                    "replay_surface_m"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"max_contradicting_views", "max_replay_contradicted"})
+
+    min_grasp_rows: int = 3
+    """The trajectory must show the gripper closed on at least this many rows."""
+    held_tolerance_m: float = 0.04
+    """A frame may see at most this far (m) past the point the gripper held."""
+    held_window_px: int = 3
+    """Pixels around the held point's projection whose depth readings are compared."""
+    max_contradicting_views: float = 0.5
+    """Share of the views taken while grasping that may see past the held point."""
+    replay_surface_m: float = 0.02
+    """A moved pre point is contradicted when the post frame sees more than this (m) past it."""
+    max_replay_contradicted: float = 0.15
+    """Largest share of moved pre points the post frame may contradict (21 simulated captures of
+    the ten categories: at most 0.126; a post frame of another object, camera pose or random
+    depth: 0.17-0.82)."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
+
+
+@dataclass(frozen=True)
+class Check:
+    """One consistency check: its measured value against its tolerance."""
+
+    name: str
+    passed: bool
+    value: float | None
+    tolerance: float
+    unit: str
+    detail: str
+
+    def message(self) -> str:
+        value = "none" if self.value is None else f"{self.value:.4g} {self.unit}"
+        return f"{self.name}: {self.detail} (measured {value}, tolerance {self.tolerance:g} {self.unit})"
+
+    def to_json(self) -> dict:
+        return {"check": self.name, "passed": self.passed, "value": self.value, "tolerance": self.tolerance,
+                "unit": self.unit, "detail": self.detail}
+
+
+def _position_at(trajectory: EETrajectory, t: float) -> np.ndarray:
+    return np.array([np.interp(t, trajectory.t, trajectory.positions[:, i]) for i in range(3)])
+
+
+def seen_past(frame: RGBDFrame, point: np.ndarray, window_px: int) -> tuple[float | None, str]:
+    """How far (m) the camera of ``frame`` saw past ``point``: the smallest depth reading near its
+    projection minus the point's depth, 0 when something at or in front of it was seen. None,
+    with the reason, when it projects outside the image or onto no depth reading."""
+    readings, z = depth_window(frame, point, window_px)
+    if readings is None:
+        return None, "outside the image"
+    if len(readings) == 0:
+        return None, "no depth reading"
+    return max(0.0, float(readings.min() - z)), ""
+
+
+def trajectory_check(trajectory: EETrajectory | None, cfg: SelfCheckConfig) -> Check:
+    """The gripper closed on enough trajectory rows for the held point to be read."""
+    closed = 0 if trajectory is None else int((trajectory.gripper > 0.5).sum())
+    rows = 0 if trajectory is None else len(trajectory.t)
+    return Check("trajectory", closed >= cfg.min_grasp_rows, float(closed), cfg.min_grasp_rows, "rows",
+                 f"{rows} trajectory rows, the gripper closed on {closed}; at least {cfg.min_grasp_rows} needed")
+
+
+def _held_frame_check(name: str, frame: RGBDFrame, point: np.ndarray, cfg: SelfCheckConfig,
+                      must_see: bool) -> Check:
+    past, why = seen_past(frame, point, cfg.held_window_px)
+    where = np.round(point, 3).tolist()
+    if past is None:
+        # The robot chose where to grasp from the pre view: it must be in that view. After the
+        # motion the held point may leave the view; that proves nothing.
+        failed = must_see and why == "outside the image"
+        hint = "; are the intrinsics and camera poses those of this capture?" if failed else " (no evidence)"
+        return Check(name, not failed, None, cfg.held_tolerance_m, "m", f"the held point {where} falls {why}{hint}")
+    return Check(name, past <= cfg.held_tolerance_m, past, cfg.held_tolerance_m, "m",
+                 f"the camera sees {1000 * past:.0f} mm past the held point {where}")
+
+
+def held_point_checks(trajectory: EETrajectory, pre: RGBDFrame, post: RGBDFrame, views: list[RGBDFrame],
+                      cfg: SelfCheckConfig) -> list[Check]:
+    """Where the gripper closed lies on the pre surface, where it let go on the post surface, and
+    where it was meanwhile on (or behind) the surface of the views taken while it held the part."""
+    closed = np.nonzero(trajectory.gripper > 0.5)[0]
+    first, last = closed[0], closed[-1]
+    checks = [_held_frame_check("held point, pre", pre, trajectory.positions[first], cfg, must_see=True),
+              _held_frame_check("held point, post", post, trajectory.positions[last], cfg, must_see=False)]
+    t0, t1 = trajectory.t[first], trajectory.t[last]
+    during = [v for v in views if t0 <= v.t <= t1]
+    gaps = [seen_past(v, _position_at(trajectory, v.t), cfg.held_window_px)[0] for v in during]
+    seen = [g for g in gaps if g is not None]
+    if seen:
+        bad = sum(g > cfg.held_tolerance_m for g in seen)
+        share = bad / len(seen)
+        checks.append(Check("held point, views", share <= cfg.max_contradicting_views, share,
+                            cfg.max_contradicting_views, "share",
+                            f"{bad} of the {len(seen)} views taken while grasping that show the held point see more "
+                            f"than {1000 * cfg.held_tolerance_m:.0f} mm past it"))
+    return checks
+
+
+def replay_check(predicted: np.ndarray, post: RGBDFrame, cfg: SelfCheckConfig) -> Check:
+    """The dense pre cloud moved by the estimated joints (``predicted``) against what the post
+    frame saw along the same rays: the share of the points with a depth reading that the camera
+    sees more than ``replay_surface_m`` past. A surface the motion revealed or hid contradicts
+    nothing; a model of another object, camera pose or depth image does."""
+    seen, z = observed_depth(post, predicted)
+    read = seen > 0
+    past = read & (seen > z + cfg.replay_surface_m)
+    share = float(past.sum() / max(1, read.sum()))
+    return Check("replay", share <= cfg.max_replay_contradicted, share, cfg.max_replay_contradicted, "share",
+                 f"the post frame sees past {past.sum()} of the {read.sum()} pre points that the estimated motion "
+                 f"moves into its view (by more than {1000 * cfg.replay_surface_m:.0f} mm)")
