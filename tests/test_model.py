@@ -25,7 +25,7 @@ def test_model_writes_folder_and_metrics(small_capture, tmp_path, capsys):
     assert doc["n_points"] == 2048 and set(doc["timing_s"]) >= {"flow", "segmentation", "kinematics"}
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics) == {"segmentation", "joints", "flow", "timing_s", "chamfer_mm", "chamfer_l2_unit_x1000",
-                            "watertight", "matched_gt_part"}
+                            "watertight", "matched_gt_part", "consistency"}
     assert metrics["watertight"] and all(metrics["watertight"].values())
     assert set(metrics["chamfer_mm"]["parts"]) == set(metrics["watertight"]) == {"base", "part_1"}
     assert 0 < metrics["chamfer_mm"]["whole"] < 40  # a 160 x 120 capture: coarse, but the right object

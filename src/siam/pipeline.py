@@ -21,7 +21,7 @@ from siam.errors import EstimationError, InconsistentCaptureError, InvalidInputE
 from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
 from siam.evaluate.truth import true_flow, true_instances
 from siam.export import ExportConfig, ExportPart, ReplaySpec, VerifyConfig, export_urdf, verify, write_replay
-from siam.geometry import apply, joint_transform
+from siam.geometry import joint_transform
 from siam.kinematics.solver import KinematicsConfig, estimate_joint, refine_joint
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
@@ -33,7 +33,7 @@ from siam.perceive.segment import Segmenter, split_by_motion
 from siam.perceive.train import DEFAULT_WEIGHTS
 from siam.reconstruct import ReconstructConfig, reconstruct
 from siam.reconstruct.split import part_labels
-from siam.selfcheck import Check, SelfCheckConfig, held_point_checks, replay_check, trajectory_check
+from siam.selfcheck import Check, SelfCheckConfig, held_point_checks, replay_checks, trajectory_check
 from siam.sim.interaction import InteractionConfig, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
@@ -46,7 +46,6 @@ from siam.types import (
     JointEstimate,
     JointType,
     PartProposals,
-    RGBDFrame,
     SceneFlow,
     SolverStatus,
 )
@@ -350,7 +349,6 @@ def _joint_json(e: JointEstimate | None) -> dict | None:
             "residual_m": e.residual, "status": e.status.value}
 
 
-
 def _held_checks(capture: Capture, cfg: ModelConfig, folder: Path) -> list[Check]:
     """The trajectory is usable and its held point lies on the surfaces observed then."""
     checks = [trajectory_check(capture.trajectory, cfg.selfcheck)]
@@ -359,17 +357,14 @@ def _held_checks(capture: Capture, cfg: ModelConfig, folder: Path) -> list[Check
     return checks
 
 
-def _replay_check(pre_dense: np.ndarray, post: RGBDFrame, points: np.ndarray, proposals: PartProposals,
-                  joints: dict[int, JointEstimate], cfg: SelfCheckConfig) -> Check:
-    """Move each dense pre point with the part of its nearest sampled point and compare with what
-    the post frame saw."""
+def _replay_checks(pre_dense: np.ndarray, post_dense: np.ndarray, capture: Capture, points: np.ndarray,
+                   proposals: PartProposals, joints: dict[int, JointEstimate], cfg: SelfCheckConfig) -> list[Check]:
+    """Replay the estimated joints between the dense pre and post clouds, each dense pre point
+    moving with the part of its nearest sampled point."""
     labels, part_joints, _ = part_labels(proposals.masks, joints)
-    owner = labels[cKDTree(points).query(pre_dense)[1]]
-    predicted = pre_dense.copy()
-    for part, e in part_joints.items():
-        mine = owner == part
-        predicted[mine] = apply(joint_transform(e.type, e.axis, e.origin, e.delta), pre_dense[mine])
-    return replay_check(predicted, post, cfg)
+    part_of = labels[cKDTree(points).query(pre_dense)[1]]
+    motions = {part: joint_transform(e.type, e.axis, e.origin, e.delta) for part, e in part_joints.items()}
+    return replay_checks(pre_dense, part_of, motions, capture.pre, post_dense, capture.post, cfg)
 
 
 def _require_consistent(checks: list[Check], cfg: ModelConfig, folder: Path) -> None:
@@ -478,7 +473,7 @@ def model(cfg: ModelConfig) -> ModelResult:
     proposals = PartProposals(proposals.masks, [joints[k].type if k in joints else sem for k, sem in enumerate(network_semantic)],
                               proposals.scores)
     timing["kinematics"] = time.perf_counter() - t
-    checks.append(_replay_check(pre.dense.points, capture.post, points, proposals, joints, cfg.selfcheck))
+    checks += _replay_checks(pre.dense.points, post.dense.points, capture, points, proposals, joints, cfg.selfcheck)
     _require_consistent(checks, cfg, folder)
     timing["flow_segmentation_kinematics"] = timing["flow"] + timing["segmentation"] + timing["kinematics"]
 
@@ -498,6 +493,8 @@ def model(cfg: ModelConfig) -> ModelResult:
         evaluation = evaluate_object(pre.sampled.labels, gt, proposals, moving, joints, flow, flow_true, timing)
         if shape_metrics is not None:
             evaluation.metrics.update(shape_metrics)
+        evaluation.metrics["consistency"] = {"passed": all(c.passed for c in checks),
+                                             "failed": [c.name for c in checks if not c.passed]}
 
     doc = {
         "capture": str(folder),

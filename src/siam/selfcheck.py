@@ -10,9 +10,12 @@ confident model.
   held point hidden behind something nearer is no evidence either way.
 - ``held point, views``: the same for the views taken while the gripper held the part, among
   those that show the held point at all (a wrist camera usually does not: then no row).
-- ``replay``: the estimated joints carry the dense pre-interaction cloud where the post frame
-  saw surface (or something in front of it): the post camera may see past at most
+- ``replay, pre to post``: the estimated joints carry the dense pre-interaction cloud where the
+  post frame saw surface (or something in front of it): the post camera may see past at most
   ``max_replay_contradicted`` of the moved points.
+- ``replay, post to pre``: the post cloud lies where the pre frame saw surface or could not see,
+  except the points the motion brought (its inverse carries them back onto the moved part): the
+  pre camera may see past at most ``max_arrival_contradicted`` of them.
 """
 
 from __future__ import annotations
@@ -21,9 +24,11 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from siam.camera import depth_window, observed_depth
 from siam.config_check import check_config
+from siam.geometry import apply
 from siam.types import EETrajectory, RGBDFrame
 
 
@@ -33,7 +38,8 @@ class SelfCheckConfig:
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"held_tolerance_m", "held_window_px", "min_grasp_rows",
                                                     "replay_surface_m"})
-    SHARES: ClassVar[frozenset[str]] = frozenset({"max_contradicting_views", "max_replay_contradicted"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"max_contradicting_views", "max_replay_contradicted",
+                                                  "max_arrival_contradicted"})
 
     min_grasp_rows: int = 3
     """The trajectory must show the gripper closed on at least this many rows."""
@@ -45,10 +51,14 @@ class SelfCheckConfig:
     """Share of the views taken while grasping that may see past the held point."""
     replay_surface_m: float = 0.02
     """A moved pre point is contradicted when the post frame sees more than this (m) past it."""
-    max_replay_contradicted: float = 0.15
-    """Largest share of moved pre points the post frame may contradict (21 simulated captures of
-    the ten categories: at most 0.126; a post frame of another object, camera pose or random
-    depth: 0.17-0.82)."""
+    max_replay_contradicted: float = 0.2
+    """Largest share of the moved pre points the post frame may see past (31 simulated captures
+    of the ten categories: at most 0.126; drop-down doors modelled without a trajectory, right
+    to 1-2 degrees: 0.16-0.17)."""
+    max_arrival_contradicted: float = 0.1
+    """Largest share of the post points, other than those the motion brought, the pre frame may
+    see past (31 simulated captures: at most 0.023; a post frame of another object, camera pose
+    or random depth: 0.37-0.96)."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -134,15 +144,44 @@ def held_point_checks(trajectory: EETrajectory, pre: RGBDFrame, post: RGBDFrame,
     return checks
 
 
-def replay_check(predicted: np.ndarray, post: RGBDFrame, cfg: SelfCheckConfig) -> Check:
-    """The dense pre cloud moved by the estimated joints (``predicted``) against what the post
-    frame saw along the same rays: the share of the points with a depth reading that the camera
-    sees more than ``replay_surface_m`` past. A surface the motion revealed or hid contradicts
-    nothing; a model of another object, camera pose or depth image does."""
-    seen, z = observed_depth(post, predicted)
+def _seen_past_share(points: np.ndarray, frame: RGBDFrame, surface_m: float, excused: np.ndarray | None = None
+                     ) -> tuple[float, int, int]:
+    """Share of ``points`` with a depth reading in ``frame`` that it sees more than ``surface_m``
+    past (``excused`` points never count against), with the two counts."""
+    seen, z = observed_depth(frame, points)
     read = seen > 0
-    past = read & (seen > z + cfg.replay_surface_m)
-    share = float(past.sum() / max(1, read.sum()))
-    return Check("replay", share <= cfg.max_replay_contradicted, share, cfg.max_replay_contradicted, "share",
-                 f"the post frame sees past {past.sum()} of the {read.sum()} pre points that the estimated motion "
-                 f"moves into its view (by more than {1000 * cfg.replay_surface_m:.0f} mm)")
+    past = read & (seen > z + surface_m)
+    if excused is not None:
+        past &= ~excused
+    return float(past.sum() / max(1, read.sum())), int(past.sum()), int(read.sum())
+
+
+def replay_checks(pre_points: np.ndarray, part_of: np.ndarray, motions: dict[int, np.ndarray], pre: RGBDFrame,
+                  post_points: np.ndarray, post: RGBDFrame, cfg: SelfCheckConfig) -> list[Check]:
+    """The estimated joints replayed both ways.
+
+    Forward: the dense pre cloud, each point moved with its part (``part_of``, ``motions``: part
+    -> 4x4 world motion pre -> post; parts without one stay), against what the post frame saw
+    along the same rays. Backward: the dense post cloud against what the pre frame saw, a post
+    point being excused when some part's inverse motion carries it back onto that part's pre
+    points (it arrived with the part). A surface the motion revealed or hid contradicts nothing;
+    a model of another object, camera pose or depth image does.
+    """
+    predicted = pre_points.copy()
+    arrived = np.zeros(len(post_points), bool)
+    for part, T in motions.items():
+        mine = part_of == part
+        predicted[mine] = apply(T, pre_points[mine])
+        if mine.any():
+            back = apply(np.linalg.inv(T), post_points)
+            arrived |= cKDTree(pre_points[mine]).query(back, distance_upper_bound=cfg.replay_surface_m)[0] < np.inf
+    checks = []
+    for name, share, n_past, n_read, frame, tolerance in (
+            ("replay, pre to post", *_seen_past_share(predicted, post, cfg.replay_surface_m), "post",
+             cfg.max_replay_contradicted),
+            ("replay, post to pre", *_seen_past_share(post_points, pre, cfg.replay_surface_m, arrived), "pre",
+             cfg.max_arrival_contradicted)):
+        checks.append(Check(name, share <= tolerance, share, tolerance, "share",
+                            f"the {frame} frame sees more than {1000 * cfg.replay_surface_m:.0f} mm past {n_past} of "
+                            f"the {n_read} {'moved pre' if frame == 'post' else 'post'} points in its view"))
+    return checks

@@ -201,7 +201,9 @@ ABLATION = {
     f"no_{term}": {"kinematics": KinematicsConfig(**{f"use_{term}": False})}
     for term in ("ev", "ec", "ek_revolute", "eg", "ek_prismatic")
 } | {"no_rigid_init": {"kinematics": KinematicsConfig(rigid_init=False)}}
-ROBUSTNESS = {"no_trajectory": {"without_trajectory": True}}  # a robot that logs no end-effector path
+# A robot that logs no end-effector path; every model is kept and scored, and the self-check
+# failures (which `siam model` would refuse without --accept-inconsistent) are counted.
+ROBUSTNESS = {"no_trajectory": {"without_trajectory": True, "accept_inconsistent": True}}
 VARIANTS = {"siam": {}, **ISOLATION, **ROBUSTNESS, **ABLATION}
 VARIANT_NAMES = {"siam": "siam (ours)", "gt_flow": "GT flow -> seg + kin", "gt_segmentation": "GT seg -> kinematics",
                  "no_trajectory": "siam, no trajectory logged",
@@ -235,6 +237,7 @@ def summarise(evals: list[ObjectEval | None]) -> dict:
         "ap50_all_per_class": {k: finite_or_none(v) for k, v in ap_all["per_class"].items()},
         "type_accuracy": (sum(bool(j["type_correct"]) for j in joints) / n_joints) if n_joints else None,
         "unmatched_joints": sum(j["pred_type"] is None for j in joints) + failed,
+        "self_check_failed": sum(not e.metrics.get("consistency", {}).get("passed", True) for e in ok),
         "axis_angle_error_deg": _stats(vals("axis_angle_error_deg")),
         "axis_distance_error_m": _stats(vals("axis_distance_error_m")),
         "state_error_deg": _stats(vals("state_error", lambda j: j["gt_type"] == "revolute")),
@@ -309,6 +312,8 @@ def format_table(summary: dict) -> str:
             ("Part segmentation, AP50 of all movable parts", ap("ap50_all")),
             ("Kinematic induction, mean axis angle error and revolute axis distance error", axis),
             ("Joint type accuracy (moved part)", lambda s: "-" if not s else _fmt(s["type_accuracy"], ".0%")),
+            ("Models failing the self-check (`siam model` refuses them) / modelled", lambda s: "-" if not s else
+             f"{s.get('self_check_failed', 0)} / {s['n'] - s['failed']}"),
             ("Joint state error, mean (revolute deg / prismatic m)", lambda s: "-" if not s else
              f"{_fmt(s['state_error_deg']['mean'], '.2f')}° / {_fmt(s['state_error_m']['mean'], '.4f')} m"),
             ("Scene flow EPE3D on moving points, mean (m)", lambda s: "-" if not s else

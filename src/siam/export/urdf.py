@@ -52,7 +52,8 @@ class ExportPart:
 class ExportConfig:
     """How meshes become links, inertials, joint limits and collision pieces."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"box_pitch_m", "max_collision_pieces", "max_convex_hulls", "min_mass_kg", "vhacd_max_vertices", "vhacd_resolution"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"box_pitch_m", "max_collision_pieces", "max_convex_hulls",
+                                                    "min_mass_kg", "vhacd_max_vertices", "vhacd_resolution"})
     SHARES: ClassVar[frozenset[str]] = frozenset({"observed_fraction", "prismatic_max_extent_fraction"})
 
     density_kg_m3: float = 400.0

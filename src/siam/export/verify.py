@@ -26,6 +26,7 @@ import trimesh
 import tyro
 
 from siam.errors import InvalidInputError, ObjectFormatError, UnknownNameError, format_problems
+from siam.outputs import write_json
 from siam.types import CameraIntrinsics
 from siam.urdf_io import load_urdf
 
@@ -72,7 +73,7 @@ def write_replay(folder: Path, spec: ReplaySpec) -> None:
         "joint_states": {k: float(v) for k, v in spec.joint_states.items()},
         "observed_points": REPLAY_POINTS_NAME,
     }
-    (folder / REPLAY_NAME).write_text(json.dumps(doc, indent=2))
+    write_json(folder / REPLAY_NAME, doc)
 
 
 def read_replay(folder: Path) -> ReplaySpec | None:

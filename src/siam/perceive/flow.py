@@ -45,7 +45,8 @@ from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStat
 class FlowConfig:
     """Rigid-motion-aware scene flow."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"grasp_tolerance", "icp_trim", "max_icp_points", "static_threshold", "vote_neighbours"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"grasp_tolerance", "icp_trim", "max_icp_points", "static_threshold",
+                                                    "vote_neighbours"})
     SHARES: ClassVar[frozenset[str]] = frozenset({"icp_trim"})
 
     static_threshold: float = 0.008

@@ -242,7 +242,8 @@ class Segmenter:
         """Load weights written by :meth:`save`."""
         path = Path(path)
         if not path.exists():
-            raise InvalidInputError(f"--weights {path}: segmenter weights do not exist (train with `siam train segmenter`)")
+            raise InvalidInputError(f"--weights {path}: segmenter weights do not exist "
+                                    "(train with `siam train segmenter`)")
         if not path.is_file():
             raise InvalidInputError(f"--weights {path}: expected a weights file, got a folder")
         try:
@@ -254,8 +255,10 @@ class Segmenter:
             seg.net_ = PointUNet(seg.cfg)
             seg.net_.load_state_dict(state["weights"])
         except Exception as exc:  # torch raises pickle, zip, key and size errors for foreign files
-            raise InvalidInputError(f"--weights {path}: expected segmenter weights written by `siam train segmenter`, "
-                                    f"got a file that does not load as such ({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from exc
+            first_line = str(exc).splitlines()[0][:200] if str(exc) else ""
+            raise InvalidInputError(f"--weights {path}: expected segmenter weights written by `siam train "
+                                    f"segmenter`, got a file that does not load as such ({type(exc).__name__}: "
+                                    f"{first_line})") from exc
         seg.net_.eval()
         return seg
 

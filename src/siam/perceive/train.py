@@ -21,6 +21,7 @@ from tqdm import tqdm
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.geometry import rotation_about
+from siam.outputs import write_json
 from siam.perceive.segment import (
     PointUNet,
     Segmenter,
@@ -44,8 +45,11 @@ class TrainConfig:
 
     data: Path
     """Folder written by ``siam generate`` (pairs.npz)."""
-    out: Path = DEFAULT_WEIGHTS
-    """Weights file to write."""
+    out: Path = Path("runs/weights/segmenter.pt")
+    """Weights file to write (and its recipe, ``<out>.json``); use it with ``siam model --weights``.
+    The shipped weights are replaced only when named here, with ``--overwrite``."""
+    overwrite: bool = False
+    """Replace an existing weights file (and its recipe)."""
     iterations: int = 2400
     batch: int = 8
     lr: float = 2e-3
@@ -97,6 +101,12 @@ def _augment(points: np.ndarray, flow: np.ndarray, rng: np.random.Generator) -> 
 
 def train_segmenter(cfg: TrainConfig) -> Path:
     """Train, then write weights (with the command that reproduces them) to ``cfg.out``."""
+    out = Path(cfg.out)
+    existing = [p for p in (out, out.with_suffix(".json")) if p.exists()]
+    if existing and not cfg.overwrite:
+        raise InvalidInputError(f"--out {out}: {existing[0]} exists; pass --overwrite to replace it")
+    if any(p.is_dir() for p in existing):
+        raise InvalidInputError(f"--out {out}: expected a weights file, got a folder")
     data = _load_pairs(cfg.data)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -157,16 +167,17 @@ def train_segmenter(cfg: TrainConfig) -> Path:
             bar.set_postfix(sem=f"{entry['semantic']:.3f}", off=f"{entry['offset']:.3f}")
     seg = Segmenter(seg_cfg)
     seg.net_ = net.eval()
-    out = Path(cfg.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
     seg.save(tmp, {"train": {k: str(v) for k, v in asdict(cfg).items()}, "pairs": n})
     tmp.replace(out)
     command = (f"siam generate --split train --n {n} --out {cfg.data} && siam train segmenter --data {cfg.data} "
-               f"--out {cfg.out} --iterations {cfg.iterations} --batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}")
-    out.with_suffix(".json").write_text(json.dumps({
+               f"--out {cfg.out} --iterations {cfg.iterations} --batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}"
+               + (" --overwrite" if cfg.overwrite else ""))
+    write_json(out.with_suffix(".json"), {
         "command": command, "pairs": n,
-        "data_config": json.loads(data_config.read_text()) if (data_config := Path(cfg.data) / "config.json").is_file() else None, "iterations": cfg.iterations, "train_seconds": round(time.time() - t0, 1),
+        "data_config": json.loads(data_config.read_text()) if (data_config := Path(cfg.data) / "config.json").is_file()
+        else None, "iterations": cfg.iterations, "train_seconds": round(time.time() - t0, 1),
         "threads": cfg.threads, "log": log,
-    }, indent=2))
+    })
     return out

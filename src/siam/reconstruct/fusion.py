@@ -39,7 +39,8 @@ STATIC = 0
 class ReconstructConfig:
     """TSDF fusion, carving and meshing parameters (metres unless stated)."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"max_voxels", "mesh_vote_neighbours", "min_voxel", "outlier_neighbours", "trunc_voxels"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"max_voxels", "mesh_vote_neighbours", "min_voxel",
+                                                    "outlier_neighbours", "trunc_voxels"})
     SHARES: ClassVar[frozenset[str]] = frozenset({"min_component_share"})
 
     min_voxel: float = 0.004
