@@ -5,8 +5,11 @@ STAMP     := $(VENV)/.siam-installed
 APT_PKGS  := libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libusb-1.0-0
 BENCH_N   ?= 10
 BENCH_OUT ?= bench/main
+# Unit tests on tiny fixtures and analytic scenes: no simulated interaction, no model run.
+FAST_TESTS := tests/test_types.py tests/test_metrics.py tests/test_kinematics.py tests/test_capture.py \
+              tests/test_capture_fuzz.py tests/test_urdf_io.py tests/test_reconstruct.py tests/test_objects.py
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test test-fast lint bench clean
 
 setup: $(STAMP)
 
@@ -21,8 +24,17 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/siam demo --out runs/demo
 
-test: $(STAMP)
+# The architecture rules (layers, function size) and the whole suite.
+test: lint
 	$(VENV)/bin/pytest
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check src tests
+	$(VENV)/bin/lint-imports
+
+# The edit loop: the rules and the tests that simulate nothing (under a minute).
+test-fast: lint
+	$(VENV)/bin/pytest $(FAST_TESTS)
 
 bench: $(STAMP)
 	$(VENV)/bin/siam bench --split all --per-category $(BENCH_N) --out $(BENCH_OUT)

@@ -1,9 +1,8 @@
 """Shared fixtures: small, seeded, fast."""
 
-import siam  # noqa: F401  (selects the GL backend before MuJoCo is imported)
-
 import pytest
 
+import siam  # noqa: F401  (selects the GL backend before MuJoCo is imported)
 from siam.pipeline import SimulateConfig, simulate
 
 

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from siam.capture import read_capture, validate_capture, write_capture
-from siam.outputs import write_atomically
 from siam.errors import CaptureFormatError, InvalidInputError
-from siam.types import (CameraIntrinsics, Capture, CaptureMeta, EETrajectory, GraspProposal, GraspSource, RGBDFrame)
+from siam.outputs import write_atomically
+from siam.types import CameraIntrinsics, Capture, CaptureMeta, EETrajectory, GraspProposal, GraspSource, RGBDFrame
 
 K = CameraIntrinsics(32, 24, 30.0, 30.0, 15.5, 11.5)
 

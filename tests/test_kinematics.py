@@ -9,7 +9,7 @@ from siam.errors import EstimationError
 from siam.evaluate import metrics as M
 from siam.geometry import apply, joint_transform
 from siam.kinematics.solver import KinematicsConfig, estimate_joint, refine_joint, rigid_fit, screw_from_motion
-from siam.perceive.flow import pin_to_grasp
+from siam.registration import pin_to_grasp
 from siam.types import JointEstimate, JointType, SolverStatus, unit
 
 

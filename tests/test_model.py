@@ -107,7 +107,7 @@ def test_generate_and_train_tiny(tmp_path):
 
 
 def test_bench_summary_counts_failures(small_capture, tmp_path):
-    from siam.evaluate.bench import summarise
+    from siam.bench import summarise
 
     r = model(ModelConfig(capture=small_capture.capture_dir, out=tmp_path / "m", gt_segmentation=True, figures=False))
     s = summarise([r.evaluation, None])

@@ -5,6 +5,7 @@ import pytest
 import trimesh
 
 from siam.evaluate.metrics import chamfer_distance_mm
+from siam.perceive.cloud import CloudConfig
 from siam.reconstruct import ReconstructConfig, reconstruct
 from siam.reconstruct.split import part_labels, same_motion, vertex_labels, voxel_labels
 from siam.types import (
@@ -22,6 +23,8 @@ from siam.types import (
 
 K = CameraIntrinsics.realsense_like(320, 240)  # at 160 x 120 a pixel spans two voxels
 FLOOR = trimesh.creation.box(extents=(4.0, 4.0, 0.02), transform=trimesh.transformations.translation_matrix((0, 0, -0.01)))
+
+CUT = CloudConfig().cut  # the default depth cut of perception
 
 
 def look_at(eye, target) -> np.ndarray:
@@ -88,7 +91,7 @@ def test_static_box_is_closed_and_close_to_the_truth():
     side = look_at(np.array([0.45, -1.0, 0.6]), [0.45, 0.0, 0.15])
     capture = make_capture([obj, FLOOR], [obj, FLOOR], [([obj, FLOOR], side)])
     points = object_points(capture)
-    rec = reconstruct(capture, points, np.zeros(len(points), np.int64), {},
+    rec = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT,
                       cfg=ReconstructConfig(wall_thickness=None))
     assert set(rec.parts) == {0}
     mesh = rec.parts[0]
@@ -105,8 +108,8 @@ def test_hollow_prior_adds_an_inner_wall():
     obj = box((0.3, -0.2, 0.0), (0.6, 0.2, 0.3))
     capture = make_capture([obj, FLOOR], [obj, FLOOR], [])
     points = object_points(capture)
-    solid = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, cfg=ReconstructConfig(wall_thickness=None))
-    shell = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, cfg=ReconstructConfig(wall_thickness=0.02))
+    solid = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT, cfg=ReconstructConfig(wall_thickness=None))
+    shell = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT, cfg=ReconstructConfig(wall_thickness=0.02))
     assert shell.parts[0].is_watertight
     assert shell.parts[0].volume < 0.6 * solid.parts[0].volume  # a 2 cm shell round a 30-40 cm box
 
@@ -122,7 +125,7 @@ def test_drawer_is_split_from_its_carcass_and_mapped_back():
     labels = np.where(points[:, 0] > 0.6 - 1e-3, 1, 0)
     joint = JointEstimate(type=JointType.PRISMATIC, axis=np.array([1.0, 0, 0]), origin=None, delta=delta,
                           residual=0.0, status=SolverStatus.CONVERGED)
-    rec = reconstruct(capture, points, labels, {1: joint}, cfg=ReconstructConfig(wall_thickness=None))
+    rec = reconstruct(capture, points, labels, {1: joint}, CUT, cfg=ReconstructConfig(wall_thickness=None))
     assert set(rec.parts) == {0, 1}
     for mesh in rec.parts.values():
         assert mesh.is_watertight and mesh.is_winding_consistent
@@ -168,7 +171,7 @@ def test_a_lid_lifted_off_is_not_swept_into_its_pot():
     labels = np.where(points[:, 2] > 0.2 + 1e-3, 1, 0)
     joint = JointEstimate(type=JointType.PRISMATIC, axis=np.array([0.0, 0, 1.0]), origin=None, delta=delta,
                           residual=0.0, status=SolverStatus.CONVERGED)
-    rec = reconstruct(capture, points, labels, {1: joint}, cfg=ReconstructConfig(wall_thickness=None))
+    rec = reconstruct(capture, points, labels, {1: joint}, CUT, cfg=ReconstructConfig(wall_thickness=None))
     assert rec.parts[1].is_watertight
     lo, hi = rec.parts[1].bounds
     assert lo[2] > 0.15 and hi[2] < 0.24  # the lid's slab, not the pot below it

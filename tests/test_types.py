@@ -2,8 +2,18 @@ import numpy as np
 import pytest
 
 from siam.errors import ContractError
-from siam.types import (CameraIntrinsics, GraspProposal, GraspSource, GTJoint, JointEstimate, JointType, PointCloud,
-                        RGBDFrame, SceneFlow, SolverStatus)
+from siam.types import (
+    CameraIntrinsics,
+    GraspProposal,
+    GraspSource,
+    GTJoint,
+    JointEstimate,
+    JointType,
+    PointCloud,
+    RGBDFrame,
+    SceneFlow,
+    SolverStatus,
+)
 
 K = CameraIntrinsics(8, 6, 5.0, 5.0, 3.5, 2.5)
 

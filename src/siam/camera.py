@@ -1,9 +1,11 @@
-"""Pinhole camera helpers shared by stages: what a frame's depth image says along a point's ray."""
+"""Pinhole camera helpers shared by stages: back-projection, and what a frame's depth image says
+along a point's ray."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from siam.errors import InvalidInputError
 from siam.types import RGBDFrame
 
 
@@ -40,3 +42,21 @@ def depth_window(frame: RGBDFrame, point: np.ndarray, radius_px: int) -> tuple[n
     u0, v0 = int(round(u)), int(round(v))
     patch = frame.depth[max(0, v0 - radius_px): v0 + radius_px + 1, max(0, u0 - radius_px): u0 + radius_px + 1]
     return patch[patch > 0].astype(np.float64), float(z)
+
+
+def backproject(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:
+    """World points of every valid depth pixel, and their flat pixel indices.
+
+    Raises:
+        InvalidInputError: depth holds NaN, inf or negative values.
+    """
+    depth = frame.depth
+    bad = ~np.isfinite(depth) | (depth < 0)
+    if bad.any():
+        raise InvalidInputError(f"depth: expected finite metres >= 0, got {int(bad.sum())} NaN/inf/negative pixels")
+    K = frame.K
+    v, u = np.nonzero(depth > 0)
+    z = depth[v, u].astype(np.float64)
+    cam = np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
+    world = cam @ frame.T_world_cam[:3, :3].T + frame.T_world_cam[:3, 3]
+    return world, v * K.width + u

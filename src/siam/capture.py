@@ -276,6 +276,46 @@ def read_capture(folder: Path, with_labels: bool = False) -> Capture:
         problems.append(f"format: expected {FORMAT!r}, got {doc.get('format')!r}")
     if type(doc.get("format_version")) is not int or doc["format_version"] != FORMAT_VERSION:
         problems.append(f"format_version: expected {FORMAT_VERSION}, got {doc.get('format_version')!r}")
+    labels = _LabelPaths(folder, problems) if with_labels else None
+    pre, post, views = _read_frames(folder, doc, problems, labels)
+    grasp = _read_grasp(doc, problems)
+    trajectory = None  # "trajectory": null: the robot logged none
+    traj_name = doc.get("trajectory", "ee_trajectory.csv")
+    if traj_name is not None:
+        traj_path = _inside(folder, traj_name, "trajectory", problems)
+        trajectory = _read_trajectory(traj_path, problems) if traj_path is not None else None
+    meta = _read_meta(doc, grasp, problems)
+    if problems:
+        raise CaptureFormatError(format_problems(where, problems))
+    try:
+        return Capture(pre=pre, post=post, views=views, trajectory=trajectory, grasp=grasp, meta=meta)
+    except ContractError as exc:
+        raise CaptureFormatError(f"{where}: {exc}") from exc
+
+
+class _LabelPaths:
+    """The ground-truth label image of each frame, as ``gt/joints.json`` lists them."""
+
+    def __init__(self, folder: Path, problems: list[str]) -> None:
+        gt_doc = _load_json(folder / "gt" / "joints.json")
+        self.doc = gt_doc.get("labels") if isinstance(gt_doc.get("labels"), dict) else {}
+        self.folder, self.problems = folder, problems
+
+    def path(self, key: str, i: int | None = None) -> Path | None:
+        if i is None:
+            rel = self.doc.get(key)
+        else:
+            listed = self.doc.get("views") if isinstance(self.doc.get("views"), list) else []
+            rel = listed[i] if i < len(listed) else None
+        if not isinstance(rel, str):
+            self.problems.append(f"gt/joints.json labels: no label image for {key}{'' if i is None else f'[{i}]'}")
+            return None
+        return _inside(self.folder, rel, f"gt/joints.json labels.{key}", self.problems)
+
+
+def _read_frames(folder: Path, doc: dict, problems: list[str], labels: _LabelPaths | None
+                 ) -> tuple[RGBDFrame | None, RGBDFrame | None, list[RGBDFrame]]:
+    """The pre, post and view frames of ``capture.json`` (None where one is unreadable)."""
     K = None
     intr = _field(doc, "intrinsics", problems, "capture", dict)
     if intr is not None:
@@ -287,61 +327,37 @@ def read_capture(folder: Path, with_labels: bool = False) -> Capture:
     if depth_scale is not None and not depth_scale > 0:
         problems.append(f"depth_scale_m: expected > 0, got {depth_scale}")
     frames = _field(doc, "frames", problems, "capture", dict) or {}
-    labels_doc = {}
-    if with_labels:
-        gt_doc = _load_json(folder / "gt" / "joints.json")
-        labels_doc = gt_doc.get("labels") if isinstance(gt_doc.get("labels"), dict) else {}
+    view_entries = frames.get("views", [])
+    if not isinstance(view_entries, list):
+        problems.append(f"frames.views: expected a list, got {type(view_entries).__name__}")
+        view_entries = []
+    for key in ("pre", "post"):
+        if key not in frames:
+            problems.append(f"frames.{key}: entry is missing")
+    if K is None or not depth_scale:
+        return None, None, []
 
-    def label_path(key: str, i: int | None = None) -> Path | None:
-        if not with_labels:
-            return None
-        if i is None:
-            rel = labels_doc.get(key)
-        else:
-            listed = labels_doc.get("views") or []
-            rel = listed[i] if i < len(listed) else None
-        if rel is None:
-            problems.append(f"gt/joints.json labels: no label image for {key}{'' if i is None else f'[{i}]'}")
-            return None
-        return folder / rel
+    def read(entry, where: str, label: Path | None) -> RGBDFrame | None:
+        return _read_frame(folder, entry, K, depth_scale, where, problems, label)
 
-    pre = post = None
-    views: list[RGBDFrame] = []
-    if K is not None and depth_scale:
-        for key in ("pre", "post"):
-            if key not in frames:
-                problems.append(f"frames.{key}: entry is missing")
-        if "pre" in frames:
-            pre = _read_frame(folder, frames["pre"], K, depth_scale, "frames.pre", problems, label_path("pre"))
-        if "post" in frames:
-            post = _read_frame(folder, frames["post"], K, depth_scale, "frames.post", problems, label_path("post"))
-        for i, entry in enumerate(frames.get("views", [])):
-            v = _read_frame(folder, entry, K, depth_scale, f"frames.views[{i}]", problems, label_path("views", i))
-            if v is not None:
-                views.append(v)
-    grasp = _read_grasp(doc, problems)
-    trajectory = None  # "trajectory": null: the robot logged none
-    traj_name = doc.get("trajectory", "ee_trajectory.csv")
-    if traj_name is not None:
-        traj_path = _inside(folder, traj_name, "trajectory", problems)
-        trajectory = _read_trajectory(traj_path, problems) if traj_path is not None else None
-    meta = None
+    pre = read(frames["pre"], "frames.pre", labels and labels.path("pre")) if "pre" in frames else None
+    post = read(frames["post"], "frames.post", labels and labels.path("post")) if "post" in frames else None
+    views = [read(entry, f"frames.views[{i}]", labels and labels.path("views", i)) for i, entry in enumerate(view_entries)]
+    return pre, post, [v for v in views if v is not None]
+
+
+def _read_meta(doc: dict, grasp: GraspProposal | None, problems: list[str]) -> CaptureMeta | None:
     moved = _field(doc, "moved", problems, "capture", bool)
     reason = _field(doc, "moved_reason", problems, "capture", str)
     robot = doc["robot"].get("name") if isinstance(doc.get("robot"), dict) else None
     obj = doc["object"].get("name") if isinstance(doc.get("object"), dict) else None
     if robot is None:
         problems.append("robot.name: field is missing")
-    if moved is not None and reason is not None and robot is not None and grasp is not None:
-        meta = CaptureMeta(robot=robot, object_name=str(obj), grasp_source=grasp.source, moved=moved,
-                           moved_reason=reason, seed=doc.get("seed"), depth_noise=bool(doc.get("depth_noise", True)),
-                           sim=bool(doc.get("sim", False)), format_version=FORMAT_VERSION)  # checked above
-    if problems:
-        raise CaptureFormatError(format_problems(where, problems))
-    try:
-        return Capture(pre=pre, post=post, views=views, trajectory=trajectory, grasp=grasp, meta=meta)
-    except ContractError as exc:
-        raise CaptureFormatError(f"{where}: {exc}") from exc
+    if moved is None or reason is None or robot is None or grasp is None:
+        return None
+    return CaptureMeta(robot=str(robot), object_name=str(obj), grasp_source=grasp.source, moved=moved,
+                       moved_reason=reason, seed=doc.get("seed"), depth_noise=bool(doc.get("depth_noise", True)),
+                       sim=bool(doc.get("sim", False)), format_version=FORMAT_VERSION)  # checked by the caller
 
 
 def validate_capture(folder: Path) -> list[str]:

@@ -7,11 +7,10 @@ from pathlib import Path
 from typing import Annotated, Union
 
 import numpy as np
-
 import tyro
 
+from siam.bench import BenchConfig
 from siam.errors import SiamError
-from siam.evaluate.bench import BenchConfig
 from siam.export.verify import VerifyConfig
 from siam.generate import GenerateConfig
 from siam.perceive.train import TrainConfig
@@ -114,7 +113,7 @@ def _run(cmd) -> int:
         print(f"weights: {train_segmenter(cmd)}")
         return 0
     if isinstance(cmd, BenchConfig):
-        from siam.evaluate.bench import run_bench
+        from siam.bench import run_bench
 
         summary = run_bench(cmd)
         print((Path(cmd.out) / "table.md").read_text())

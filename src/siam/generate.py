@@ -23,14 +23,14 @@ from siam.errors import InvalidInputError
 from siam.geometry import apply, joint_transform
 from siam.objects.asset import write_urdf
 from siam.objects.registry import SEEN, generate
-from siam.outputs import check_output_folder, write_atomically, write_json
+from siam.outputs import check_output_folder, write_atomically, write_config, write_json
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.sim.interaction import fit_distance, look_at_camera
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
 from siam.sim.scene import build_scene, random_object_pose
 from siam.types import CameraIntrinsics, JointType
 
-TRAIN_SEED_BASE = 0  # test seeds start at 1_000_000 (evaluate.bench.TEST_SEED_BASE)
+TRAIN_SEED_BASE = 0  # test seeds start at 1_000_000 (siam.bench.TEST_SEED_BASE)
 SEMANTIC = {None: 0, JointType.REVOLUTE: 1, JointType.PRISMATIC: 2}
 
 
@@ -175,8 +175,6 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
         arrays["category"] = np.array([p["category"] for p in pairs])
         arrays["seed"] = np.array([p["seed"] for p in pairs])
         np.savez_compressed(folder / "pairs.npz", **arrays)
-        from siam.pipeline import write_config
-
         write_config(folder, cfg, seed0)
         write_json(folder / "README.json", {"pairs": len(pairs), "split": cfg.split})
 

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from siam.errors import ContractError
 from siam.types import JointType
+
+PARALLEL_TOLERANCE = 1e-8  # |d1 x d2| of unit directions (the sine of their angle) below this: parallel
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -40,3 +43,54 @@ def kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 def apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``points`` (N x 3) moved by the 4x4 transform ``T``."""
     return points @ T[:3, :3].T + T[:3, 3]
+
+
+def unit_vector(name: str, v: np.ndarray) -> np.ndarray:
+    """``v`` as a unit float64 3-vector; a zero or non-finite vector has no direction."""
+    v = np.asarray(v, dtype=np.float64)
+    if v.shape != (3,):
+        raise ContractError(f"{name}: expected a 3-vector, got shape {v.shape}")
+    norm = float(np.linalg.norm(v))
+    if not np.isfinite(norm) or norm == 0.0:
+        raise ContractError(f"{name}: expected a finite non-zero direction, got {v.tolist()}")
+    return v / norm
+
+
+def axis_angle_error_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Angle between two directions (any length), ``min(θ, 180° − θ)`` in degrees.
+
+    Args:
+        a: 3-vector, need not be unit.
+        b: 3-vector, need not be unit.
+
+    Returns:
+        The sign-invariant angle in [0, 90] degrees.
+    """
+    # Normalised dot products of near-parallel vectors can leave [-1, 1] by a rounding error.
+    cosine = np.clip(unit_vector("a", a) @ unit_vector("b", b), -1.0, 1.0)
+    theta = float(np.degrees(np.arccos(cosine)))
+    return min(theta, 180.0 - theta)
+
+
+def line_distance(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray) -> float:
+    """Distance in metres between the lines ``p1 + t d1`` and ``p2 + s d2``.
+
+    Args:
+        p1: a point on line 1 (3, metres).
+        d1: direction of line 1 (3, need not be unit).
+        p2: a point on line 2 (3, metres).
+        d2: direction of line 2 (3, need not be unit).
+
+    Returns:
+        The distance between the closest points; for parallel lines, the distance of ``p2`` from
+        line 1.
+    """
+    d1, d2 = unit_vector("d1", d1), unit_vector("d2", d2)
+    offset = np.asarray(p2, dtype=np.float64) - np.asarray(p1, dtype=np.float64)
+    normal = np.cross(d1, d2)
+    sine = float(np.linalg.norm(normal))
+    if sine < PARALLEL_TOLERANCE:
+        # Parallel: the component of the offset perpendicular to line 1.
+        return float(np.linalg.norm(np.cross(offset, d1)))
+    # Skew or intersecting: the offset projected onto the common normal.
+    return float(abs(offset @ normal) / sine)

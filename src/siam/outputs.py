@@ -14,8 +14,10 @@ import json
 import math
 import os
 import shutil
+import subprocess
 import tempfile
 from collections.abc import Callable, Iterable
+from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
 from siam.errors import EstimationError, InvalidInputError
@@ -47,6 +49,37 @@ def write_json(path: Path, doc) -> None:
     if bad:
         raise EstimationError(f"{path}: refusing to write non-finite numbers: {', '.join(bad[:5])}")
     Path(path).write_text(json.dumps(doc, indent=2, allow_nan=False))
+
+
+# --- run configuration ------------------------------------------------------------------
+
+
+def git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).parent)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None
+
+
+def _jsonable(value):
+    if is_dataclass(value):
+        return {k: _jsonable(v) for k, v in asdict(value).items()}
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def write_config(folder: Path, config, seed: int | None) -> None:
+    """``config.json`` next to every result: resolved config, seed, git commit."""
+    doc = {"config": _jsonable(config), "config_type": type(config).__name__, "seed": seed, "git_commit": git_commit(),
+           "siam_version": __import__("siam").__version__}
+    write_json(Path(folder) / "config.json", doc)
 
 
 # --- the marker -----------------------------------------------------------------------------

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
 import tempfile
 import time
-from dataclasses import asdict, dataclass, field, is_dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar
 
@@ -26,13 +25,21 @@ from siam.kinematics.solver import KinematicsConfig, estimate_joint, refine_join
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
 from siam.objects.external import copy_model_files
-from siam.outputs import check_output_folder, prepare_run_folder, write_atomically, write_json, write_marker
+from siam.outputs import (
+    check_output_folder,
+    prepare_run_folder,
+    write_atomically,
+    write_config,
+    write_json,
+    write_marker,
+)
 from siam.perceive.cloud import CloudConfig, object_cloud
-from siam.perceive.flow import FlowConfig, estimate_flow, grasp_anchor
+from siam.perceive.flow import FlowConfig, estimate_flow
 from siam.perceive.segment import Segmenter, split_by_motion
 from siam.perceive.train import DEFAULT_WEIGHTS
 from siam.reconstruct import ReconstructConfig, reconstruct
 from siam.reconstruct.split import part_labels
+from siam.registration import grasp_anchor
 from siam.selfcheck import Check, SelfCheckConfig, held_point_checks, replay_checks, trajectory_check
 from siam.sim.interaction import InteractionConfig, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
@@ -101,34 +108,6 @@ class SimulateResult:
     reason: str
     moved_fraction: float | None  # |delta| / range of the grasped part
     wall_s: float
-
-
-def git_commit() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).parent)
-    except (OSError, subprocess.TimeoutExpired):
-        return None
-    return out.stdout.strip() or None
-
-
-def _jsonable(value):
-    if is_dataclass(value):
-        return {k: _jsonable(v) for k, v in asdict(value).items()}
-    if isinstance(value, dict):
-        return {k: _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, Path):
-        return str(value)
-    return value
-
-
-def write_config(folder: Path, config, seed: int | None) -> None:
-    """``config.json`` next to every result: resolved config, seed, git commit."""
-    doc = {"config": _jsonable(config), "config_type": type(config).__name__, "seed": seed, "git_commit": git_commit(),
-           "siam_version": __import__("siam").__version__}
-    write_json(Path(folder) / "config.json", doc)
 
 
 def _set_initial_state(scene: Scene, asset: Asset | None) -> None:
@@ -375,7 +354,7 @@ def _require_consistent(checks: list[Check], cfg: ModelConfig, folder: Path) -> 
             [c.message() for c in failed]))
 
 
-def model(cfg: ModelConfig) -> ModelResult:
+def model(cfg: ModelConfig) -> ModelResult:  # noqa: C901, PLR0915 (predates the size limit; issue 11 splits it)
     """Capture folder -> part proposals and joints, written to ``cfg.out`` (all or nothing).
 
     Raises:
@@ -481,7 +460,7 @@ def model(cfg: ModelConfig) -> ModelResult:
     if cfg.shape:
         t = time.perf_counter()
         labels, part_joints, groups = part_labels(proposals.masks, joints)
-        recon = reconstruct(capture, points, labels, part_joints, cfg.cloud, cfg.reconstruct)
+        recon = reconstruct(capture, points, labels, part_joints, cfg.cloud.cut, cfg.reconstruct)
         part_of = {"base": 0} | {f"part_{k}": k for k in part_joints}  # URDF link name -> part id
         parts = {name: recon.parts[k] for name, k in part_of.items() if k in recon.parts}
         timing["reconstruction"] = time.perf_counter() - t

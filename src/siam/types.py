@@ -250,6 +250,25 @@ class Capture:
         c.done()
 
 
+@dataclass(frozen=True)
+class DepthCut:
+    """Which depth readings are the object: those between ``min_depth`` and ``max_depth`` (m,
+    along the camera axis) and above ``floor_z + floor_margin`` (m, world z)."""
+
+    min_depth: float
+    max_depth: float
+    floor_z: float
+    floor_margin: float
+
+    def __post_init__(self) -> None:
+        c = _Checker("DepthCut")
+        c.require(all(np.isfinite([self.min_depth, self.max_depth, self.floor_z, self.floor_margin])),
+                  f"expected finite values, got {self}")
+        c.require(0 <= self.min_depth < self.max_depth,
+                  f"min_depth, max_depth: expected 0 <= min < max, got {self.min_depth}, {self.max_depth}")
+        c.done()
+
+
 # --- perception -------------------------------------------------------------------------------
 
 

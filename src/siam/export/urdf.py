@@ -27,8 +27,8 @@ import trimesh
 from siam.config_check import check_config
 from siam.errors import ExportError, InvalidInputError, format_problems
 from siam.geometry import apply, joint_transform
-from siam.objects.external import parse_xml_strict
 from siam.types import JointEstimate, JointType
+from siam.urdf_io import parse_xml_strict
 
 URDF_NAME = "object.urdf"
 MESH_DIR = "meshes"

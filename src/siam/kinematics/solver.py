@@ -25,9 +25,8 @@ from scipy.spatial.transform import Rotation
 
 from siam.config_check import check_config
 from siam.errors import EstimationError
-from siam.evaluate.metrics import axis_angle_error_deg, line_distance
-from siam.geometry import apply, joint_transform, kabsch
-from siam.perceive.flow import pin_to_grasp, trimmed_icp
+from siam.geometry import apply, axis_angle_error_deg, joint_transform, kabsch, line_distance
+from siam.registration import pin_to_grasp, trimmed_icp
 from siam.types import JointEstimate, JointType, SolverStatus, unit
 
 
@@ -168,7 +167,7 @@ def _minimise(params: list[torch.Tensor], closure_energy, max_iterations: int) -
     return final, SolverStatus.MAX_ITERATIONS if n_iter >= max_iterations else SolverStatus.CONVERGED, n_iter
 
 
-def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig = KinematicsConfig(),
+def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig = KinematicsConfig(),  # noqa: PLR0915 (predates the size limit; issue 11 splits it)
                    joint_type: JointType | None = None) -> JointEstimate:
     """Estimate the joint of one part from its points (pre state, world) and their scene flow.
 

@@ -14,9 +14,10 @@ from typing import ClassVar
 import numpy as np
 from scipy import ndimage
 
+from siam.camera import backproject
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
-from siam.types import PointCloud, RGBDFrame
+from siam.types import DepthCut, PointCloud, RGBDFrame
 
 
 @dataclass(frozen=True)
@@ -49,23 +50,10 @@ class CloudConfig:
     def __post_init__(self) -> None:
         check_config(self)
 
-
-def backproject(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:
-    """World points of every valid depth pixel, and their flat pixel indices.
-
-    Raises:
-        InvalidInputError: depth holds NaN, inf or negative values.
-    """
-    depth = frame.depth
-    bad = ~np.isfinite(depth) | (depth < 0)
-    if bad.any():
-        raise InvalidInputError(f"depth: expected finite metres >= 0, got {int(bad.sum())} NaN/inf/negative pixels")
-    K = frame.K
-    v, u = np.nonzero(depth > 0)
-    z = depth[v, u].astype(np.float64)
-    cam = np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
-    world = cam @ frame.T_world_cam[:3, :3].T + frame.T_world_cam[:3, 3]
-    return world, v * K.width + u
+    @property
+    def cut(self) -> DepthCut:
+        """The depth range and floor that decide which readings are object, for other stages."""
+        return DepthCut(self.min_depth, self.max_depth, self.floor_z, self.floor_margin)
 
 
 def _object_blobs(points: np.ndarray, voxel: float, min_share: float) -> np.ndarray:

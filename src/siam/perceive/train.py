@@ -99,7 +99,7 @@ def _augment(points: np.ndarray, flow: np.ndarray, rng: np.random.Generator) -> 
     return points @ R.T, flow @ R.T, R
 
 
-def train_segmenter(cfg: TrainConfig) -> Path:
+def train_segmenter(cfg: TrainConfig) -> Path:  # noqa: PLR0915 (predates the size limit; issue 11 splits it)
     """Train, then write weights (with the command that reproduces them) to ``cfg.out``."""
     out = Path(cfg.out)
     existing = [p for p in (out, out.with_suffix(".json")) if p.exists()]

@@ -23,13 +23,14 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, cKDTree
 
-from siam.camera import observed_depth
+from siam.camera import backproject, observed_depth
 from siam.config_check import check_config
 from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform
-from siam.perceive.cloud import CloudConfig, backproject
-from siam.perceive.flow import grasp_interval
-from siam.types import Capture, JointEstimate, JointType, RGBDFrame
+from siam.reconstruct.meshing import hollow, mesh_from_field
+from siam.reconstruct.split import split_parts
+from siam.registration import grasp_interval
+from siam.types import Capture, DepthCut, JointEstimate, JointType, RGBDFrame
 
 STATIC = 0
 """Label of the static base in every per-point and per-voxel labelling here."""
@@ -207,11 +208,11 @@ class _Frame:
     labels: np.ndarray | None = None
 
 
-def _object_points(f: _Frame, box: _Box, pad: float, cloud: CloudConfig, gripper: np.ndarray | None,
+def _object_points(f: _Frame, box: _Box, pad: float, cut: DepthCut, gripper: np.ndarray | None,
                    radius: float) -> tuple[np.ndarray, np.ndarray]:
     world, pix = backproject(f.frame)
     depth = f.frame.depth.ravel()[pix]
-    keep = (depth >= cloud.min_depth) & (depth <= cloud.max_depth) & (world[:, 2] > cloud.floor_z + cloud.floor_margin)
+    keep = (depth >= cut.min_depth) & (depth <= cut.max_depth) & (world[:, 2] > cut.floor_z + cut.floor_margin)
     keep &= box.contains(world, pad)
     if gripper is not None:
         keep &= np.linalg.norm(world - gripper, axis=1) > radius
@@ -279,36 +280,8 @@ def _below_observed(points: np.ndarray, grid: np.ndarray, lo_idx: np.ndarray, sh
     return grid[:, 2] <= floor.repeat(shape[2]) + voxel
 
 
-def hollow(field: np.ndarray, measured: np.ndarray, voxel: float, cfg: ReconstructConfig) -> np.ndarray:
-    """The hollow-shell prior: unseen space deeper than ``cfg.wall_thickness`` behind the
-    surface of ``field < 0`` is empty (measured voxels keep their value)."""
-    if cfg.wall_thickness is None:
-        return field
-    depth_in = ndimage.distance_transform_edt(field < 0) * voxel
-    inner = np.clip((depth_in - cfg.wall_thickness) / (cfg.trunc_voxels * voxel), -1.0, 1.0).astype(np.float32)
-    out = field.copy()
-    out[~measured] = np.maximum(field[~measured], inner[~measured])
-    return out
-
-
-def _mesh_from_field(field: np.ndarray, origin: np.ndarray, voxel: float):
-    """Closed, outward-wound triangle mesh of ``field < 0`` (marching cubes on a padded copy)."""
-    import trimesh
-    from skimage.measure import marching_cubes
-
-    padded = np.pad(field, 1, constant_values=1.0)
-    padded[np.abs(padded) < 1e-6] = 1e-6  # no vertex exactly on the level: MC would emit degenerate faces
-    verts, faces, _, _ = marching_cubes(padded, level=0.0, spacing=(voxel, voxel, voxel))
-    # No vertex merging: two MC vertices at one position (where two sheets of surface touch) are
-    # distinct vertices of a closed surface; merging them makes edges with four faces.
-    mesh = trimesh.Trimesh(verts + origin - voxel, faces, process=False)
-    if mesh.volume < 0:
-        mesh.invert()
-    return mesh
-
-
-def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints: dict[int, JointEstimate],
-                cloud: CloudConfig = CloudConfig(), cfg: ReconstructConfig = ReconstructConfig()) -> Reconstruction:
+def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints: dict[int, JointEstimate],  # noqa: C901, PLR0915 (predates the size limit; issue 11 splits it)
+                cut: DepthCut, cfg: ReconstructConfig = ReconstructConfig()) -> Reconstruction:
     """Closed whole-object and per-part meshes of one capture.
 
     Args:
@@ -316,6 +289,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
         points: N x 3 sampled pre-interaction cloud (world) the proposals were made on.
         point_labels: N part labels of ``points``: 0 static, k a moving part (``part_labels``).
         joints: moving part -> its estimated joint (world frame).
+        cut: which depth readings are object (the cut perception made).
 
     Raises:
         EstimationError: nothing to reconstruct (no occupied voxel).
@@ -323,7 +297,6 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     import open3d as o3d
     import open3d.core as o3c
 
-    from siam.reconstruct.split import split_parts
 
     timing: dict[str, float] = {}
     notes: list[str] = []
@@ -351,12 +324,12 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
         frames.append(_Frame(name, fr, motions, moved=bool(moving) and r > 0))
 
     # Reference surfaces: the dense pre cloud, each point labelled like its nearest sampled point.
-    loose = _upright_box(points, cloud.floor_z, pre.T_world_cam[:3, 3], cfg.frame_margin)
+    loose = _upright_box(points, cut.floor_z, pre.T_world_cam[:3, 3], cfg.frame_margin)
     for f in frames:
         gripper = None
         if capture.trajectory is not None and f.name.startswith("view"):
             gripper = _interp_position(capture.trajectory, f.frame.t)
-        f.points, f.pix = _object_points(f, loose, cfg.frame_margin, cloud, gripper, cfg.gripper_radius)
+        f.points, f.pix = _object_points(f, loose, cfg.frame_margin, cut, gripper, cfg.gripper_radius)
     pre_pts = frames[0].points
     _, nearest = cKDTree(points).query(pre_pts)
     pre_labels = point_labels[nearest]
@@ -376,7 +349,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     # with a surface around them.
     spacing = cKDTree(back).query(back, k=cfg.outlier_neighbours + 1, workers=-1)[0][:, -1]
     back = back[spacing <= cfg.outlier_factor * np.median(spacing)]
-    box = _upright_box(back, cloud.floor_z, pre.T_world_cam[:3, 3], cfg.extent_margin)
+    box = _upright_box(back, cut.floor_z, pre.T_world_cam[:3, 3], cfg.extent_margin)
     corners = box.corners()
     volume = float(np.prod(box.hi - box.lo))
     # The grid is the world-axis box round the yawed extent (up to 2x its volume): 1.35^3 ~ 2.5.
@@ -409,7 +382,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
             # misses small segments).
             where = o3d.t.geometry.PointCloud(o3c.Tensor(apply(np.linalg.inv(M), f.points[mine]).astype(np.float32)))
             blocks = vbg.compute_unique_block_coordinates(where, trunc)
-            vbg.integrate(blocks, image, K, extrinsic, 1.0, cloud.max_depth, trunc)
+            vbg.integrate(blocks, image, K, extrinsic, 1.0, cut.max_depth, trunc)
     coords, idx = vbg.voxel_coordinates_and_flattened_indices()
     tsdf = vbg.attribute("tsdf").reshape((-1,))[idx].numpy()
     weight = vbg.attribute("weight").reshape((-1,))[idx].numpy()
@@ -448,8 +421,8 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     # signed distance; the floor band (removed from the clouds) continues the column above it.
     t = time.perf_counter()
     occupied = (inside & ~free).reshape(shape)
-    band = int(np.ceil((cloud.floor_margin + cfg.carve_margin) / voxel))
-    floor_k = int(np.floor((cloud.floor_z - origin[2]) / voxel))
+    band = int(np.ceil((cut.floor_margin + cfg.carve_margin) / voxel))
+    floor_k = int(np.floor((cut.floor_z - origin[2]) / voxel))
     top = min(max(floor_k + band, 0), shape[2] - 1)
     occupied[:, :, max(floor_k, 0):top] = occupied[:, :, top:top + 1]
     field = ndimage.gaussian_filter(np.where(occupied, -1.0, 1.0).astype(np.float32), sigma=1.0)
@@ -474,7 +447,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
         sizes = np.bincount(pockets.ravel())[1:] * voxel ** 3
         small = np.concatenate([[False], sizes < cfg.min_cavity_m3])
         field[small[pockets]] = -1.0
-    solid = _mesh_from_field(field, origin, voxel)  # the surface the proposal points vote on
+    solid = mesh_from_field(field, origin, voxel)  # the surface the proposal points vote on
     timing["mesh"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -488,7 +461,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
         return out
 
     parts = split_parts(field, measured, origin, voxel, solid, points, point_labels, moving, cfg, seen_empty)
-    whole = _mesh_from_field(hollow(field, measured, voxel, cfg), origin, voxel)
+    whole = mesh_from_field(hollow(field, measured, voxel, cfg.wall_thickness, cfg.trunc_voxels), origin, voxel)
     timing["split"] = time.perf_counter() - t
 
     T_world_base = np.eye(4)

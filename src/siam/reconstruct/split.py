@@ -12,6 +12,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from siam.geometry import axis_angle_error_deg, line_distance
+from siam.reconstruct.meshing import hollow, mesh_from_field
 from siam.types import JointEstimate, JointType
 
 STATIC = 0
@@ -110,7 +112,6 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
     """Closed mesh per part (0 = static base, k = moving part) from the fused solid field
     (``measured``: voxels the TSDF observed; each part is hollowed on its own; ``seen_empty``: see
     ``voxel_labels``)."""
-    from siam.reconstruct.fusion import _mesh_from_field, hollow
 
     labels = [STATIC] + sorted(moving)
     vlab = vertex_labels(np.asarray(whole.vertices), points, point_labels, labels, cfg.mesh_vote_neighbours,
@@ -149,7 +150,7 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
         # Voids enclosed by the part are inside it (a closed drawer holds no observed cavity).
         filled = ndimage.binary_fill_holes(f < 0)
         f[filled & (f >= 0)] = -1.0
-        mesh = _mesh_from_field(hollow(f, measured[crop], voxel, cfg), origin + lo * voxel, voxel)
+        mesh = mesh_from_field(hollow(f, measured[crop], voxel, cfg.wall_thickness, cfg.trunc_voxels), origin + lo * voxel, voxel)
         parts[p] = _largest_pieces(mesh, cfg.min_component_share)
     return parts
 
@@ -157,8 +158,6 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
 def same_motion(a: JointEstimate, b: JointEstimate, angle_deg: float = 3.0, distance: float = 0.02,
                 relative_delta: float = 0.15) -> bool:
     """Two joint estimates describe one rigid motion (the same part, split into two proposals)."""
-    from siam.evaluate.metrics import axis_angle_error_deg, line_distance
-
     if a.type is not b.type or axis_angle_error_deg(a.axis, b.axis) > angle_deg or float(a.axis @ b.axis) < 0:
         return False
     if abs(a.delta - b.delta) > relative_delta * max(a.delta, b.delta):

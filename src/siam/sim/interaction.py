@@ -132,11 +132,11 @@ class _Runner:
 
     # --- motions --------------------------------------------------------------------------
     def solve(self, T: np.ndarray, what: str, tol: float = 0.01, camera: bool = False) -> np.ndarray:
-        best_q, best_err = None, np.inf
+        best_err = np.inf
         for seed in (self.q_cmd, *IK_SEEDS):
             q, ep, er = self.ik.solve(T, seed, camera=camera)
             if ep + 0.05 * er < best_err:
-                best_q, best_err, best = q, ep + 0.05 * er, (ep, er)
+                best_err, best = ep + 0.05 * er, (ep, er)
             if ep < tol and er < np.radians(5):
                 return q
         ep, er = best
@@ -277,7 +277,7 @@ def run_interaction(scene: Scene, grasp_fn, cfg: InteractionConfig, rng: np.rand
         renderer.close()
 
 
-def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg, rng):
+def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg, rng):  # noqa: PLR0915 (predates the size limit; issue 11 splits it)
     m, d, arm = scene.model, scene.data, scene.arm
 
     def ik_check(T_cam_cv):

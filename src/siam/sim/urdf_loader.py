@@ -52,7 +52,7 @@ def _mesh_data(filename: str, scale, urdf_path: Path) -> trimesh.Trimesh:
     return mesh
 
 
-def add_urdf(
+def add_urdf(  # noqa: C901, PLR0915 (predates the size limit; issue 11 splits it)
     spec: mujoco.MjSpec,
     parent: mujoco.MjsBody,
     urdf_path: Path,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import platform
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,13 +18,16 @@ from typing import ClassVar
 import numpy as np
 from tqdm import tqdm
 
+from siam.capture import read_ground_truth
 from siam.config_check import check_config
 from siam.errors import SiamError, UnknownNameError
 from siam.evaluate import metrics as M
 from siam.evaluate.report import ObjectEval, finite_or_none
+from siam.export.verify import VerifyConfig, verify
 from siam.kinematics.solver import KinematicsConfig
 from siam.objects import CATEGORIES, SEEN, UNSEEN
-from siam.outputs import prepare_run_folder, write_json, write_marker
+from siam.outputs import prepare_run_folder, write_config, write_json, write_marker
+from siam.pipeline import ModelConfig, SimulateConfig, model, simulate
 
 TEST_SEED_BASE = 1_000_000  # test seeds: disjoint from training seeds, which start at 0
 SUCCESS_FRACTION = 0.05  # an interaction succeeds when the part moved >= 5% of its range
@@ -83,9 +87,6 @@ def _stats(values: list[float]) -> dict[str, float | None]:
 
 def run_bench(cfg: BenchConfig) -> dict:
     """Simulate every object, then write ``summary.json`` and ``table.md`` into ``cfg.out``."""
-    import shutil
-
-    from siam.pipeline import ModelConfig, SimulateConfig, model, simulate, write_config
 
     cats = split_categories(cfg.split)
     out = prepare_run_folder(Path(cfg.out), kind="bench")
@@ -166,8 +167,6 @@ def run_bench(cfg: BenchConfig) -> dict:
 
 def _reused_row(capture: Path, cat: str, seed: int) -> dict:
     """A simulation row for a capture written by an earlier run (no wall time)."""
-    from siam.capture import read_ground_truth
-
     doc = json.loads((capture / "capture.json").read_text())
     gt = read_ground_truth(capture, load_meshes=False)
     fraction = None
@@ -180,8 +179,6 @@ def _reused_row(capture: Path, cat: str, seed: int) -> dict:
 
 def _verify_row(urdf: Path) -> dict:
     """``siam verify`` of one exported URDF: pass per engine, the replay distance, what failed."""
-    from siam.export.verify import VerifyConfig, verify
-
     try:
         report = verify(VerifyConfig(urdf=urdf))
     except SiamError as exc:

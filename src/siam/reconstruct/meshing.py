@@ -1,0 +1,36 @@
+"""From a signed field to closed meshes: the hollow-shell prior and watertight marching cubes."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+
+def hollow(field: np.ndarray, measured: np.ndarray, voxel: float, wall_thickness: float | None,
+           trunc_voxels: float) -> np.ndarray:
+    """The hollow-shell prior: unseen space deeper than ``wall_thickness`` (m; None: solid) behind
+    the surface of ``field < 0`` is empty (measured voxels keep their value); the field ramps
+    over ``trunc_voxels`` voxels."""
+    if wall_thickness is None:
+        return field
+    depth_in = ndimage.distance_transform_edt(field < 0) * voxel
+    inner = np.clip((depth_in - wall_thickness) / (trunc_voxels * voxel), -1.0, 1.0).astype(np.float32)
+    out = field.copy()
+    out[~measured] = np.maximum(field[~measured], inner[~measured])
+    return out
+
+
+def mesh_from_field(field: np.ndarray, origin: np.ndarray, voxel: float):
+    """Closed, outward-wound triangle mesh of ``field < 0`` (marching cubes on a padded copy)."""
+    import trimesh
+    from skimage.measure import marching_cubes
+
+    padded = np.pad(field, 1, constant_values=1.0)
+    padded[np.abs(padded) < 1e-6] = 1e-6  # no vertex exactly on the level: MC would emit degenerate faces
+    verts, faces, _, _ = marching_cubes(padded, level=0.0, spacing=(voxel, voxel, voxel))
+    # No vertex merging: two MC vertices at one position (where two sheets of surface touch) are
+    # distinct vertices of a closed surface; merging them makes edges with four faces.
+    mesh = trimesh.Trimesh(verts + origin - voxel, faces, process=False)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh

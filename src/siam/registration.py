@@ -1,0 +1,72 @@
+"""Rigid registration shared by the stages: trimmed ICP, and what the grasp says about a motion.
+
+A rigid grasp holds one point of the part: the end effector's path while the gripper is closed is
+that point's path, so the part's motion must carry where the gripper took it onto where it let go
+(:func:`grasp_anchor`, :func:`pin_to_grasp`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from siam.geometry import apply, kabsch
+from siam.types import EETrajectory
+
+
+def trimmed_icp(src: np.ndarray, tree: cKDTree, target: np.ndarray, T0: np.ndarray, iterations: int, trim: float) -> np.ndarray:
+    """Point-to-point ICP that fits only the ``trim`` fraction of closest correspondences."""
+    T = T0.copy()
+    k = max(3, int(trim * len(src)))
+    for _ in range(iterations):
+        moved = apply(T, src)
+        d, j = tree.query(moved, workers=-1)
+        keep = np.argpartition(d, k - 1)[:k]
+        T_step = kabsch(moved[keep], target[j[keep]])
+        T = T_step @ T
+        if np.linalg.norm(T_step[:3, 3]) < 1e-5 and np.arccos(np.clip((np.trace(T_step[:3, :3]) - 1) / 2, -1, 1)) < 1e-5:
+            break
+    return T
+
+
+def grasp_interval(trajectory: EETrajectory | None) -> tuple[int, int] | None:
+    """First and last trajectory rows with the gripper closed on the part (None when it closed
+    on fewer than three rows, or there is no trajectory)."""
+    if trajectory is None:
+        return None
+    idx = np.nonzero(trajectory.gripper > 0.5)[0]
+    return (int(idx[0]), int(idx[-1])) if len(idx) >= 3 else None
+
+
+def grasp_path(trajectory: EETrajectory | None) -> np.ndarray | None:
+    """End-effector positions while the gripper was closed on the part (None when never)."""
+    held = grasp_interval(trajectory)
+    return None if held is None else trajectory.positions[held[0]: held[1] + 1]
+
+
+def grasp_anchor(trajectory: EETrajectory | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """Where the gripper took the part and where it let go (end-effector positions): a rigid
+    grasp means the part's motion carries the first onto the second."""
+    path = grasp_path(trajectory)
+    return None if path is None else (path[0], path[-1])
+
+
+def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, tolerance: float,
+                 limit: float = np.inf) -> np.ndarray:
+    """``T`` shifted to carry the grasped point exactly where the gripper let go, when it misses
+    by more than ``tolerance`` and at most ``limit`` (m; a larger miss means the grasp slipped or
+    held another part, and the surfaces are trusted instead); else ``T`` itself.
+
+    Two views of a part can share no surface: a box lid shows its top before it opens and its
+    underside after, and a surface fit lays the one onto the other, a lid's thickness off. The
+    rotation of such a fit is right (the faces are parallel), its translation is not, and the
+    held point says by how much.
+    """
+    if anchor is None or tolerance <= 0:
+        return T
+    miss = anchor[1] - apply(T, anchor[0][None])[0]
+    if not tolerance < np.linalg.norm(miss) <= limit:
+        return T
+    out = T.copy()
+    out[:3, 3] += miss
+    return out
