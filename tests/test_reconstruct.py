@@ -5,9 +5,10 @@ import pytest
 import trimesh
 
 from siam.evaluate.metrics import chamfer_distance_mm
+from siam.kinematics.parts import part_labels, same_motion
 from siam.perceive.cloud import CloudConfig
 from siam.reconstruct import ReconstructConfig, reconstruct
-from siam.reconstruct.split import part_labels, same_motion, vertex_labels, voxel_labels
+from siam.reconstruct.split import vertex_labels, voxel_labels
 from siam.types import (
     CameraIntrinsics,
     Capture,

@@ -21,7 +21,9 @@ from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
 from siam.evaluate.truth import true_flow, true_instances
 from siam.export import ExportConfig, ExportPart, ReplaySpec, VerifyConfig, export_urdf, verify, write_replay
 from siam.geometry import joint_transform
-from siam.kinematics.solver import KinematicsConfig, estimate_joint, refine_joint
+from siam.kinematics.induce import GraspHint, InducedKinematics, induce_kinematics
+from siam.kinematics.parts import part_labels
+from siam.kinematics.solver import KinematicsConfig
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
 from siam.objects.external import copy_model_files
@@ -37,8 +39,7 @@ from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.perceive.flow import FlowConfig, estimate_flow
 from siam.perceive.segment import Segmenter, split_by_motion
 from siam.perceive.train import DEFAULT_WEIGHTS
-from siam.reconstruct import ReconstructConfig, reconstruct
-from siam.reconstruct.split import part_labels
+from siam.reconstruct import ReconstructConfig, Reconstruction, reconstruct
 from siam.registration import grasp_anchor
 from siam.selfcheck import Check, SelfCheckConfig, held_point_checks, replay_checks, trajectory_check
 from siam.sim.interaction import InteractionConfig, run_interaction
@@ -354,34 +355,21 @@ def _require_consistent(checks: list[Check], cfg: ModelConfig, folder: Path) -> 
             [c.message() for c in failed]))
 
 
-def model(cfg: ModelConfig) -> ModelResult:  # noqa: C901, PLR0915 (predates the size limit; issue 11 splits it)
+def model(cfg: ModelConfig) -> ModelResult:
     """Capture folder -> part proposals and joints, written to ``cfg.out`` (all or nothing).
 
     Raises:
         CaptureFormatError: the capture folder is missing files or inconsistent.
         InvalidInputError: too few object points, bad depth, isolation flags without gt/.
+        InconsistentCaptureError: the model does not explain its capture (``siam.selfcheck``).
         NoMotionError: nothing moved between the pre and post frames.
     """
     folder = Path(cfg.capture)
     inputs = [folder, cfg.weights]
     check_output_folder(cfg.out, cfg.overwrite, inputs, kind="model")
-    has_gt = (folder / "gt" / "joints.json").is_file()
-    if (cfg.gt_flow or cfg.gt_segmentation) and not has_gt:
-        raise InvalidInputError(f"{folder}: --gt-flow / --gt-segmentation need the capture's gt/ folder, which is missing")
     timing: dict[str, float] = {}
     t = time.perf_counter()
-    capture = read_capture(folder, with_labels=has_gt)
-    if cfg.without_trajectory:
-        capture = replace(capture, trajectory=None)
-    elif capture.trajectory is None:
-        raise InvalidInputError(f"{folder}/capture.json: trajectory: the capture has no end-effector trajectory "
-                                "(\"trajectory\": null); pass --without-trajectory to model it from the clouds alone")
-    flow_cfg = replace(cfg.flow, use_trajectory=False) if cfg.without_trajectory else cfg.flow
-    checks = [] if cfg.without_trajectory else _held_checks(capture, cfg, folder)
-    # The trajectory and the pre frame stand alone; the post frame is judged after the flow, so
-    # that a part that did not move is reported as such.
-    _require_consistent([c for c in checks if c.name in ("trajectory", "held point, pre")], cfg, folder)
-    gt = read_ground_truth(folder, load_meshes=cfg.shape) if has_gt else None  # meshes for the Chamfer distance
+    capture, gt, checks = _read_for_model(cfg, folder)
     timing["read"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -391,90 +379,122 @@ def model(cfg: ModelConfig) -> ModelResult:  # noqa: C901, PLR0915 (predates the
 
     t = time.perf_counter()
     points = pre.sampled.points
+    flow_cfg = replace(cfg.flow, use_trajectory=False) if cfg.without_trajectory else cfg.flow
     est = estimate_flow(pre, post, capture.pre, capture.post, capture.trajectory, flow_cfg)
     flow_true = true_flow(points, pre.sampled.labels, gt) if gt is not None else None
     if cfg.gt_flow:
         flow, point_moving = flow_true, np.linalg.norm(flow_true, axis=1) > 1e-9
     else:
-        if est.status is SolverStatus.FAILED:
-            raise NoMotionError(
-                f"{folder}: nothing moved between pre and post: {est.n_changed} of {len(pre.dense.points)} pre object "
-                f"points vanished and {est.n_arrived} of {len(post.dense.points)} post points appeared (free space "
-                f"beyond {cfg.flow.static_threshold * 1000:.0f} mm; at least {cfg.flow.min_changed_points} of each "
-                f"needed), around {np.round(est.changed_centroid, 3).tolist()} in the world frame")
+        _require_motion(est, pre, post, cfg, folder)
         flow, point_moving = est.flow.flow, est.moving
     timing["flow"] = time.perf_counter() - t
     _require_consistent(checks, cfg, folder)  # after "nothing moved", the likelier diagnosis
 
     t = time.perf_counter()
-    if cfg.gt_segmentation:
-        inst = true_instances(pre.sampled.labels, gt)
-        proposals = PartProposals(np.stack([m for _, m, _ in inst]) if inst else np.zeros((0, len(points)), bool),
-                                  [jt for _, _, jt in inst], np.ones(len(inst)))
-    else:
-        segmenter = _segmenter(cfg.weights)
-        proposals, _ = segmenter.predict(SceneFlow(points=points, flow=flow))
-        if cfg.split_by_motion:
-            proposals = split_by_motion(proposals, point_moving, segmenter.cfg.min_proposal_points)
+    proposals = _propose(cfg, points, flow, point_moving, pre.sampled.labels, gt)
     timing["segmentation"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    moving = np.array([point_moving[m].mean() >= cfg.min_moving_share for m in proposals.masks], bool)
-    joints: dict[int, JointEstimate] = {}
-    failures: dict[int, str] = {}
-    refinements: dict[int, dict] = {}
-    for k in np.nonzero(moving)[0]:
-        m = proposals.masks[k]
-        try:
-            joints[int(k)] = estimate_joint(points[m], flow[m], cfg.kinematics)
-        except EstimationError as exc:
-            failures[int(k)] = str(exc)
-    if cfg.kinematics.refine_dense and not cfg.gt_flow and joints:
-        # Proposals moving by one joint are one part: refine that joint once, on all their points.
-        sampled = cKDTree(points)
-        owner = sampled.query(pre.dense.points)[1]  # a dense point goes where its nearest sample does
-        _, part_joints, groups = part_labels(proposals.masks, joints)
-        anchor = grasp_anchor(capture.trajectory) if flow_cfg.use_trajectory else None
-        # The gripper held the part whose sampled points lie nearest where it closed (within 5 cm).
-        gap, held_point = sampled.query(anchor[0]) if anchor is not None else (np.inf, -1)
-        for part, members in groups.items():
-            part_dense = pre.dense.points[proposals.masks[members].any(axis=0)[owner]]
-            if len(part_dense) >= 20:
-                held = gap < 0.05 and bool(proposals.masks[members, held_point].any())
-                refined, info = refine_joint(part_joints[part], part_dense, post.dense.points, cfg.kinematics,
-                                             anchor=anchor if held else None, pin=cfg.flow.grasp_pin,
-                                             pin_limit=cfg.flow.grasp_tolerance)
-                for k in members:
-                    joints[k], refinements[k] = refined, info
-    # A moving proposal's type is decided by its motion (the paper classifies in kinematic
-    # induction); the network's label stays for proposals that did not move.
-    network_semantic = list(proposals.semantic)
-    proposals = PartProposals(proposals.masks, [joints[k].type if k in joints else sem for k, sem in enumerate(network_semantic)],
-                              proposals.scores)
+    grasp = GraspHint(grasp_anchor(capture.trajectory) if flow_cfg.use_trajectory else None,
+                      cfg.flow.grasp_pin, cfg.flow.grasp_tolerance)
+    kin = induce_kinematics(points, flow, point_moving, proposals, cfg.kinematics, cfg.min_moving_share,
+                            None if cfg.gt_flow else (pre.dense.points, post.dense.points), grasp)
     timing["kinematics"] = time.perf_counter() - t
-    checks += _replay_checks(pre.dense.points, post.dense.points, capture, points, proposals, joints, cfg.selfcheck)
+    checks += _replay_checks(pre.dense.points, post.dense.points, capture, points, kin.proposals, kin.joints,
+                             cfg.selfcheck)
     _require_consistent(checks, cfg, folder)
     timing["flow_segmentation_kinematics"] = timing["flow"] + timing["segmentation"] + timing["kinematics"]
 
-    recon = parts = None
-    if cfg.shape:
-        t = time.perf_counter()
-        labels, part_joints, groups = part_labels(proposals.masks, joints)
-        recon = reconstruct(capture, points, labels, part_joints, cfg.cloud.cut, cfg.reconstruct)
-        part_of = {"base": 0} | {f"part_{k}": k for k in part_joints}  # URDF link name -> part id
-        parts = {name: recon.parts[k] for name, k in part_of.items() if k in recon.parts}
-        timing["reconstruction"] = time.perf_counter() - t
-
+    shape = _reconstruct_parts(cfg, capture, points, kin, timing) if cfg.shape else None
     evaluation, shape_metrics = None, None
     if gt is not None:
-        if recon is not None:
-            shape_metrics = evaluate_shape(parts, recon.whole, part_of, pre.sampled.labels, labels, gt)
-        evaluation = evaluate_object(pre.sampled.labels, gt, proposals, moving, joints, flow, flow_true, timing)
+        if shape is not None:
+            shape_metrics = evaluate_shape(shape.parts, shape.recon.whole, shape.part_of, pre.sampled.labels,
+                                           shape.labels, gt)
+        evaluation = evaluate_object(pre.sampled.labels, gt, kin.proposals, kin.moving, kin.joints, flow, flow_true,
+                                     timing)
         if shape_metrics is not None:
             evaluation.metrics.update(shape_metrics)
         evaluation.metrics["consistency"] = {"passed": all(c.passed for c in checks),
                                              "failed": [c.name for c in checks if not c.passed]}
+    doc = _model_doc(cfg, folder, points, est, point_moving, kin, checks, shape, timing)
+    written = _ModelFolder(cfg, capture, points, flow, kin, shape, post.dense.points, doc, timing, evaluation)
+    out = write_atomically(cfg.out, written.fill, "model", overwrite=cfg.overwrite, inputs=inputs)
+    urdf = out / written.urdf.name if written.urdf is not None else None
+    return ModelResult(out, points, flow, kin.proposals, kin.moving, kin.joints, timing, evaluation, urdf,
+                       shape_metrics)
 
+
+def _read_for_model(cfg: ModelConfig, folder: Path) -> tuple[Capture, GroundTruth | None, list[Check]]:
+    """The capture (without its trajectory when told), its ground truth when present, and the
+    self-checks that need no model; the trajectory and pre-frame ones fail here already."""
+    has_gt = (folder / "gt" / "joints.json").is_file()
+    if (cfg.gt_flow or cfg.gt_segmentation) and not has_gt:
+        raise InvalidInputError(f"{folder}: --gt-flow / --gt-segmentation need the capture's gt/ folder, which is missing")
+    capture = read_capture(folder, with_labels=has_gt)
+    if cfg.without_trajectory:
+        capture = replace(capture, trajectory=None)
+    elif capture.trajectory is None:
+        raise InvalidInputError(f"{folder}/capture.json: trajectory: the capture has no end-effector trajectory "
+                                "(\"trajectory\": null); pass --without-trajectory to model it from the clouds alone")
+    checks = [] if cfg.without_trajectory else _held_checks(capture, cfg, folder)
+    # The trajectory and the pre frame stand alone; the post frame is judged after the flow, so
+    # that a part that did not move is reported as such.
+    _require_consistent([c for c in checks if c.name in ("trajectory", "held point, pre")], cfg, folder)
+    gt = read_ground_truth(folder, load_meshes=cfg.shape) if has_gt else None  # meshes for the Chamfer distance
+    return capture, gt, checks
+
+
+def _require_motion(est, pre, post, cfg: ModelConfig, folder: Path) -> None:
+    if est.status is SolverStatus.FAILED:
+        raise NoMotionError(
+            f"{folder}: nothing moved between pre and post: {est.n_changed} of {len(pre.dense.points)} pre object "
+            f"points vanished and {est.n_arrived} of {len(post.dense.points)} post points appeared (free space "
+            f"beyond {cfg.flow.static_threshold * 1000:.0f} mm; at least {cfg.flow.min_changed_points} of each "
+            f"needed), around {np.round(est.changed_centroid, 3).tolist()} in the world frame")
+
+
+def _propose(cfg: ModelConfig, points: np.ndarray, flow: np.ndarray, point_moving: np.ndarray,
+             labels: np.ndarray | None, gt: GroundTruth | None) -> PartProposals:
+    """Part proposals: the network's (split where a proposal partly moved), or the true ones."""
+    if cfg.gt_segmentation:
+        inst = true_instances(labels, gt)
+        return PartProposals(np.stack([m for _, m, _ in inst]) if inst else np.zeros((0, len(points)), bool),
+                             [jt for _, _, jt in inst], np.ones(len(inst)))
+    segmenter = _segmenter(cfg.weights)
+    proposals, _ = segmenter.predict(SceneFlow(points=points, flow=flow))
+    if cfg.split_by_motion:
+        proposals = split_by_motion(proposals, point_moving, segmenter.cfg.min_proposal_points)
+    return proposals
+
+
+@dataclass(frozen=True)
+class _Shape:
+    """The reconstruction and its part meshes under their URDF link names."""
+
+    recon: Reconstruction
+    labels: np.ndarray  # N part label of each sampled point
+    part_joints: dict[int, JointEstimate]
+    groups: dict[int, list[int]]
+    part_of: dict[str, int]  # URDF link name -> part id
+    parts: dict[str, object]  # URDF link name -> closed mesh
+
+
+def _reconstruct_parts(cfg: ModelConfig, capture: Capture, points: np.ndarray, kin: InducedKinematics,
+                       timing: dict[str, float]) -> _Shape:
+    t = time.perf_counter()
+    labels, part_joints, groups = part_labels(kin.proposals.masks, kin.joints)
+    recon = reconstruct(capture, points, labels, part_joints, cfg.cloud.cut, cfg.reconstruct)
+    part_of = {"base": 0} | {f"part_{k}": k for k in part_joints}
+    parts = {name: recon.parts[k] for name, k in part_of.items() if k in recon.parts}
+    timing["reconstruction"] = time.perf_counter() - t
+    return _Shape(recon, labels, part_joints, groups, part_of, parts)
+
+
+def _model_doc(cfg: ModelConfig, folder: Path, points: np.ndarray, est, point_moving: np.ndarray,
+               kin: InducedKinematics, checks: list[Check], shape: _Shape | None, timing: dict[str, float]) -> dict:
+    """``model.json`` (its ``export`` entry is added once the URDF is written)."""
+    proposals = kin.proposals
     doc = {
         "capture": str(folder),
         "n_points": len(points),
@@ -483,60 +503,82 @@ def model(cfg: ModelConfig) -> ModelResult:  # noqa: C901, PLR0915 (predates the
                  "T_motion": est.T_motion.tolist(), "n_moving_points": int(point_moving.sum())},
         "segmentation": {"source": "ground truth" if cfg.gt_segmentation else str(cfg.weights)},
         "parts": [{"proposal": k, "semantic": proposals.semantic[k].value,
-                   "network_semantic": network_semantic[k].value, "score": float(proposals.scores[k]),
-                   "n_points": int(proposals.masks[k].sum()), "moving": bool(moving[k]),
-                   "joint": _joint_json(joints.get(k)), "joint_error": failures.get(k),
-                   "joint_refinement": refinements.get(k)}
+                   "network_semantic": kin.network_semantic[k].value, "score": float(proposals.scores[k]),
+                   "n_points": int(proposals.masks[k].sum()), "moving": bool(kin.moving[k]),
+                   "joint": _joint_json(kin.joints.get(k)), "joint_error": kin.failures.get(k),
+                   "joint_refinement": kin.refinements.get(k)}
                   for k in range(len(proposals.scores))],
         "timing_s": timing,
         "consistency": {"passed": all(c.passed for c in checks), "accepted_inconsistent": cfg.accept_inconsistent,
                         "trajectory": "ignored (--without-trajectory)" if cfg.without_trajectory else "used",
                         "checks": [c.to_json() for c in checks]},
     }
-    if not moving.any():
+    if not kin.moving.any():
         doc["warning"] = "no proposal follows the observed motion; no joint was estimated"
-    if recon is not None:
+    if shape is not None:
+        recon = shape.recon
         doc["reconstruction"] = {
             "voxel_m": recon.voxel, "frames": recon.frames, "notes": recon.notes, "timing_s": recon.timing_s,
             "T_world_base": recon.T_world_base.tolist(), "extent_m": recon.extent.tolist(),
-            "parts": {n: {"proposals": groups.get(part_of[n], []),
+            "parts": {n: {"proposals": shape.groups.get(shape.part_of[n], []),
                           "volume_m3": float(m.volume), "watertight": bool(m.is_watertight and m.is_winding_consistent)}
-                      for n, m in parts.items()}}
-    export_result: dict = {}
+                      for n, m in shape.parts.items()}}
+    return doc
 
-    def fill(dst: Path) -> None:
-        if recon is not None:
-            t_export = time.perf_counter()
-            if "base" not in parts:
-                raise EstimationError(f"{folder}: the reconstruction has no static base to export")
-            movable = [ExportPart(n, m, part_joints[part_of[n]]) for n, m in parts.items() if n != "base"]
-            result = export_urdf(parts["base"], movable, dst, recon.T_world_base, cfg.export)
-            write_replay(dst, ReplaySpec(K=capture.post.K, T_world_cam=capture.post.T_world_cam,
-                                         T_world_base=recon.T_world_base,
-                                         joint_states={result.joint_names[p.name]: p.joint.delta for p in movable},
-                                         observed=post.dense.points))
-            timing["export"] = time.perf_counter() - t_export
-            timing["reconstruction_export"] = timing["reconstruction"] + timing["export"]
-            export_result.update(urdf=result.urdf)
-            doc["export"] = {"urdf": result.urdf.name, "masses_kg": result.masses_kg,
-                             "collision_pieces": result.n_collision_pieces, "decomposition_s": result.decomposition_s,
-                             "joints": result.joint_names, "hull_fallback": result.hull_fallback, "notes": result.notes}
-            if evaluation is not None:
-                evaluation.metrics["timing_s"] = timing
-        write_json(dst / "model.json", doc)
-        np.savez_compressed(dst / "perception.npz", points=points, flow=flow, masks=proposals.masks,
-                            semantic=np.array([s.value for s in proposals.semantic]), scores=proposals.scores,
-                            moving=moving)
-        if evaluation is not None:
-            write_json(dst / "metrics.json", evaluation.metrics)
+
+@dataclass
+class _ModelFolder:
+    """Everything ``model`` writes; :meth:`fill` writes it into a new folder."""
+
+    cfg: ModelConfig
+    capture: Capture
+    points: np.ndarray
+    flow: np.ndarray
+    kin: InducedKinematics
+    shape: _Shape | None
+    observed: np.ndarray  # the dense post cloud, for the replay check
+    doc: dict
+    timing: dict[str, float]
+    evaluation: ObjectEval | None
+    urdf: Path | None = None
+
+    def fill(self, dst: Path) -> None:
+        cfg, kin = self.cfg, self.kin
+        if self.shape is not None:
+            self._export(dst)
+        write_json(dst / "model.json", self.doc)
+        np.savez_compressed(dst / "perception.npz", points=self.points, flow=self.flow, masks=kin.proposals.masks,
+                            semantic=np.array([s.value for s in kin.proposals.semantic]),
+                            scores=kin.proposals.scores, moving=kin.moving)
+        if self.evaluation is not None:
+            write_json(dst / "metrics.json", self.evaluation.metrics)
         if cfg.figures:
             from siam.evaluate.figures import mesh_figures, model_figures
 
-            model_figures(capture.pre, points, flow, proposals, moving, joints, dst / "figures")
-            if parts:
-                mesh_figures(capture.pre, parts, dst / "figures")
+            model_figures(self.capture.pre, self.points, self.flow, kin.proposals, kin.moving, kin.joints,
+                          dst / "figures")
+            if self.shape is not None and self.shape.parts:
+                mesh_figures(self.capture.pre, self.shape.parts, dst / "figures")
         write_config(dst, cfg, None)
 
-    out = write_atomically(cfg.out, fill, "model", overwrite=cfg.overwrite, inputs=inputs)
-    urdf = out / export_result["urdf"].name if "urdf" in export_result else None
-    return ModelResult(out, points, flow, proposals, moving, joints, timing, evaluation, urdf, shape_metrics)
+    def _export(self, dst: Path) -> None:
+        """The URDF, its meshes and the replay spec; their entry in ``model.json``."""
+        shape, timing = self.shape, self.timing
+        t = time.perf_counter()
+        if "base" not in shape.parts:
+            raise EstimationError(f"{self.cfg.capture}: the reconstruction has no static base to export")
+        movable = [ExportPart(n, m, shape.part_joints[shape.part_of[n]]) for n, m in shape.parts.items() if n != "base"]
+        result = export_urdf(shape.parts["base"], movable, dst, shape.recon.T_world_base, self.cfg.export)
+        post = self.capture.post
+        write_replay(dst, ReplaySpec(K=post.K, T_world_cam=post.T_world_cam, T_world_base=shape.recon.T_world_base,
+                                     joint_states={result.joint_names[p.name]: p.joint.delta for p in movable},
+                                     observed=self.observed))
+        timing["export"] = time.perf_counter() - t
+        timing["reconstruction_export"] = timing["reconstruction"] + timing["export"]
+        self.urdf = result.urdf
+        self.doc["export"] = {"urdf": result.urdf.name, "masses_kg": result.masses_kg,
+                              "collision_pieces": result.n_collision_pieces, "decomposition_s": result.decomposition_s,
+                              "joints": result.joint_names, "hull_fallback": result.hull_fallback,
+                              "notes": result.notes}
+        if self.evaluation is not None:
+            self.evaluation.metrics["timing_s"] = timing

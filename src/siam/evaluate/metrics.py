@@ -31,6 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from siam.errors import ContractError, format_problems
+
 # The two axis metrics are defined with the geometry every stage shares; they are this module's
 # metrics all the same (the benchmark reports them from here).
 from siam.geometry import axis_angle_error_deg, line_distance, unit_vector  # noqa: F401

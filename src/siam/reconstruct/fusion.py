@@ -280,7 +280,7 @@ def _below_observed(points: np.ndarray, grid: np.ndarray, lo_idx: np.ndarray, sh
     return grid[:, 2] <= floor.repeat(shape[2]) + voxel
 
 
-def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints: dict[int, JointEstimate],  # noqa: C901, PLR0915 (predates the size limit; issue 11 splits it)
+def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints: dict[int, JointEstimate],
                 cut: DepthCut, cfg: ReconstructConfig = ReconstructConfig()) -> Reconstruction:
     """Closed whole-object and per-part meshes of one capture.
 
@@ -294,22 +294,60 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     Raises:
         EstimationError: nothing to reconstruct (no occupied voxel).
     """
-    import open3d as o3d
-    import open3d.core as o3c
-
-
     timing: dict[str, float] = {}
     notes: list[str] = []
     t = time.perf_counter()
-    pre = capture.pre
     moving = {k: j for k, j in joints.items() if np.any(point_labels == k)}
+    frames = _frames_in_motion(capture, points, point_labels, moving, cfg, notes)
+    pre_pts, pre_labels = _segment_frames(frames, capture, points, point_labels, cut, cfg)
+    timing["segment_frames"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    g = _extent_grid(frames, moving, capture.pre, cut, cfg)
+    observed_tsdf = _fuse_tsdf(frames, g, capture.pre, cut, cfg)
+    timing["tsdf"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    free = _carve(frames, g, pre_pts, pre_labels, bool(moving), cfg)
+    timing["carve"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    field, measured = _field(g, free, observed_tsdf, cut, cfg)
+    solid = mesh_from_field(field, g.origin, g.voxel)  # the surface the proposal points vote on
+    timing["mesh"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+
+    def seen_empty(part: int, where: np.ndarray) -> np.ndarray:
+        """A frame taken after the part moved saw past where its motion carried these points."""
+        out = np.zeros(len(where), bool)
+        for f in frames:
+            if f.moved:
+                out |= _seen_past(f.frame, apply(f.motions[part], where), cfg)
+        return out
+
+    parts = split_parts(field, measured, g.origin, g.voxel, solid, points, point_labels, moving, cfg, seen_empty)
+    whole = mesh_from_field(hollow(field, measured, g.voxel, cfg.wall_thickness, cfg.trunc_voxels), g.origin, g.voxel)
+    timing["split"] = time.perf_counter() - t
+
+    box = g.box
+    T_world_base = np.eye(4)
+    T_world_base[:3, :3] = box.R
+    centre = (box.lo + box.hi) / 2
+    T_world_base[:3, 3] = box.R @ np.array([centre[0], centre[1], box.lo[2]])
+    return Reconstruction(whole=whole, parts=parts, T_world_base=T_world_base, extent=box.hi - box.lo, voxel=g.voxel,
+                          frames=[f.name for f in frames], notes=notes, timing_s=timing)
+
+
+def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.ndarray,
+                      moving: dict[int, JointEstimate], cfg: ReconstructConfig, notes: list[str]) -> list[_Frame]:
+    """The frames to fuse, each with the motion of every moving part at its time (a view whose
+    share of the motion is unknown is left out)."""
     grasped = None
     if moving:
         g = capture.grasp.point
         grasped = min(moving, key=lambda k: float(np.min(np.linalg.norm(points[point_labels == k] - g, axis=1))))
-
-    # Frames and the motion of each moving part at each of them.
-    named = [("pre", pre), ("post", capture.post)]
+    named = [("pre", capture.pre), ("post", capture.post)]
     if cfg.use_views:
         named += [(f"view {i:03d}", v) for i, v in enumerate(capture.views)]
     if grasped is not None:
@@ -322,8 +360,14 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
             continue
         motions = {k: joint_transform(j.type, j.axis, j.origin, j.delta * r) for k, j in moving.items()}
         frames.append(_Frame(name, fr, motions, moved=bool(moving) and r > 0))
+    return frames
 
-    # Reference surfaces: the dense pre cloud, each point labelled like its nearest sampled point.
+
+def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, point_labels: np.ndarray,
+                    cut: DepthCut, cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Cut each frame's object points and label them by part, against reference surfaces: the
+    dense pre cloud, each point labelled like its nearest sampled point (returned)."""
+    pre = capture.pre
     loose = _upright_box(points, cut.floor_z, pre.T_world_cam[:3, 3], cfg.frame_margin)
     for f in frames:
         gripper = None
@@ -336,13 +380,28 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     refs = {lab: cKDTree(pre_pts[pre_labels == lab]) for lab in np.unique(pre_labels)}
     for f in frames:
         f.labels = _segment(f, refs, pre, cfg)
-    timing["segment_frames"] = time.perf_counter() - t
+    return pre_pts, pre_labels
 
-    # The observed extent in the pre-interaction configuration: pre and post points, post part
-    # points mapped back.
-    t = time.perf_counter()
+
+@dataclass(frozen=True)
+class _Grid:
+    """The voxel grid round the observed extent."""
+
+    box: _Box
+    voxel: float
+    lo_idx: np.ndarray
+    shape: tuple
+    origin: np.ndarray
+    points: np.ndarray  # V x 3 voxel centres, world, C order of ``shape``
+    inside: np.ndarray  # V bool: within the extent (and below an observed surface)
+
+
+def _extent_grid(frames: list[_Frame], moving: dict[int, JointEstimate], pre: RGBDFrame, cut: DepthCut,
+                 cfg: ReconstructConfig) -> _Grid:
+    """The observed extent in the pre-interaction configuration (pre and post points, post part
+    points mapped back) and the grid round it."""
     post = frames[1]
-    back = [pre_pts, post.points[post.labels == STATIC]]
+    back = [frames[0].points, post.points[post.labels == STATIC]]
     back += [apply(np.linalg.inv(post.motions[k]), post.points[post.labels == k]) for k in moving]
     back = np.vstack(back)
     # Stray points (depth edges, a mislabelled sliver) must not stretch the extent: keep points
@@ -363,11 +422,18 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     inside = box.contains(grid, 0.0)
     if cfg.height_map:
         inside &= _below_observed(back, grid, lo_idx, shape, voxel)
+    return _Grid(box, voxel, lo_idx, shape, origin, grid, inside)
 
-    # TSDF fusion (Open3D VoxelBlockGrid).
+
+def _fuse_tsdf(frames: list[_Frame], g: _Grid, pre: RGBDFrame, cut: DepthCut, cfg: ReconstructConfig) -> np.ndarray:
+    """TSDF fusion (Open3D VoxelBlockGrid) of every frame's parts, each in its pre pose: the
+    measured TSDF per grid voxel, NaN where unobserved."""
+    import open3d as o3d
+    import open3d.core as o3c
+
     trunc = cfg.trunc_voxels
     vbg = o3d.t.geometry.VoxelBlockGrid(attr_names=("tsdf", "weight"), attr_dtypes=(o3c.float32, o3c.float32),
-                                        attr_channels=((1), (1)), voxel_size=voxel, block_resolution=8,
+                                        attr_channels=((1), (1)), voxel_size=g.voxel, block_resolution=8,
                                         block_count=40000, device=o3c.Device("CPU:0"))
     K = o3c.Tensor(pre.K.matrix, o3c.float64)
     for f in frames:
@@ -386,55 +452,75 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     coords, idx = vbg.voxel_coordinates_and_flattened_indices()
     tsdf = vbg.attribute("tsdf").reshape((-1,))[idx].numpy()
     weight = vbg.attribute("weight").reshape((-1,))[idx].numpy()
-    ijk, ok = _voxel_index(coords.numpy(), lo_idx, shape, voxel)
+    ijk, ok = _voxel_index(coords.numpy(), g.lo_idx, g.shape, g.voxel)
     ok &= weight > 0
-    observed_tsdf = np.full(shape, np.nan, np.float32)
+    observed_tsdf = np.full(g.shape, np.nan, np.float32)
     observed_tsdf[tuple(ijk[ok].T)] = tsdf[ok]
-    timing["tsdf"] = time.perf_counter() - t
+    return observed_tsdf
 
-    # Space carving: every depth pixel proves the space in front of it empty. Near a moving
-    # part's old place a frame taken after it moved proves a voxel empty only when it sees past
-    # both where the voxel is (no static surface there) and where each moving part's motion has
-    # carried it (no part surface either): the space a lid covered, seen from below once it opened.
-    t = time.perf_counter()
-    free = np.zeros(len(grid), bool)
-    protected = np.zeros(shape, bool)
-    if moving:
-        seeds = np.zeros(shape, bool)
+
+def _carve(frames: list[_Frame], g: _Grid, pre_pts: np.ndarray, pre_labels: np.ndarray, any_moving: bool,
+           cfg: ReconstructConfig) -> np.ndarray:
+    """Space carving: every depth pixel proves the space in front of it empty (V bool).
+
+    Near a moving part's old place a frame taken after it moved proves a voxel empty only when
+    it sees past both where the voxel is (no static surface there) and where each moving part's
+    motion has carried it (no part surface either): the space a lid covered, seen from below
+    once it opened.
+    """
+    free = np.zeros(len(g.points), bool)
+    protected = np.zeros(g.shape, bool)
+    if any_moving:
+        seeds = np.zeros(g.shape, bool)
         sel = pre_labels != STATIC
-        s_ijk, s_ok = _voxel_index(pre_pts[sel], lo_idx, shape, voxel)
+        s_ijk, s_ok = _voxel_index(pre_pts[sel], g.lo_idx, g.shape, g.voxel)
         seeds[tuple(s_ijk[s_ok].T)] = True
-        protected = ndimage.distance_transform_edt(~seeds) * voxel <= cfg.part_thickness
+        protected = ndimage.distance_transform_edt(~seeds) * g.voxel <= cfg.part_thickness
     protected = protected.ravel()
     for f in frames:
-        test = np.flatnonzero(~free & inside)
-        empty = _seen_past(f.frame, grid[test], cfg)
+        test = np.flatnonzero(~free & g.inside)
+        empty = _seen_past(f.frame, g.points[test], cfg)
         if f.moved:
             near = protected[test]
             for M in f.motions.values():
-                empty[near] &= _seen_past(f.frame, apply(M, grid[test[near]]), cfg)
+                empty[near] &= _seen_past(f.frame, apply(M, g.points[test[near]]), cfg)
         free[test[empty]] = True
-    timing["carve"] = time.perf_counter() - t
+    return free
 
-    # The field: measured TSDF where observed; elsewhere occupied unless carved, smoothed over a
-    # voxel so unseen faces come out flat rather than stair-stepped; cut to the extent box by its
-    # signed distance; the floor band (removed from the clouds) continues the column above it.
-    t = time.perf_counter()
-    occupied = (inside & ~free).reshape(shape)
+
+def _field(g: _Grid, free: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,
+           cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The signed field (< 0 inside) and where it was measured.
+
+    Measured TSDF where observed; elsewhere occupied unless carved, smoothed over a voxel so
+    unseen faces come out flat rather than stair-stepped; cut to the extent box by its signed
+    distance; the floor band (removed from the clouds) continues the column above it; small
+    closed pockets filled.
+
+    Raises:
+        EstimationError: no voxel is occupied.
+    """
+    shape, voxel = g.shape, g.voxel
+    occupied = (g.inside & ~free).reshape(shape)
     band = int(np.ceil((cut.floor_margin + cfg.carve_margin) / voxel))
-    floor_k = int(np.floor((cut.floor_z - origin[2]) / voxel))
+    floor_k = int(np.floor((cut.floor_z - g.origin[2]) / voxel))
     top = min(max(floor_k + band, 0), shape[2] - 1)
     occupied[:, :, max(floor_k, 0):top] = occupied[:, :, top:top + 1]
     field = ndimage.gaussian_filter(np.where(occupied, -1.0, 1.0).astype(np.float32), sigma=1.0)
     measured = ~np.isnan(observed_tsdf)
     field[measured] = observed_tsdf[measured]
-    q = box.local(grid)
-    box_sdf = np.max(np.maximum(box.lo - q, q - box.hi), axis=1).reshape(shape)  # > 0 outside (inexact near edges)
-    field = np.maximum(field, np.clip(box_sdf / (trunc * voxel), -1.0, 1.0))
+    q = g.box.local(g.points)
+    box_sdf = np.max(np.maximum(g.box.lo - q, q - g.box.hi), axis=1).reshape(shape)  # > 0 outside (inexact near edges)
+    field = np.maximum(field, np.clip(box_sdf / (cfg.trunc_voxels * voxel), -1.0, 1.0))
     if not (field < 0).any():
         raise EstimationError("reconstruction: no occupied voxel; the object was not observed")
-    # Empty pockets closed off from the outside (gaps narrower than about two voxels, between a
-    # drawer and its carcass, do not count as openings) are filled when small, see below.
+    _fill_small_pockets(field, voxel, cfg)
+    return field, measured
+
+
+def _fill_small_pockets(field: np.ndarray, voxel: float, cfg: ReconstructConfig) -> None:
+    """Empty pockets closed off from the outside (gaps narrower than about two voxels, between a
+    drawer and its carcass, do not count as openings) are filled when small (in place)."""
     cross = ndimage.generate_binary_structure(3, 1)
     empty = field >= 0
     sealed = ndimage.binary_closing(~empty, structure=cross, iterations=cfg.seal_voxels, border_value=0)
@@ -447,26 +533,3 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
         sizes = np.bincount(pockets.ravel())[1:] * voxel ** 3
         small = np.concatenate([[False], sizes < cfg.min_cavity_m3])
         field[small[pockets]] = -1.0
-    solid = mesh_from_field(field, origin, voxel)  # the surface the proposal points vote on
-    timing["mesh"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-
-    def seen_empty(part: int, where: np.ndarray) -> np.ndarray:
-        """A frame taken after the part moved saw past where its motion carried these points."""
-        out = np.zeros(len(where), bool)
-        for f in frames:
-            if f.moved:
-                out |= _seen_past(f.frame, apply(f.motions[part], where), cfg)
-        return out
-
-    parts = split_parts(field, measured, origin, voxel, solid, points, point_labels, moving, cfg, seen_empty)
-    whole = mesh_from_field(hollow(field, measured, voxel, cfg.wall_thickness, cfg.trunc_voxels), origin, voxel)
-    timing["split"] = time.perf_counter() - t
-
-    T_world_base = np.eye(4)
-    T_world_base[:3, :3] = box.R
-    centre = (box.lo + box.hi) / 2
-    T_world_base[:3, 3] = box.R @ np.array([centre[0], centre[1], box.lo[2]])
-    return Reconstruction(whole=whole, parts=parts, T_world_base=T_world_base, extent=box.hi - box.lo, voxel=voxel,
-                          frames=[f.name for f in frames], notes=notes, timing_s=timing)

@@ -12,7 +12,6 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from siam.geometry import axis_angle_error_deg, line_distance
 from siam.reconstruct.meshing import hollow, mesh_from_field
 from siam.types import JointEstimate, JointType
 
@@ -155,38 +154,3 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
     return parts
 
 
-def same_motion(a: JointEstimate, b: JointEstimate, angle_deg: float = 3.0, distance: float = 0.02,
-                relative_delta: float = 0.15) -> bool:
-    """Two joint estimates describe one rigid motion (the same part, split into two proposals)."""
-    if a.type is not b.type or axis_angle_error_deg(a.axis, b.axis) > angle_deg or float(a.axis @ b.axis) < 0:
-        return False
-    if abs(a.delta - b.delta) > relative_delta * max(a.delta, b.delta):
-        return False
-    return a.type is JointType.PRISMATIC or line_distance(a.origin, a.axis, b.origin, b.axis) <= distance
-
-
-def part_labels(masks: np.ndarray, joints: dict[int, JointEstimate]) -> tuple[np.ndarray, dict[int, JointEstimate], dict[int, list[int]]]:
-    """Per-point part label for reconstruction and export: 0 the static base, 1..P the moving parts.
-
-    Moving proposals that move by the same joint are one part (segmentation may split a drawer
-    front in two); the part keeps the joint of its largest proposal. Proposals that did not move
-    belong to the base: no joint was observed for them.
-
-    Args:
-        masks: K x N proposal masks.
-        joints: moving proposal index -> its estimated joint.
-
-    Returns:
-        labels (N), part id -> joint, part id -> the proposal indices it groups.
-    """
-    order = sorted(joints, key=lambda k: -int(masks[k].sum()))
-    heads: dict[int, list[int]] = {}
-    for k in order:
-        home = next((h for h in heads if same_motion(joints[h], joints[k])), None)
-        heads.setdefault(k if home is None else home, []).append(k)
-    groups = {i + 1: members for i, members in enumerate(heads.values())}  # largest part first
-    labels = np.zeros(masks.shape[1], np.int64)
-    for part, members in groups.items():  # a point two parts claim goes to the larger
-        for k in members:
-            labels[masks[k] & (labels == 0)] = part
-    return labels, {part: joints[members[0]] for part, members in groups.items()}, groups
