@@ -4,6 +4,7 @@ import pytest
 from siam.errors import ContractError
 from siam.types import (
     CameraIntrinsics,
+    DepthCut,
     GraspProposal,
     GraspSource,
     GTJoint,
@@ -72,3 +73,11 @@ def test_gt_joint_limits_and_point_shapes():
         SceneFlow(points=np.zeros((4, 3)), flow=np.zeros((3, 3)))
     with pytest.raises(ContractError, match="labels"):
         PointCloud(points=np.zeros((4, 3)), labels=np.zeros(4))
+
+
+def test_depth_cut_names_what_is_wrong():
+    assert DepthCut(0.15, 2.0, 0.0, 0.012).max_depth == 2.0
+    with pytest.raises(ContractError, match="min_depth, max_depth"):
+        DepthCut(2.0, 0.15, 0.0, 0.012)
+    with pytest.raises(ContractError, match="finite"):
+        DepthCut(0.15, float("nan"), 0.0, 0.012)

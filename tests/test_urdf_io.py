@@ -278,7 +278,7 @@ def test_verify_names_a_bad_setting(tmp_path, capsys, flag, value):
     path = _write(tmp_path, VALID)
     assert main(["verify", str(path), flag, value]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("siam: error: verify: ") and f"{flag}: expected a finite number" in err
+    assert err.startswith("siam: error: verify: ") and f"{flag}: expected a " in err and "number" in err
     assert f"got {float(value)!r}" in err
 
 
@@ -286,8 +286,8 @@ def test_verify_config_collects_every_problem():
     with pytest.raises(UnknownNameError) as err:
         VerifyConfig(urdf=None, timestep_s=0.0, gravity_s=-1.0, engines=("mujoco", "gazebo"))
     message = str(err.value)
-    assert "3 problems" in message and "--timestep-s: expected a finite number > 0 s, got 0.0" in message
-    assert "--gravity-s: expected a finite number > 0 s, got -1.0" in message and "'gazebo'" in message
+    assert "3 problems" in message and "--timestep-s: expected a number > 0, got 0.0" in message
+    assert "--gravity-s: expected a number > 0, got -1.0" in message and "'gazebo'" in message
     with pytest.raises(InvalidInputError, match="--gravity-s: expected at most 1e\\+07 time steps"):
         VerifyConfig(urdf=None, gravity_s=1e6, timestep_s=1e-3)
     with pytest.raises(InvalidInputError, match="--engines: expected distinct names"):

@@ -19,12 +19,13 @@ import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 import trimesh
 import tyro
 
+from siam.config_check import config_problems
 from siam.errors import InvalidInputError, ObjectFormatError, UnknownNameError, format_problems
 from siam.outputs import write_json
 from siam.types import CameraIntrinsics
@@ -159,6 +160,8 @@ def _replay_problems(K, T_world_cam, T_world_base, joint_states, observed) -> li
 @dataclass(frozen=True)
 class VerifyConfig:
     """Check that an exported URDF loads and behaves in MuJoCo and PyBullet."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"timestep_s", "gravity_s", "sweep_s", "max_speed"})
 
     urdf: tyro.conf.Positional[Path]
     """The model's URDF (``MODEL/object.urdf``)."""
@@ -560,42 +563,24 @@ def _check_config(cfg: VerifyConfig) -> None:
 
     Raises:
         UnknownNameError: an engine is not one of ``ENGINES`` (with any other problems).
-        InvalidInputError: a duration, the time step or a tolerance is not finite or out of
-            range, or a check would take more than ``_MAX_STEPS`` steps.
+        InvalidInputError: a number is not finite or out of range (``siam.config_check``), or a
+            check would take more than ``_MAX_STEPS`` steps (every problem named in one error).
     """
-    problems = []
-
-    def number(field: str, lower: float, strict: bool, unit: str) -> float | None:
-        value = getattr(cfg, field)
-        flag = "--" + field.replace("_", "-")
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
-            and (value > lower if strict else value >= lower)
-        if not ok:
-            problems.append(f"{flag}: expected a finite number {'>' if strict else '>='} {lower:g}{unit}, got {value!r}")
-            return None
-        return float(value)
-
-    dt = number("timestep_s", 0.0, True, " s")
-    durations = {f: number(f, 0.0, True, " s") for f in ("gravity_s", "sweep_s")}
-    number("replay_tolerance_mm", 0.0, False, " mm")
-    number("limit_tolerance", 0.0, False, " (share of the range)")
-    number("reach_tolerance", 0.0, False, " (share of the range)")
-    number("max_speed", 0.0, True, " rad/s or m/s")
-    number("crop_margin_m", 0.0, False, " m")
-    for field, duration in durations.items():
-        if dt is not None and duration is not None and duration / dt > _MAX_STEPS:
+    problems = config_problems(cfg)
+    dt = cfg.timestep_s
+    for field in ("gravity_s", "sweep_s"):
+        duration = getattr(cfg, field)
+        if all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in (dt, duration)) \
+                and duration / dt > _MAX_STEPS:
             problems.append(f"--{field.replace('_', '-')}: expected at most {_MAX_STEPS:.0e} time steps of "
                             f"--timestep-s {dt:g}, got {duration / dt:.3g}")
-    engines = cfg.engines
-    unknown = []
+    engines, unknown = cfg.engines, []
     if isinstance(engines, str) or not isinstance(engines, (tuple, list)) or not engines:
         problems.append(f"--engines: expected one or more of {sorted(ENGINES)}, got {engines!r}")
-    else:
-        unknown = [e for e in engines if e not in ENGINES]
-        if unknown:
-            problems.append(f"--engines: expected names from {sorted(ENGINES)}, got {unknown}")
-        elif len(set(engines)) != len(engines):
-            problems.append(f"--engines: expected distinct names, got {list(engines)}")
+    elif unknown := [e for e in engines if e not in ENGINES]:
+        problems.append(f"--engines: expected names from {sorted(ENGINES)}, got {unknown}")
+    elif len(set(engines)) != len(engines):
+        problems.append(f"--engines: expected distinct names, got {list(engines)}")
     if problems:
         raise (UnknownNameError if unknown else InvalidInputError)(format_problems("verify", problems))
 
