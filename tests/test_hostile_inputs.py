@@ -232,6 +232,8 @@ CASES: dict[str, tuple[Callable[[Ctx], list[str]], list[str]]] = {
     "verify missing urdf": (lambda c: ["verify", str(c.root / "none.urdf")], ["none.urdf"]),
     "verify timestep zero": (lambda c: ["verify", str(c.mdl / "object.urdf"), "--timestep-s", "0"], ["--timestep-s"]),
     "verify gravity negative": (lambda c: ["verify", str(c.mdl / "object.urdf"), "--gravity-s", "-1"], ["--gravity-s"]),
+    "verify engine timeout zero": (lambda c: ["verify", str(c.mdl / "object.urdf"), "--engine-timeout-s", "0"],
+                                   ["--engine-timeout-s"]),
     "verify unknown engine": (lambda c: ["verify", str(c.mdl / "object.urdf"), "--engines", "gazebo"], ["gazebo"]),
     "verify two parents": (lambda c: ["verify", str(_two_parent_urdf(c))], ["part_1"]),
     "verify replay corrupt": (lambda c: ["verify", str((c.mdl / "replay.json").write_text("{") and c.mdl / "object.urdf")],

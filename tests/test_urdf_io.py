@@ -5,6 +5,7 @@ import math
 import os
 import re
 import signal
+import time
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -333,6 +334,13 @@ def _abort_on_load(channel):
     os.abort()
 
 
+def _hang_in_gravity(channel):
+    channel.start("load")
+    channel.add(LOADED)
+    channel.start("gravity")
+    time.sleep(60)
+
+
 def _raise(channel):
     channel.add(LOADED)
     raise ObjectFormatError("bad model (raised in the child)")
@@ -351,6 +359,15 @@ def test_a_crash_in_the_engine_process_is_a_failed_row_naming_the_check():
     (row,) = run_isolated("pybullet", _abort_on_load)
     assert row == CheckRow("pybullet", "load", False, None, "",
                            f"engine process died with signal {int(signal.SIGABRT)} (SIGABRT)")
+
+
+def test_a_hung_engine_process_is_killed_and_fails_the_check_it_was_in():
+    start = time.monotonic()
+    rows = run_isolated("mujoco", _hang_in_gravity, timeout_s=3.0)
+    assert rows == [LOADED, CheckRow("mujoco", "gravity", False, None, "",
+                                     "engine process did not finish within 3 s (killed)")]
+    assert time.monotonic() - start < 30
+    assert run_isolated("mujoco", _finish, [LOADED], timeout_s=60.0) == [LOADED]  # a finished one is untouched
 
 
 def test_the_engine_process_returns_rows_and_raises_what_it_raised():

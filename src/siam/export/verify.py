@@ -12,9 +12,11 @@ import json
 import math
 import os
 import pickle
+import select
 import signal
 import subprocess
 import sys
+import time
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -161,7 +163,8 @@ def _replay_problems(K, T_world_cam, T_world_base, joint_states, observed) -> li
 class VerifyConfig:
     """Check that an exported URDF loads and behaves in MuJoCo and PyBullet."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"timestep_s", "gravity_s", "sweep_s", "max_speed"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"timestep_s", "gravity_s", "sweep_s", "max_speed",
+                                                    "engine_timeout_s"})
 
     urdf: tyro.conf.Positional[Path]
     """The model's URDF (``MODEL/object.urdf``)."""
@@ -183,6 +186,9 @@ class VerifyConfig:
     """Joint speeds above this under gravity mean the model blew up, rad/s or m/s."""
     crop_margin_m: float = 0.05
     """The replay compares points inside the observed cloud's bounding box grown by this, metres."""
+    engine_timeout_s: float = 600.0
+    """Wall-clock seconds one engine's checks may take; past them the engine counts as hung and
+    its check fails."""
 
     def __post_init__(self) -> None:
         _check_config(self)
@@ -550,7 +556,7 @@ def verify(cfg: VerifyConfig) -> VerifyReport:
                                     f"{sorted(names)}, got unknown {extra}")
     rows: list[CheckRow] = []
     for engine in cfg.engines:
-        rows += run_isolated(engine, _check_engine, engine, model, replay, cfg)
+        rows += run_isolated(engine, _check_engine, engine, model, replay, cfg, timeout_s=cfg.engine_timeout_s)
     return VerifyReport(rows=rows)
 
 
@@ -622,7 +628,7 @@ class _ChildTraceback(Exception):
 _CHILD_CODE = "from siam.export.verify import _child_main; _child_main()"
 
 
-def run_isolated(engine: str, target: Callable[..., None], *args) -> list[CheckRow]:
+def run_isolated(engine: str, target: Callable[..., None], *args, timeout_s: float | None = None) -> list[CheckRow]:
     """Run ``target(channel, *args)`` in a new Python process and return the rows it reported.
 
     ``target`` (a module-level function) reports through ``channel.start(check)`` before each
@@ -635,6 +641,8 @@ def run_isolated(engine: str, target: Callable[..., None], *args) -> list[CheckR
         engine: the engine name the rows are for.
         target: a function picklable by reference, called as ``target(channel, *args)``.
         *args: picklable arguments.
+        timeout_s: wall-clock seconds the child may take; past them it is killed and the check
+            it was in fails ("did not finish within ... s"). None: no limit.
 
     Returns:
         The rows, in the order reported.
@@ -646,8 +654,10 @@ def run_isolated(engine: str, target: Callable[..., None], *args) -> list[CheckR
     payload = pickle.dumps(list(sys.path)) + pickle.dumps((target, args), protocol=pickle.HIGHEST_PROTOCOL)
     read_fd, write_fd = os.pipe()
     rows: list[CheckRow] = []
-    check, outcome = "load", None
-    with os.fdopen(read_fd, "rb") as reports:
+    check, outcome, hung = "load", None, False
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    # Unbuffered: select() must see every report the child wrote, none held in a read-ahead buffer.
+    with os.fdopen(read_fd, "rb", buffering=0) as reports:
         try:
             child = subprocess.Popen([sys.executable, "-c", _CHILD_CODE, str(write_fd)], stdin=subprocess.PIPE,
                                      pass_fds=(write_fd,))
@@ -658,6 +668,9 @@ def run_isolated(engine: str, target: Callable[..., None], *args) -> list[CheckR
                 child.stdin.write(payload)
                 child.stdin.close()
             while outcome is None:
+                if deadline is not None and not select.select([reports], [], [], max(0.0, deadline - time.monotonic()))[0]:
+                    hung = True
+                    break
                 try:
                     kind, item = pickle.load(reports)
                 except (EOFError, pickle.UnpicklingError):
@@ -668,6 +681,8 @@ def run_isolated(engine: str, target: Callable[..., None], *args) -> list[CheckR
                     rows.append(item)
                 else:
                     outcome = (kind, item)
+            if hung:
+                child.kill()
             child.wait()
         finally:
             if child.poll() is None:  # interrupted: take the engine down with us
@@ -676,7 +691,10 @@ def run_isolated(engine: str, target: Callable[..., None], *args) -> list[CheckR
     if outcome is not None and outcome[0] == "error":
         exc, text = outcome[1]
         raise exc from _ChildTraceback(text)
-    if outcome is None:
+    if hung:
+        rows.append(CheckRow(engine, check, False, None, "", f"engine process did not finish within {timeout_s:g} s "
+                                                               "(killed)"))
+    elif outcome is None:
         rows.append(CheckRow(engine, check, False, None, "", _death(child.returncode)))
     return rows
 
