@@ -167,7 +167,28 @@ def _minimise(params: list[torch.Tensor], closure_energy, max_iterations: int) -
     return final, SolverStatus.MAX_ITERATIONS if n_iter >= max_iterations else SolverStatus.CONVERGED, n_iter
 
 
-def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig = KinematicsConfig(),  # noqa: PLR0915 (predates the size limit; issue 11 splits it)
+def _initial_screw(points: np.ndarray, flow: np.ndarray, f_len: np.ndarray, centroid: np.ndarray,
+                   joint_type: JointType | None, cfg: KinematicsConfig) -> Screw:
+    """Where the energy minimisation starts: the rigid fit's screw (of ``joint_type`` when
+    forced), or a generic guess without ``cfg.rigid_init`` (the ablation)."""
+    T_rigid = rigid_fit(points, flow)
+    screw = screw_from_motion(T_rigid, centroid, cfg.min_rotation_deg)
+    jtype = joint_type or screw.type
+    if not cfg.rigid_init:  # generic start: the mean flow direction, the axis through the centroid
+        mean_dir = unit(flow.mean(axis=0))
+        any_perp = unit(np.cross(mean_dir, [0.0, 0.0, 1.0]) if abs(mean_dir[2]) < 0.9 else np.cross(mean_dir, [1.0, 0.0, 0.0]))
+        return Screw(jtype, mean_dir if jtype is JointType.PRISMATIC else any_perp, centroid.copy(),
+                     float(f_len.mean()) if jtype is JointType.PRISMATIC else 0.1, 0.0)
+    if jtype is not screw.type:  # forced to the other type: start from the rigid fit's pieces
+        rotvec = Rotation.from_matrix(T_rigid[:3, :3]).as_rotvec()
+        if jtype is JointType.PRISMATIC:
+            return Screw(jtype, unit(flow.mean(axis=0)), None, float(f_len.mean()), 0.0)
+        axis = unit(rotvec) if np.linalg.norm(rotvec) > 1e-6 else np.array([0.0, 0.0, 1.0])
+        return Screw(jtype, axis, centroid.copy(), max(float(np.linalg.norm(rotvec)), 1e-3), 0.0)
+    return screw
+
+
+def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig = KinematicsConfig(),
                    joint_type: JointType | None = None) -> JointEstimate:
     """Estimate the joint of one part from its points (pre state, world) and their scene flow.
 
@@ -199,21 +220,8 @@ def estimate_joint(points: np.ndarray, flow: np.ndarray, cfg: KinematicsConfig =
         raise EstimationError(f"estimate_joint: only {int(informative.sum())} part points move more than "
                               f"{cfg.min_flow * 1000:.0f} mm; expected at least 6")
     points, flow, f_len = points[informative], flow[informative], f_len[informative]
-    T_rigid = rigid_fit(points, flow)
-    screw = screw_from_motion(T_rigid, centroid, cfg.min_rotation_deg)
-    jtype = joint_type or screw.type
-    if not cfg.rigid_init:  # generic start: the mean flow direction, the axis through the centroid
-        mean_dir = unit(flow.mean(axis=0))
-        any_perp = unit(np.cross(mean_dir, [0.0, 0.0, 1.0]) if abs(mean_dir[2]) < 0.9 else np.cross(mean_dir, [1.0, 0.0, 0.0]))
-        screw = Screw(jtype, mean_dir if jtype is JointType.PRISMATIC else any_perp, centroid.copy(),
-                      float(f_len.mean()) if jtype is JointType.PRISMATIC else 0.1, 0.0)
-    elif jtype is not screw.type:  # forced to the other type: start from the rigid fit's pieces
-        rotvec = Rotation.from_matrix(T_rigid[:3, :3]).as_rotvec()
-        if jtype is JointType.PRISMATIC:
-            screw = Screw(jtype, unit(flow.mean(axis=0)), None, float(f_len.mean()), 0.0)
-        else:
-            axis = unit(rotvec) if np.linalg.norm(rotvec) > 1e-6 else np.array([0.0, 0.0, 1.0])
-            screw = Screw(jtype, axis, centroid.copy(), max(float(np.linalg.norm(rotvec)), 1e-3), 0.0)
+    screw = _initial_screw(points, flow, f_len, centroid, joint_type, cfg)
+    jtype = screw.type
 
     torch.manual_seed(cfg.ec_seed)
     P = torch.as_tensor(points)
