@@ -338,10 +338,9 @@ def _held_checks(capture: Capture, cfg: ModelConfig, folder: Path) -> list[Check
 
 
 def _replay_checks(pre_dense: np.ndarray, post_dense: np.ndarray, capture: Capture, points: np.ndarray,
-                   proposals: PartProposals, joints: dict[int, JointEstimate], cfg: SelfCheckConfig) -> list[Check]:
-    """Replay the estimated joints between the dense pre and post clouds, each dense pre point
-    moving with the part of its nearest sampled point."""
-    labels, part_joints, _ = part_labels(proposals.masks, joints)
+                   labels: np.ndarray, part_joints: dict[int, JointEstimate], cfg: SelfCheckConfig) -> list[Check]:
+    """Replay the parts' joints between the dense pre and post clouds, each dense pre point
+    moving with the part (``labels``, per sampled point) of its nearest sampled point."""
     part_of = labels[cKDTree(points).query(pre_dense)[1]]
     motions = {part: joint_transform(e.type, e.axis, e.origin, e.delta) for part, e in part_joints.items()}
     return replay_checks(pre_dense, part_of, motions, capture.pre, post_dense, capture.post, cfg)
@@ -400,12 +399,12 @@ def model(cfg: ModelConfig) -> ModelResult:
     kin = induce_kinematics(points, flow, point_moving, proposals, cfg.kinematics, cfg.min_moving_share,
                             None if cfg.gt_flow else (pre.dense.points, post.dense.points), grasp)
     timing["kinematics"] = time.perf_counter() - t
-    checks += _replay_checks(pre.dense.points, post.dense.points, capture, points, kin.proposals, kin.joints,
-                             cfg.selfcheck)
+    grouping = part_labels(kin.proposals.masks, kin.joints)  # sampled point labels, part joints, members
+    checks += _replay_checks(pre.dense.points, post.dense.points, capture, points, *grouping[:2], cfg.selfcheck)
     _require_consistent(checks, cfg, folder)
     timing["flow_segmentation_kinematics"] = timing["flow"] + timing["segmentation"] + timing["kinematics"]
 
-    shape = _reconstruct_parts(cfg, capture, points, kin, timing) if cfg.shape else None
+    shape = _reconstruct_parts(cfg, capture, points, grouping, timing) if cfg.shape else None
     evaluation, shape_metrics = None, None
     if gt is not None:
         if shape is not None:
@@ -480,10 +479,11 @@ class _Shape:
     parts: dict[str, object]  # URDF link name -> closed mesh
 
 
-def _reconstruct_parts(cfg: ModelConfig, capture: Capture, points: np.ndarray, kin: InducedKinematics,
+def _reconstruct_parts(cfg: ModelConfig, capture: Capture, points: np.ndarray,
+                       grouping: tuple[np.ndarray, dict[int, JointEstimate], dict[int, list[int]]],
                        timing: dict[str, float]) -> _Shape:
     t = time.perf_counter()
-    labels, part_joints, groups = part_labels(kin.proposals.masks, kin.joints)
+    labels, part_joints, groups = grouping
     recon = reconstruct(capture, points, labels, part_joints, cfg.cloud.cut, cfg.reconstruct)
     part_of = {"base": 0} | {f"part_{k}": k for k in part_joints}
     parts = {name: recon.parts[k] for name, k in part_of.items() if k in recon.parts}

@@ -29,13 +29,23 @@ def trimmed_icp(src: np.ndarray, tree: cKDTree, target: np.ndarray, T0: np.ndarr
     return T
 
 
+def closed_rows(trajectory: EETrajectory | None) -> np.ndarray:
+    """Indices of the trajectory rows with the gripper closed (none without a trajectory)."""
+    if trajectory is None:
+        return np.zeros(0, np.int64)
+    return np.nonzero(trajectory.gripper > 0.5)[0]
+
+
 def grasp_interval(trajectory: EETrajectory | None) -> tuple[int, int] | None:
     """First and last trajectory rows with the gripper closed on the part (None when it closed
     on fewer than three rows, or there is no trajectory)."""
-    if trajectory is None:
-        return None
-    idx = np.nonzero(trajectory.gripper > 0.5)[0]
+    idx = closed_rows(trajectory)
     return (int(idx[0]), int(idx[-1])) if len(idx) >= 3 else None
+
+
+def position_at(trajectory: EETrajectory, t: float) -> np.ndarray:
+    """End-effector position at time ``t`` (s), linearly interpolated between rows."""
+    return np.array([np.interp(t, trajectory.t, trajectory.positions[:, i]) for i in range(3)])
 
 
 def grasp_path(trajectory: EETrajectory | None) -> np.ndarray | None:

@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 from siam.camera import depth_window, observed_depth
 from siam.config_check import check_config
 from siam.geometry import apply
+from siam.registration import closed_rows, position_at
 from siam.types import EETrajectory, RGBDFrame
 
 
@@ -84,10 +85,6 @@ class Check:
                 "unit": self.unit, "detail": self.detail}
 
 
-def _position_at(trajectory: EETrajectory, t: float) -> np.ndarray:
-    return np.array([np.interp(t, trajectory.t, trajectory.positions[:, i]) for i in range(3)])
-
-
 def seen_past(frame: RGBDFrame, point: np.ndarray, window_px: int) -> tuple[float | None, str]:
     """How far (m) the camera of ``frame`` saw past ``point``: the smallest depth reading near its
     projection minus the point's depth, 0 when something at or in front of it was seen. None,
@@ -102,7 +99,7 @@ def seen_past(frame: RGBDFrame, point: np.ndarray, window_px: int) -> tuple[floa
 
 def trajectory_check(trajectory: EETrajectory | None, cfg: SelfCheckConfig) -> Check:
     """The gripper closed on enough trajectory rows for the held point to be read."""
-    closed = 0 if trajectory is None else int((trajectory.gripper > 0.5).sum())
+    closed = len(closed_rows(trajectory))
     rows = 0 if trajectory is None else len(trajectory.t)
     return Check("trajectory", closed >= cfg.min_grasp_rows, float(closed), cfg.min_grasp_rows, "rows",
                  f"{rows} trajectory rows, the gripper closed on {closed}; at least {cfg.min_grasp_rows} needed")
@@ -126,13 +123,13 @@ def held_point_checks(trajectory: EETrajectory, pre: RGBDFrame, post: RGBDFrame,
                       cfg: SelfCheckConfig) -> list[Check]:
     """Where the gripper closed lies on the pre surface, where it let go on the post surface, and
     where it was meanwhile on (or behind) the surface of the views taken while it held the part."""
-    closed = np.nonzero(trajectory.gripper > 0.5)[0]
+    closed = closed_rows(trajectory)
     first, last = closed[0], closed[-1]
     checks = [_held_frame_check("held point, pre", pre, trajectory.positions[first], cfg, must_see=True),
               _held_frame_check("held point, post", post, trajectory.positions[last], cfg, must_see=False)]
     t0, t1 = trajectory.t[first], trajectory.t[last]
     during = [v for v in views if t0 <= v.t <= t1]
-    gaps = [seen_past(v, _position_at(trajectory, v.t), cfg.held_window_px)[0] for v in during]
+    gaps = [seen_past(v, position_at(trajectory, v.t), cfg.held_window_px)[0] for v in during]
     seen = [g for g in gaps if g is not None]
     if seen:
         bad = sum(g > cfg.held_tolerance_m for g in seen)

@@ -27,7 +27,7 @@ import numpy as np
 import trimesh
 import tyro
 
-from siam.config_check import config_problems
+from siam.config_check import config_problems, flag
 from siam.errors import InvalidInputError, ObjectFormatError, UnknownNameError, format_problems
 from siam.outputs import write_json
 from siam.types import CameraIntrinsics
@@ -578,7 +578,7 @@ def _check_config(cfg: VerifyConfig) -> None:
         duration = getattr(cfg, field)
         if all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in (dt, duration)) \
                 and duration / dt > _MAX_STEPS:
-            problems.append(f"--{field.replace('_', '-')}: expected at most {_MAX_STEPS:.0e} time steps of "
+            problems.append(f"{flag(field)}: expected at most {_MAX_STEPS:.0e} time steps of "
                             f"--timestep-s {dt:g}, got {duration / dt:.3g}")
     engines, unknown = cfg.engines, []
     if isinstance(engines, str) or not isinstance(engines, (tuple, list)) or not engines:

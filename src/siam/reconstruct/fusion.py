@@ -29,7 +29,7 @@ from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform
 from siam.reconstruct.meshing import hollow, mesh_from_field
 from siam.reconstruct.split import split_parts
-from siam.registration import grasp_interval
+from siam.registration import grasp_interval, position_at
 from siam.types import Capture, DepthCut, JointEstimate, JointType, RGBDFrame
 
 STATIC = 0
@@ -159,10 +159,6 @@ def _upright_box(points: np.ndarray, floor_z: float, toward: np.ndarray, margin:
     return _Box(R, lo, hi)
 
 
-def _interp_position(trajectory, t: float) -> np.ndarray:
-    return np.array([np.interp(t, trajectory.t, trajectory.positions[:, i]) for i in range(3)])
-
-
 def _motion_ratios(capture: Capture, joint: JointEstimate, times: list[float], notes: list[str]) -> list[float | None]:
     """Share of the observed motion reached at each time, from the end-effector path while the
     gripper was closed (None: unknown, the frame is not fused)."""
@@ -174,7 +170,7 @@ def _motion_ratios(capture: Capture, joint: JointEstimate, times: list[float], n
     t0, t1 = tr.t[held[0]], tr.t[held[1]]
 
     def progress(t: float) -> float:
-        p0, p = _interp_position(tr, t0), _interp_position(tr, t)
+        p0, p = position_at(tr, t0), position_at(tr, t)
         if joint.type is JointType.PRISMATIC:
             return float((p - p0) @ joint.axis)
         r0 = (p0 - joint.origin) - ((p0 - joint.origin) @ joint.axis) * joint.axis
@@ -372,7 +368,7 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
     for f in frames:
         gripper = None
         if capture.trajectory is not None and f.name.startswith("view"):
-            gripper = _interp_position(capture.trajectory, f.frame.t)
+            gripper = position_at(capture.trajectory, f.frame.t)
         f.points, f.pix = _object_points(f, loose, cfg.frame_margin, cut, gripper, cfg.gripper_radius)
     pre_pts = frames[0].points
     _, nearest = cKDTree(points).query(pre_pts)
