@@ -7,7 +7,7 @@ import torch
 from siam.capture import read_capture, read_ground_truth
 from siam.errors import InvalidInputError
 from siam.evaluate import metrics as M
-from siam.evaluate.truth import true_flow
+from siam.truth import true_flow
 from siam.geometry import kabsch
 from siam.perceive.cloud import CloudConfig, farthest_point_sample, object_cloud
 from siam.perceive.flow import FlowConfig, estimate_flow

@@ -40,11 +40,14 @@ def _print_joints(r) -> None:
         print(f"reconstruction + export: {r.timing_s['reconstruction_export']:.2f} s")
 
 
-def _print_shape(metrics: dict) -> None:
-    cd = metrics["chamfer_mm"]
-    parts = ", ".join(f"{k} {v:.1f}" for k, v in cd["parts"].items())
-    print(f"Chamfer distance: whole {cd['whole']:.1f} mm; parts {parts} mm")
-    print(f"watertight: {', '.join(f'{k} {v}' for k, v in metrics['watertight'].items())}")
+def _mm(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1f}"
+
+
+def _print_shape(shape) -> None:
+    parts = ", ".join(f"{k} {_mm(v)}" for k, v in shape.chamfer_mm_parts.items())
+    print(f"Chamfer distance: whole {_mm(shape.chamfer_mm_whole)} mm; parts {parts} mm")
+    print(f"watertight: {', '.join(f'{k} {v}' for k, v in shape.watertight.items())}")
 
 
 def _run(cmd) -> int:
@@ -62,15 +65,15 @@ def _run(cmd) -> int:
         m = out.pop("model_result")
         print(f"simulated: moved {r.moved} ({r.reason}); {r.wall_s:.1f} s")
         _print_joints(m)
-        seg = m.evaluation.metrics["segmentation"]
-        print(f"against ground truth: AP50 moved part {seg['ap50_moved']}, all movable parts {seg['ap50_all']}")
-        for row in m.evaluation.metrics["joints"]:
-            if row["pred_type"] is None:
-                print(f"  {row['part']}: no moving proposal overlaps it")
+        seg = m.evaluation.metrics.segmentation
+        print(f"against ground truth: AP50 moved part {seg.ap50_moved}, all movable parts {seg.ap50_all}")
+        for row in m.evaluation.metrics.joints:
+            if row.pred_type is None:
+                print(f"  {row.part}: no moving proposal overlaps it")
                 continue
-            state = "-" if row["state_error"] is None else f"{row['state_error']:.4f} {row['state_unit']}"
-            print(f"  {row['part']}: type {'right' if row['type_correct'] else 'wrong'}, axis error "
-                  f"{row['axis_angle_error_deg']:.2f} deg, state error {state}")
+            state = "-" if row.state_error is None else f"{row.state_error:.4f} {row.state_unit}"
+            print(f"  {row.part}: type {'right' if row.type_correct else 'wrong'}, axis error "
+                  f"{row.axis_angle_error_deg:.2f} deg, state error {state}")
         if m.shape_metrics is not None:
             _print_shape(m.shape_metrics)
         report = out.pop("verify")
@@ -88,8 +91,8 @@ def _run(cmd) -> int:
         print(f"model folder: {r.out}")
         _print_joints(r)
         if r.evaluation is not None:
-            seg = r.evaluation.metrics["segmentation"]
-            print(f"metrics: {r.out / 'metrics.json'} (AP50 moved {seg['ap50_moved']}, all {seg['ap50_all']})")
+            seg = r.evaluation.metrics.segmentation
+            print(f"metrics: {r.out / 'metrics.json'} (AP50 moved {seg.ap50_moved}, all {seg.ap50_all})")
         if r.shape_metrics is not None:
             _print_shape(r.shape_metrics)
         if r.urdf is not None:
@@ -133,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         if argv[:1] == ["train"]:
             cmd = tyro.cli(TRAINABLE[argv[1]], args=argv[2:], prog=f"siam train {argv[1]}")
         else:
-            cmd = tyro.cli(Command, args=argv, config=(tyro.conf.OmitArgPrefixes,))
+            cmd = tyro.cli(Command, args=argv)
         return _run(cmd)
     except SiamError as exc:
         print(f"siam: error: {exc}", file=sys.stderr)

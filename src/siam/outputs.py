@@ -75,6 +75,11 @@ def _jsonable(value):
     return value
 
 
+def config_doc(config) -> dict:
+    """A configuration in its JSON form (as ``config.json`` and the stage artifacts record it)."""
+    return json.loads(json.dumps(_jsonable(config)))
+
+
 def write_config(folder: Path, config, seed: int | None) -> None:
     """``config.json`` next to every result: resolved config, seed, git commit."""
     doc = {"config": _jsonable(config), "config_type": type(config).__name__, "seed": seed, "git_commit": git_commit(),

@@ -2,61 +2,67 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import ClassVar
+from typing import Annotated, ClassVar, Literal
 
 import mujoco
 import numpy as np
 import tyro
 from scipy.spatial import cKDTree
 
+from siam import evaluate, export, kinematics, perceive, reconstruct
+from siam.artifacts import (
+    STAGES,
+    KinematicModel,
+    Perception,
+    Reconstruction,
+    joint_to_json,
+    part_links,
+    read_kinematics,
+    read_perception,
+    read_reconstruction,
+    require_same_config,
+    write_kinematics,
+    write_perception,
+    write_reconstruction,
+)
 from siam.capture import read_capture, read_ground_truth, write_capture
 from siam.config_check import check_config
-from siam.errors import EstimationError, InconsistentCaptureError, InvalidInputError, NoMotionError, format_problems
-from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
-from siam.evaluate.truth import true_flow, true_instances
-from siam.export import ExportConfig, ExportPart, ReplaySpec, VerifyConfig, export_urdf, verify, write_replay
+from siam.errors import InconsistentCaptureError, InvalidInputError, format_problems
+from siam.evaluate.figures import capture_figures, mesh_figures, model_figures
+from siam.evaluate.report import ObjectEval
+from siam.evaluate.scores import ShapeScores
+from siam.export import ExportConfig, ExportResult, VerifyConfig, verify
 from siam.geometry import joint_transform
-from siam.kinematics.induce import GraspHint, InducedKinematics, induce_kinematics
-from siam.kinematics.parts import part_labels
-from siam.kinematics.solver import KinematicsConfig
+from siam.kinematics import GraspHint, KinematicsConfig
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
 from siam.objects.external import copy_model_files
 from siam.outputs import (
     check_output_folder,
+    config_doc,
     prepare_run_folder,
     write_atomically,
     write_config,
     write_json,
     write_marker,
 )
-from siam.perceive.cloud import CloudConfig, object_cloud
-from siam.perceive.flow import FlowConfig, estimate_flow
-from siam.perceive.segment import Segmenter, split_by_motion
-from siam.perceive.train import DEFAULT_WEIGHTS
-from siam.reconstruct import ReconstructConfig, Reconstruction, reconstruct
+from siam.perceive import PerceiveConfig, SegmentConfig, without_trajectory
+from siam.perceive.cloud import CloudConfig
+from siam.perceive.flow import FlowConfig
+from siam.reconstruct import ReconstructConfig
 from siam.registration import grasp_anchor
 from siam.selfcheck import Check, SelfCheckConfig, held_point_checks, replay_checks, trajectory_check
 from siam.sim.interaction import InteractionConfig, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
 from siam.sim.scene import Scene, build_scene, random_object_pose
-from siam.types import (
-    CameraIntrinsics,
-    Capture,
-    CaptureMeta,
-    GroundTruth,
-    JointEstimate,
-    JointType,
-    PartProposals,
-    SceneFlow,
-    SolverStatus,
-)
+from siam.types import CameraIntrinsics, Capture, CaptureMeta, GroundTruth, JointEstimate
 
 ROBOT_NAME = "xarm6 (pybullet_data xarm6_with_gripper)"
 DEFAULT_DEMO_LAYOUT = [["door"], ["drawer"]]  # rows from the bottom: a door below a drawer
@@ -230,8 +236,6 @@ class DemoConfig:
 
 def demo(cfg: DemoConfig) -> dict:
     """Run the demo: simulate, model, verify; returns the named outputs."""
-    from siam.evaluate.figures import capture_figures
-
     out = prepare_run_folder(Path(cfg.out), kind="demo")
     sim = simulate(SimulateConfig(out=out / "capture", category="storage", seed=cfg.seed, part=DEFAULT_DEMO_PART,
                                   views=cfg.views, depth_noise=cfg.depth_noise, overwrite=True,
@@ -248,41 +252,53 @@ def demo(cfg: DemoConfig) -> dict:
     return {"result": sim, "model_result": modelled, "verify": report, **paths}
 
 
-# --- modeling: capture -> flow -> segmentation -> kinematics --------------------------------
+# --- modelling: capture -> perceive -> kinematics -> reconstruct -> export (-> evaluate) ------
 
 
 @dataclass(frozen=True)
-class ModelConfig:
-    """Model an articulated object from one capture folder."""
+class StageConfigs:
+    """The settings of every modelling stage; ``siam model`` and ``siam bench`` take them, as
+    ``--cloud.*``, ``--flow.*``, ``--segment.*``, ``--kinematics.*``, ``--reconstruct.*``,
+    ``--export.*`` and ``--selfcheck.*``."""
 
-    SHARES: ClassVar[frozenset[str]] = frozenset({"min_moving_share"})
-
-    capture: tyro.conf.Positional[Path]
-    """Capture folder written by ``siam simulate`` or a robot."""
-    out: Path = Path("runs/model")
-    """Model folder: model.json, figures/, metrics.json (when the capture has gt/)."""
-    weights: Path = DEFAULT_WEIGHTS
-    """Segmentation network weights (default: the ones shipped in the package)."""
     cloud: CloudConfig = CloudConfig()
     flow: FlowConfig = FlowConfig()
+    segment: SegmentConfig = SegmentConfig()
     kinematics: KinematicsConfig = KinematicsConfig()
-    split_by_motion: bool = True
-    """Split a proposal whose points partly moved and partly did not (one rigid part cannot)."""
-    min_moving_share: float = 0.5
-    """A proposal moves when this share of its points follow the estimated motion."""
-    gt_flow: bool = False
-    """Stage isolation: feed the simulator's true flow to segmentation and kinematics (needs gt/)."""
-    gt_segmentation: bool = False
-    """Stage isolation: feed the true part masks to kinematics (needs gt/)."""
     reconstruct: ReconstructConfig = ReconstructConfig()
     export: ExportConfig = ExportConfig()
-    shape: bool = True
-    """Reconstruct the part meshes and export the URDF (off: perception and kinematics only)."""
-    figures: bool = True
+    selfcheck: SelfCheckConfig = SelfCheckConfig()
+
+
+def stage_configs(cfg: StageConfigs) -> StageConfigs:
+    """The stage settings of a configuration that carries them (a model or benchmark run)."""
+    return StageConfigs(**{f.name: getattr(cfg, f.name) for f in fields(StageConfigs)})
+
+
+Stage = Literal["perceive", "kinematics", "reconstruct", "export"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModelConfig(StageConfigs):
+    """Model an articulated object from one capture folder."""
+
+    capture: tyro.conf.Positional[Path]
+    """Capture folder written by ``siam simulate``, ``siam import`` or a robot."""
+    out: Path = Path("runs/model")
+    """Model folder: model.json, the URDF, stages/, figures/, metrics.json (when the capture has gt/)."""
     overwrite: bool = False
     """Replace ``--out`` when it is a model folder siam wrote (never the capture, nor a folder
     holding files siam did not write)."""
-    selfcheck: SelfCheckConfig = SelfCheckConfig()
+    from_stage: Annotated[Stage, tyro.conf.arg(name="from")] = "perceive"
+    """Re-run from this stage, reading the earlier stages' artifacts from ``--reuse`` (the result
+    is the one a full run gives)."""
+    reuse: Path | None = None
+    """Model folder whose stages/ artifacts ``--from`` reads (default: ``--out``, which is then
+    replaced and so needs ``--overwrite``)."""
+    figures: bool = True
+    """Draw the flow, proposals, joints and meshes over the pre image (figures/)."""
+    shape: bool = True
+    """Reconstruct the part meshes and export the URDF (off: perception and kinematics only)."""
     accept_inconsistent: bool = False
     """Write the model even when it does not explain its capture (the failed checks are recorded
     in model.json under ``consistency``); otherwise such a capture is an error."""
@@ -290,9 +306,22 @@ class ModelConfig:
     """Model from the clouds alone, for a robot that logs no end-effector trajectory (or to ignore
     the one it logged): no grasp-path motion hypotheses, no grasp pin, no held-point checks, no
     views fused during the interaction. Less accurate: see the benchmark's no-trajectory row."""
+    gt_flow: bool = False
+    """Stage isolation: feed the simulator's true flow to segmentation and kinematics (needs gt/)."""
+    gt_segmentation: bool = False
+    """Stage isolation: feed the true part masks to kinematics (needs gt/)."""
 
     def __post_init__(self) -> None:
         check_config(self)
+
+    @property
+    def stages(self) -> StageConfigs:
+        return stage_configs(self)
+
+    @property
+    def perceive(self) -> PerceiveConfig:
+        cfg = PerceiveConfig(self.cloud, self.flow, self.segment, self.gt_flow, self.gt_segmentation)
+        return without_trajectory(cfg) if self.without_trajectory else cfg
 
 
 @dataclass(frozen=True)
@@ -300,128 +329,86 @@ class ModelResult:
     """Everything ``model`` computed, for callers that go on (benchmarks, export)."""
 
     out: Path
-    points: np.ndarray  # N x 3 sampled pre cloud, world
-    flow: np.ndarray  # N x 3 flow used downstream
-    proposals: PartProposals
-    moving: np.ndarray  # K bool
-    joints: dict[int, JointEstimate]  # proposal index -> joint
+    perception: Perception
+    kinematics: KinematicModel
+    reconstruction: Reconstruction | None
     timing_s: dict[str, float]
     evaluation: ObjectEval | None
     urdf: Path | None = None  # the exported URDF inside ``out``
-    shape_metrics: dict | None = None  # Chamfer and watertightness against ground truth
 
+    @property
+    def joints(self) -> dict[int, JointEstimate]:
+        return self.kinematics.joints
 
-_SEGMENTERS: dict[Path, Segmenter] = {}
-
-
-def _segmenter(path: Path) -> Segmenter:
-    key = Path(path).resolve()
-    if key not in _SEGMENTERS:
-        _SEGMENTERS[key] = Segmenter.load(key)
-    return _SEGMENTERS[key]
-
-
-def _joint_json(e: JointEstimate | None) -> dict | None:
-    if e is None:
-        return None
-    return {"type": e.type.value, "axis": e.axis.tolist(), "origin": None if e.origin is None else e.origin.tolist(),
-            "delta": e.delta, "delta_unit": "rad" if e.type is JointType.REVOLUTE else "m",
-            "residual_m": e.residual, "status": e.status.value}
-
-
-def _held_checks(capture: Capture, cfg: ModelConfig, folder: Path) -> list[Check]:
-    """The trajectory is usable and its held point lies on the surfaces observed then."""
-    checks = [trajectory_check(capture.trajectory, cfg.selfcheck)]
-    if checks[0].passed:
-        checks += held_point_checks(capture.trajectory, capture.pre, capture.post, capture.views, cfg.selfcheck)
-    return checks
-
-
-def _replay_checks(pre_dense: np.ndarray, post_dense: np.ndarray, capture: Capture, points: np.ndarray,
-                   labels: np.ndarray, part_joints: dict[int, JointEstimate], cfg: SelfCheckConfig) -> list[Check]:
-    """Replay the parts' joints between the dense pre and post clouds, each dense pre point
-    moving with the part (``labels``, per sampled point) of its nearest sampled point."""
-    part_of = labels[cKDTree(points).query(pre_dense)[1]]
-    motions = {part: joint_transform(e.type, e.axis, e.origin, e.delta) for part, e in part_joints.items()}
-    return replay_checks(pre_dense, part_of, motions, capture.pre, post_dense, capture.post, cfg)
-
-
-def _require_consistent(checks: list[Check], cfg: ModelConfig, folder: Path) -> None:
-    failed = [c for c in checks if not c.passed]
-    if failed and not cfg.accept_inconsistent:
-        raise InconsistentCaptureError(format_problems(
-            f"{folder}: the model does not explain its capture (pass --accept-inconsistent to write it anyway)",
-            [c.message() for c in failed]))
+    @property
+    def shape_metrics(self) -> ShapeScores | None:
+        return None if self.evaluation is None else self.evaluation.metrics.shape
 
 
 def model(cfg: ModelConfig) -> ModelResult:
-    """Capture folder -> part proposals and joints, written to ``cfg.out`` (all or nothing).
+    """Capture folder -> part proposals, joints, part meshes and URDF, written to ``cfg.out``
+    (all or nothing); from ``cfg.from_stage`` on, with the earlier artifacts read back.
 
     Raises:
         CaptureFormatError: the capture folder is missing files or inconsistent.
-        InvalidInputError: too few object points, bad depth, isolation flags without gt/.
+        InvalidInputError: too few object points, bad depth, isolation flags without gt/, an
+            artifact to reuse that is missing or was made with another configuration.
         InconsistentCaptureError: the model does not explain its capture (``siam.selfcheck``).
         NoMotionError: nothing moved between the pre and post frames.
     """
-    folder = Path(cfg.capture)
-    inputs = [folder, cfg.weights]
+    folder, start, reuse = Path(cfg.capture), STAGES.index(cfg.from_stage), Path(cfg.reuse or cfg.out)
+    inputs = [folder, cfg.stages.segment.weights_file] + ([reuse] if start and reuse != Path(cfg.out) else [])
     check_output_folder(cfg.out, cfg.overwrite, inputs, kind="model")
-    timing: dict[str, float] = {}
+    if start:
+        _check_reuse(cfg, folder, reuse)
     t = time.perf_counter()
     capture, gt, checks = _read_for_model(cfg, folder)
-    timing["read"] = time.perf_counter() - t
+    timing = {"read": time.perf_counter() - t}
+    what = str(folder)
 
-    t = time.perf_counter()
-    pre = object_cloud(capture.pre, cfg.cloud, what=f"{folder}/pre")
-    post = object_cloud(capture.post, cfg.cloud, what=f"{folder}/post")
-    timing["cloud"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    points = pre.sampled.points
-    flow_cfg = replace(cfg.flow, use_trajectory=False) if cfg.without_trajectory else cfg.flow
-    est = estimate_flow(pre, post, capture.pre, capture.post, capture.trajectory, flow_cfg)
-    flow_true = true_flow(points, pre.sampled.labels, gt) if gt is not None else None
-    if cfg.gt_flow:
-        flow, point_moving = flow_true, np.linalg.norm(flow_true, axis=1) > 1e-9
-    else:
-        _require_motion(est, pre, post, cfg, folder)
-        flow, point_moving = est.flow.flow, est.moving
-    timing["flow"] = time.perf_counter() - t
+    perception = _stage(start > 0, lambda: read_perception(reuse), lambda: perceive.run(capture, gt, cfg.perceive, what),
+                        config_doc(cfg.perceive), "perceive", reuse)
+    timing |= perception.timing_s
     _require_consistent(checks, cfg, folder)  # after "nothing moved", the likelier diagnosis
 
-    t = time.perf_counter()
-    proposals = _propose(cfg, points, flow, point_moving, pre.sampled.labels, gt)
-    timing["segmentation"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    grasp = GraspHint(grasp_anchor(capture.trajectory) if flow_cfg.use_trajectory else None,
-                      cfg.flow.grasp_pin, cfg.flow.grasp_tolerance)
-    kin = induce_kinematics(points, flow, point_moving, proposals, cfg.kinematics, cfg.min_moving_share,
-                            None if cfg.gt_flow else (pre.dense.points, post.dense.points), grasp)
-    timing["kinematics"] = time.perf_counter() - t
-    grouping = part_labels(kin.proposals.masks, kin.joints)  # sampled point labels, part joints, members
-    checks += _replay_checks(pre.dense.points, post.dense.points, capture, points, *grouping[:2], cfg.selfcheck)
-    _require_consistent(checks, cfg, folder)
+    grasp = GraspHint(grasp_anchor(capture.trajectory) if cfg.perceive.flow.use_trajectory else None,
+                      cfg.stages.flow.grasp_pin, cfg.stages.flow.grasp_tolerance)
+    kin = _stage(start > 1, lambda: read_kinematics(reuse), lambda: kinematics.run(perception, grasp, cfg.stages.kinematics),
+                 kinematics.config_of(grasp, cfg.stages.kinematics), "kinematics", reuse)
+    timing |= kin.timing_s
     timing["flow_segmentation_kinematics"] = timing["flow"] + timing["segmentation"] + timing["kinematics"]
+    checks += _replay_checks(perception, kin, capture, cfg.stages.selfcheck)
+    _require_consistent(checks, cfg, folder)
 
-    shape = _reconstruct_parts(cfg, capture, points, grouping, timing) if cfg.shape else None
-    evaluation, shape_metrics = None, None
-    if gt is not None:
-        if shape is not None:
-            shape_metrics = evaluate_shape(shape.parts, shape.recon.whole, shape.part_of, pre.sampled.labels,
-                                           shape.labels, gt)
-        evaluation = evaluate_object(pre.sampled.labels, gt, kin.proposals, kin.moving, kin.joints, flow, flow_true,
-                                     timing)
-        if shape_metrics is not None:
-            evaluation.metrics.update(shape_metrics)
-        evaluation.metrics["consistency"] = {"passed": all(c.passed for c in checks),
-                                             "failed": [c.name for c in checks if not c.passed]}
-    doc = _model_doc(cfg, folder, points, est, point_moving, kin, checks, shape, timing)
-    written = _ModelFolder(cfg, capture, points, flow, kin, shape, post.dense.points, doc, timing, evaluation)
+    recon = _reconstruction(cfg, capture, perception, kin, reuse, start, timing) if cfg.shape else None
+    written = _ModelFolder(cfg, capture, gt, perception, kin, recon, checks, timing)
     out = write_atomically(cfg.out, written.fill, "model", overwrite=cfg.overwrite, inputs=inputs)
     urdf = out / written.urdf.name if written.urdf is not None else None
-    return ModelResult(out, points, flow, kin.proposals, kin.moving, kin.joints, timing, evaluation, urdf,
-                       shape_metrics)
+    return ModelResult(out, perception, kin, recon, timing, written.evaluation, urdf)
+
+
+def _check_reuse(cfg: ModelConfig, folder: Path, reuse: Path) -> None:
+    """``--from`` reads a model folder siam wrote, of this capture."""
+    doc_path = reuse / "model.json"
+    if not doc_path.is_file():
+        raise InvalidInputError(f"--reuse {reuse}: expected a model folder written by siam model (with model.json "
+                                f"and stages/), got {'no folder' if not reuse.exists() else 'none'}")
+    made_from = Path(json.loads(doc_path.read_text()).get("capture", ""))
+    if made_from.resolve() != folder.resolve():
+        raise InvalidInputError(f"{doc_path}: capture: the model folder to reuse was made from {made_from}, not "
+                                f"from {folder}")
+    if STAGES.index(cfg.from_stage) >= STAGES.index("reconstruct") and not cfg.shape:
+        raise InvalidInputError(f"--from {cfg.from_stage}: re-running the shape stages needs --shape")
+
+
+def _stage(reuse_it: bool, read, compute, config_now: dict, stage: str, reuse: Path):
+    """A stage's artifact: read back from ``reuse`` (made with the configuration asked for now), or
+    computed."""
+    if not reuse_it:
+        return compute()
+    artifact = read()
+    require_same_config(artifact.config, config_now, stage, reuse)
+    return artifact
 
 
 def _read_for_model(cfg: ModelConfig, folder: Path) -> tuple[Capture, GroundTruth | None, list[Check]]:
@@ -436,7 +423,7 @@ def _read_for_model(cfg: ModelConfig, folder: Path) -> tuple[Capture, GroundTrut
     elif capture.trajectory is None:
         raise InvalidInputError(f"{folder}/capture.json: trajectory: the capture has no end-effector trajectory "
                                 "(\"trajectory\": null); pass --without-trajectory to model it from the clouds alone")
-    checks = [] if cfg.without_trajectory else _held_checks(capture, cfg, folder)
+    checks = [] if cfg.without_trajectory else _held_checks(capture, cfg.stages.selfcheck)
     # The trajectory and the pre frame stand alone; the post frame is judged after the flow, so
     # that a part that did not move is reported as such.
     _require_consistent([c for c in checks if c.name in ("trajectory", "held point, pre")], cfg, folder)
@@ -444,141 +431,120 @@ def _read_for_model(cfg: ModelConfig, folder: Path) -> tuple[Capture, GroundTrut
     return capture, gt, checks
 
 
-def _require_motion(est, pre, post, cfg: ModelConfig, folder: Path) -> None:
-    if est.status is SolverStatus.FAILED:
-        raise NoMotionError(
-            f"{folder}: nothing moved between pre and post: {est.n_changed} of {len(pre.dense.points)} pre object "
-            f"points vanished and {est.n_arrived} of {len(post.dense.points)} post points appeared (free space "
-            f"beyond {cfg.flow.static_threshold * 1000:.0f} mm; at least {cfg.flow.min_changed_points} of each "
-            f"needed), around {np.round(est.changed_centroid, 3).tolist()} in the world frame")
+def _held_checks(capture: Capture, cfg: SelfCheckConfig) -> list[Check]:
+    """The trajectory is usable and its held point lies on the surfaces observed then."""
+    checks = [trajectory_check(capture.trajectory, cfg)]
+    if checks[0].passed:
+        checks += held_point_checks(capture.trajectory, capture.pre, capture.post, capture.views, cfg)
+    return checks
 
 
-def _propose(cfg: ModelConfig, points: np.ndarray, flow: np.ndarray, point_moving: np.ndarray,
-             labels: np.ndarray | None, gt: GroundTruth | None) -> PartProposals:
-    """Part proposals: the network's (split where a proposal partly moved), or the true ones."""
-    if cfg.gt_segmentation:
-        inst = true_instances(labels, gt)
-        return PartProposals(np.stack([m for _, m, _ in inst]) if inst else np.zeros((0, len(points)), bool),
-                             [jt for _, _, jt in inst], np.ones(len(inst)))
-    segmenter = _segmenter(cfg.weights)
-    proposals, _ = segmenter.predict(SceneFlow(points=points, flow=flow))
-    if cfg.split_by_motion:
-        proposals = split_by_motion(proposals, point_moving, segmenter.cfg.min_proposal_points)
-    return proposals
+def _replay_checks(p: Perception, kin: KinematicModel, capture: Capture, cfg: SelfCheckConfig) -> list[Check]:
+    """Replay the parts' joints between the dense pre and post clouds, each dense pre point
+    moving with the part of its nearest sampled point."""
+    part_of = kin.part_labels[cKDTree(p.points).query(p.dense_pre)[1]]
+    motions = {part: joint_transform(e.type, e.axis, e.origin, e.delta) for part, e in kin.part_joints.items()}
+    return replay_checks(p.dense_pre, part_of, motions, capture.pre, p.dense_post, capture.post, cfg)
 
 
-@dataclass(frozen=True)
-class _Shape:
-    """The reconstruction and its part meshes under their URDF link names."""
-
-    recon: Reconstruction
-    labels: np.ndarray  # N part label of each sampled point
-    part_joints: dict[int, JointEstimate]
-    groups: dict[int, list[int]]
-    part_of: dict[str, int]  # URDF link name -> part id
-    parts: dict[str, object]  # URDF link name -> closed mesh
+def _require_consistent(checks: list[Check], cfg: ModelConfig, folder: Path) -> None:
+    failed = [c for c in checks if not c.passed]
+    if failed and not cfg.accept_inconsistent:
+        raise InconsistentCaptureError(format_problems(
+            f"{folder}: the model does not explain its capture (pass --accept-inconsistent to write it anyway)",
+            [c.message() for c in failed]))
 
 
-def _reconstruct_parts(cfg: ModelConfig, capture: Capture, points: np.ndarray,
-                       grouping: tuple[np.ndarray, dict[int, JointEstimate], dict[int, list[int]]],
-                       timing: dict[str, float]) -> _Shape:
+def _reconstruction(cfg: ModelConfig, capture: Capture, perception: Perception, kin: KinematicModel, reuse: Path,
+                    start: int, timing: dict[str, float]) -> Reconstruction:
     t = time.perf_counter()
-    labels, part_joints, groups = grouping
-    recon = reconstruct(capture, points, labels, part_joints, cfg.cloud.cut, cfg.reconstruct)
-    part_of = {"base": 0} | {f"part_{k}": k for k in part_joints}
-    parts = {name: recon.parts[k] for name, k in part_of.items() if k in recon.parts}
-    timing["reconstruction"] = time.perf_counter() - t
-    return _Shape(recon, labels, part_joints, groups, part_of, parts)
+    recon = _stage(start > 2, lambda: read_reconstruction(reuse),
+                   lambda: reconstruct.run(capture, perception, kin, cfg.stages.reconstruct),
+                   reconstruct.config_of(capture, cfg.stages.reconstruct), "reconstruct", reuse)
+    timing["reconstruction"] = recon.timing_s.get("total", time.perf_counter() - t)
+    return recon
 
 
-def _model_doc(cfg: ModelConfig, folder: Path, points: np.ndarray, est, point_moving: np.ndarray,
-               kin: InducedKinematics, checks: list[Check], shape: _Shape | None, timing: dict[str, float]) -> dict:
-    """``model.json`` (its ``export`` entry is added once the URDF is written)."""
+@dataclass
+class _ModelFolder:
+    """Everything ``model`` writes; :meth:`fill` writes it into a new folder (the export, the
+    scores and model.json are made there)."""
+
+    cfg: ModelConfig
+    capture: Capture
+    gt: GroundTruth | None
+    perception: Perception
+    kin: KinematicModel
+    recon: Reconstruction | None
+    checks: list[Check]
+    timing: dict[str, float]
+    urdf: Path | None = None
+    evaluation: ObjectEval | None = None
+
+    def fill(self, dst: Path) -> None:
+        cfg, p, kin, recon = self.cfg, self.perception, self.kin, self.recon
+        exported = self._export(dst) if recon is not None else None
+        if self.gt is not None:
+            failed = [c.name for c in self.checks if not c.passed]
+            self.evaluation = evaluate.run(p, kin, recon, self.gt, self.timing, failed)
+            write_json(dst / "metrics.json", self.evaluation.metrics.to_json())
+        write_json(dst / "model.json", model_doc(cfg, p, kin, recon, exported, self.checks, self.timing))
+        write_perception(dst, p)
+        write_kinematics(dst, kin)
+        if recon is not None:
+            write_reconstruction(dst, recon)
+        if cfg.figures:
+            model_figures(self.capture.pre, p.points, p.flow, kin.proposals, kin.moving, kin.joints, dst / "figures")
+            if recon is not None and recon.parts:
+                meshes = {name: recon.parts[k] for name, k in part_links(recon).items()}
+                mesh_figures(self.capture.pre, meshes, dst / "figures")
+        write_config(dst, cfg, None)
+
+    def _export(self, dst: Path) -> ExportResult:
+        t = time.perf_counter()
+        result = export.run(self.recon, self.kin, self.capture.post, self.perception.dense_post, dst,
+                            self.cfg.stages.export, what=str(self.cfg.capture))
+        self.timing["export"] = time.perf_counter() - t
+        self.timing["reconstruction_export"] = self.timing["reconstruction"] + self.timing["export"]
+        self.urdf = result.urdf
+        return result
+
+
+def model_doc(cfg: ModelConfig, p: Perception, kin: KinematicModel, recon: Reconstruction | None,
+              exported: ExportResult | None, checks: list[Check], timing: dict[str, float]) -> dict:
+    """``model.json``: what each stage found, the self-check, the times."""
     proposals = kin.proposals
     doc = {
-        "capture": str(folder),
-        "n_points": len(points),
-        "flow": {"source": "ground truth" if cfg.gt_flow else "estimated", "hypothesis": est.hypothesis,
-                 "support": est.support, "n_changed_points": est.n_changed,
-                 "T_motion": est.T_motion.tolist(), "n_moving_points": int(point_moving.sum())},
-        "segmentation": {"source": "ground truth" if cfg.gt_segmentation else str(cfg.weights)},
+        "capture": str(cfg.capture),
+        "n_points": len(p.points),
+        "flow": p.flow_summary,
+        "segmentation": {"source": p.segmentation_source},
         "parts": [{"proposal": k, "semantic": proposals.semantic[k].value,
                    "network_semantic": kin.network_semantic[k].value, "score": float(proposals.scores[k]),
                    "n_points": int(proposals.masks[k].sum()), "moving": bool(kin.moving[k]),
-                   "joint": _joint_json(kin.joints.get(k)), "joint_error": kin.failures.get(k),
+                   "joint": joint_to_json(kin.joints.get(k)), "joint_error": kin.failures.get(k),
                    "joint_refinement": kin.refinements.get(k)}
                   for k in range(len(proposals.scores))],
         "timing_s": timing,
+        "stages": {"from": cfg.from_stage, "reused": list(STAGES[:STAGES.index(cfg.from_stage)]),
+                   "reused_from": None if cfg.from_stage == "perceive" else str(cfg.reuse or cfg.out)},
         "consistency": {"passed": all(c.passed for c in checks), "accepted_inconsistent": cfg.accept_inconsistent,
                         "trajectory": "ignored (--without-trajectory)" if cfg.without_trajectory else "used",
                         "checks": [c.to_json() for c in checks]},
     }
     if not kin.moving.any():
         doc["warning"] = "no proposal follows the observed motion; no joint was estimated"
-    if shape is not None:
-        recon = shape.recon
+    if recon is not None:
+        links = part_links(recon)
         doc["reconstruction"] = {
             "voxel_m": recon.voxel, "frames": recon.frames, "notes": recon.notes, "timing_s": recon.timing_s,
             "T_world_base": recon.T_world_base.tolist(), "extent_m": recon.extent.tolist(),
-            "parts": {n: {"proposals": shape.groups.get(shape.part_of[n], []),
-                          "volume_m3": float(m.volume), "watertight": bool(m.is_watertight and m.is_winding_consistent)}
-                      for n, m in shape.parts.items()}}
+            "parts": {n: {"proposals": kin.groups.get(k, []), "volume_m3": float(recon.parts[k].volume),
+                          "watertight": bool(recon.parts[k].is_watertight and recon.parts[k].is_winding_consistent)}
+                      for n, k in links.items()}}
+    if exported is not None:
+        doc["export"] = {"urdf": exported.urdf.name, "masses_kg": exported.masses_kg,
+                         "collision_pieces": exported.n_collision_pieces, "decomposition_s": exported.decomposition_s,
+                         "joints": exported.joint_names, "hull_fallback": exported.hull_fallback,
+                         "notes": exported.notes}
     return doc
-
-
-@dataclass
-class _ModelFolder:
-    """Everything ``model`` writes; :meth:`fill` writes it into a new folder."""
-
-    cfg: ModelConfig
-    capture: Capture
-    points: np.ndarray
-    flow: np.ndarray
-    kin: InducedKinematics
-    shape: _Shape | None
-    observed: np.ndarray  # the dense post cloud, for the replay check
-    doc: dict
-    timing: dict[str, float]
-    evaluation: ObjectEval | None
-    urdf: Path | None = None
-
-    def fill(self, dst: Path) -> None:
-        cfg, kin = self.cfg, self.kin
-        if self.shape is not None:
-            self._export(dst)
-        write_json(dst / "model.json", self.doc)
-        np.savez_compressed(dst / "perception.npz", points=self.points, flow=self.flow, masks=kin.proposals.masks,
-                            semantic=np.array([s.value for s in kin.proposals.semantic]),
-                            scores=kin.proposals.scores, moving=kin.moving)
-        if self.evaluation is not None:
-            write_json(dst / "metrics.json", self.evaluation.metrics)
-        if cfg.figures:
-            from siam.evaluate.figures import mesh_figures, model_figures
-
-            model_figures(self.capture.pre, self.points, self.flow, kin.proposals, kin.moving, kin.joints,
-                          dst / "figures")
-            if self.shape is not None and self.shape.parts:
-                mesh_figures(self.capture.pre, self.shape.parts, dst / "figures")
-        write_config(dst, cfg, None)
-
-    def _export(self, dst: Path) -> None:
-        """The URDF, its meshes and the replay spec; their entry in ``model.json``."""
-        shape, timing = self.shape, self.timing
-        t = time.perf_counter()
-        if "base" not in shape.parts:
-            raise EstimationError(f"{self.cfg.capture}: the reconstruction has no static base to export")
-        movable = [ExportPart(n, m, shape.part_joints[shape.part_of[n]]) for n, m in shape.parts.items() if n != "base"]
-        result = export_urdf(shape.parts["base"], movable, dst, shape.recon.T_world_base, self.cfg.export)
-        post = self.capture.post
-        write_replay(dst, ReplaySpec(K=post.K, T_world_cam=post.T_world_cam, T_world_base=shape.recon.T_world_base,
-                                     joint_states={result.joint_names[p.name]: p.joint.delta for p in movable},
-                                     observed=self.observed))
-        timing["export"] = time.perf_counter() - t
-        timing["reconstruction_export"] = timing["reconstruction"] + timing["export"]
-        self.urdf = result.urdf
-        self.doc["export"] = {"urdf": result.urdf.name, "masses_kg": result.masses_kg,
-                              "collision_pieces": result.n_collision_pieces, "decomposition_s": result.decomposition_s,
-                              "joints": result.joint_names, "hull_fallback": result.hull_fallback,
-                              "notes": result.notes}
-        if self.evaluation is not None:
-            self.evaluation.metrics["timing_s"] = timing

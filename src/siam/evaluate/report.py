@@ -12,12 +12,13 @@ expressed in the pre-interaction configuration, so that is where the parts are s
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from siam.evaluate import metrics as M
-from siam.evaluate.truth import true_instances
+from siam.evaluate.scores import FlowScores, JointScore, ObjectMetrics, SegmentationScores, ShapeScores, finite_or_none
+from siam.truth import true_instances
 from siam.types import GroundTruth, JointEstimate, JointType, PartProposals
 
 
@@ -29,7 +30,7 @@ class ObjectEval:
     predictions_moved: list[tuple[np.ndarray, str, float]]
     gt_all: list[tuple[np.ndarray, str]]
     gt_moved: list[tuple[np.ndarray, str]]
-    metrics: dict = field(default_factory=dict)
+    metrics: ObjectMetrics
 
 
 def evaluate_object(labels: np.ndarray, gt: GroundTruth, proposals: PartProposals, moving: np.ndarray,
@@ -52,55 +53,37 @@ def evaluate_object(labels: np.ndarray, gt: GroundTruth, proposals: PartProposal
     ap_all = M.average_precision([preds], [gt_all], classes=["revolute", "prismatic"])
     ap_moved = M.average_precision([preds_moved], [gt_moved], classes=["revolute", "prismatic"])
 
-    joint_rows = []
-    if gt.moved_part is not None:
-        j = gt.joint_of(gt.moved_part)
-        m_gt = labels == gt.moved_part
-        best, best_iou = None, 0.0
-        for k, est in joints.items():
-            iou = M.mask_iou(proposals.masks[k], m_gt)
-            if iou > best_iou:
-                best, best_iou = k, iou
-        row = {"part": gt.parts[gt.moved_part].name, "gt_type": j.type.value, "matched_iou": best_iou}
-        if best is None:
-            row.update(type_correct=False, pred_type=None, axis_angle_error_deg=None, axis_distance_error_m=None,
-                       state_error=None)
-        else:
-            e = joints[best]
-            row["pred_type"] = e.type.value
-            row["type_correct"] = e.type is j.type
-            row["axis_angle_error_deg"] = M.axis_angle_error_deg(e.axis, j.axis)
-            row["axis_distance_error_m"] = (M.line_distance(e.origin, e.axis, j.origin, j.axis)
-                                            if e.type is JointType.REVOLUTE and j.type is JointType.REVOLUTE else None)
-            row["state_error"] = M.joint_state_error(j.type, e.axis, e.delta, j.axis, j.delta) if e.type is j.type else None
-            row["state_unit"] = "deg" if j.type is JointType.REVOLUTE else "m"
-        joint_rows.append(row)
-
+    joint_rows = [] if gt.moved_part is None else [_joint_score(labels, gt, proposals, joints)]
     true_moving = np.linalg.norm(flow_true, axis=1) > 1e-9
     fm_moving = M.flow_metrics(flow_pred, flow_true, true_moving)
     fm_all = M.flow_metrics(flow_pred, flow_true)
-    metrics = {
-        "segmentation": {"ap50_moved": ap_moved["mean"], "ap50_all": ap_all["mean"],
-                         "ap50_all_per_class": ap_all["per_class"], "n_gt_instances": len(gt_all),
-                         "n_proposals": len(preds)},
-        "joints": joint_rows,
-        "flow": {"epe3d_moving_m": fm_moving["epe3d_m"], "acc_0.05_moving": fm_moving["acc_0.05"],
-                 "acc_0.1_moving": fm_moving["acc_0.1"], "epe3d_all_m": fm_all["epe3d_m"],
-                 "acc_0.05_all": fm_all["acc_0.05"], "acc_0.1_all": fm_all["acc_0.1"], "n_moving": fm_moving["n"]},
-        "timing_s": timing_s,
-    }
-    return ObjectEval(preds, preds_moved, gt_all, gt_moved, finite_or_none(metrics))
+    seg = SegmentationScores(ap_moved["mean"], ap_all["mean"], ap_all["per_class"], len(gt_all), len(preds))
+    flow = FlowScores(fm_moving["epe3d_m"], fm_moving["acc_0.05"], fm_moving["acc_0.1"], fm_all["epe3d_m"],
+                      fm_all["acc_0.05"], fm_all["acc_0.1"], fm_moving["n"])
+    metrics = ObjectMetrics.from_json(ObjectMetrics(seg, joint_rows, flow, dict(timing_s)).to_json())  # finite or None
+    return ObjectEval(preds, preds_moved, gt_all, gt_moved, metrics)
 
 
-def finite_or_none(x):
-    """NaN and inf become None (in nested dicts and lists too), so that JSON output is strict."""
-    if isinstance(x, dict):
-        return {k: finite_or_none(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [finite_or_none(v) for v in x]
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
+def _joint_score(labels: np.ndarray, gt: GroundTruth, proposals: PartProposals,
+                 joints: dict[int, JointEstimate]) -> JointScore:
+    """The moved part's joint against the moving proposal of highest IoU with it."""
+    j = gt.joint_of(gt.moved_part)
+    m_gt = labels == gt.moved_part
+    best, best_iou = None, 0.0
+    for k in joints:
+        iou = M.mask_iou(proposals.masks[k], m_gt)
+        if iou > best_iou:
+            best, best_iou = k, iou
+    name = gt.parts[gt.moved_part].name
+    if best is None:
+        return JointScore(name, j.type.value, best_iou, None, False, None, None, None)
+    e = joints[best]
+    distance = (M.line_distance(e.origin, e.axis, j.origin, j.axis)
+                if e.type is JointType.REVOLUTE and j.type is JointType.REVOLUTE else None)
+    state = M.joint_state_error(j.type, e.axis, e.delta, j.axis, j.delta) if e.type is j.type else None
+    return JointScore(name, j.type.value, best_iou, e.type.value, e.type is j.type,
+                      M.axis_angle_error_deg(e.axis, j.axis), distance, state,
+                      "deg" if j.type is JointType.REVOLUTE else "m")
 
 
 SHAPE_SAMPLES = 10_000
@@ -114,7 +97,7 @@ def _surface(mesh, seed: int) -> np.ndarray:
 
 
 def evaluate_shape(parts: dict[str, object], whole, part_labels: dict[str, int], point_gt: np.ndarray,
-                   point_part: np.ndarray, gt: GroundTruth, seed: int = 0) -> dict:
+                   point_part: np.ndarray, gt: GroundTruth, seed: int = 0) -> ShapeScores:
     """Chamfer distances of the reconstruction against the ground-truth meshes (pre configuration).
 
     Each reconstructed moving part is compared with the ground-truth part most of its points lie
@@ -152,9 +135,8 @@ def evaluate_shape(parts: dict[str, object], whole, part_labels: dict[str, int],
             a, b = _surface(mesh, seed), _surface(truth[link], seed + 1)
             chamfer_parts[link] = M.chamfer_distance_mm(a, b)
             unit_parts[link] = M.chamfer_l2_unit_x1000(a, b, diagonal)
-    return finite_or_none({
-        "chamfer_mm": {"whole": M.chamfer_distance_mm(whole_a, whole_b), "parts": chamfer_parts},
-        "chamfer_l2_unit_x1000": {"whole": M.chamfer_l2_unit_x1000(whole_a, whole_b, diagonal), "parts": unit_parts},
-        "watertight": {link: bool(m.is_watertight and m.is_winding_consistent) for link, m in parts.items()},
-        "matched_gt_part": {link: names[pid] for link, pid in matched.items()} | {"base": "base + parts no moving part took"},
-    })
+    clean = finite_or_none
+    return ShapeScores(clean(M.chamfer_distance_mm(whole_a, whole_b)), clean(chamfer_parts),
+                       clean(M.chamfer_l2_unit_x1000(whole_a, whole_b, diagonal)), clean(unit_parts),
+                       {link: bool(m.is_watertight and m.is_winding_consistent) for link, m in parts.items()},
+                       {link: names[pid] for link, pid in matched.items()} | {"base": "base + parts no moving part took"})

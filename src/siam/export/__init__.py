@@ -1,5 +1,6 @@
 """Export: the estimated model as a URDF with convex collision pieces, and its simulation check."""
 
+from siam.export.stage import run
 from siam.export.urdf import ExportConfig, ExportPart, ExportResult, export_urdf, joint_name
 from siam.export.verify import (
     CheckRow,
@@ -22,6 +23,7 @@ __all__ = [
     "export_urdf",
     "joint_name",
     "read_replay",
+    "run",
     "verify",
     "write_replay",
 ]

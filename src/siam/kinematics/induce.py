@@ -46,19 +46,17 @@ class InducedKinematics:
 
 
 def induce_kinematics(points: np.ndarray, flow: np.ndarray, point_moving: np.ndarray, proposals: PartProposals,
-                      cfg: KinematicsConfig, min_moving_share: float,
-                      dense: tuple[np.ndarray, np.ndarray] | None, grasp: GraspHint) -> InducedKinematics:
+                      cfg: KinematicsConfig, dense: tuple[np.ndarray, np.ndarray] | None, grasp: GraspHint) -> InducedKinematics:
     """Decide which proposals moved, estimate their joints, and refine each part's joint.
 
     Args:
         points, flow: N x 3 sampled pre cloud and its flow (world, m).
         point_moving: N bool, the point follows the estimated motion.
         proposals: the segmentation's part proposals over ``points``.
-        min_moving_share: a proposal moves when this share of its points do.
         dense: the dense pre and post clouds, for the dense refinement (None: no refinement).
         grasp: the grasp anchor and pin, applied to the part the gripper held.
     """
-    moving = np.array([point_moving[m].mean() >= min_moving_share for m in proposals.masks], bool)
+    moving = np.array([point_moving[m].mean() >= cfg.min_moving_share for m in proposals.masks], bool)
     joints: dict[int, JointEstimate] = {}
     failures: dict[int, str] = {}
     refinements: dict[int, dict] = {}

@@ -35,8 +35,10 @@ class KinematicsConfig:
     """Kinematic induction; the ``use_*`` switches are the energy ablation."""
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"ec_points", "max_iterations", "refine_trim"})
-    SHARES: ClassVar[frozenset[str]] = frozenset({"refine_trim"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"min_moving_share", "refine_trim"})
 
+    min_moving_share: float = 0.5
+    """A proposal moves when this share of its points follow the estimated motion."""
     use_ev: bool = True
     """Revolute: flow perpendicular to the axis (Eq. 6-7)."""
     use_ec: bool = True
@@ -55,9 +57,10 @@ class KinematicsConfig:
     refine_trim: float = 0.6
     """Share of closest correspondences the refinement fits (the rest: occluded or revealed)."""
     refine_max_turn_deg: float = 5.0
+    """The refinement may turn the axis at most this much (degrees) and change the state by at
+    most half; beyond, ICP found another fit and the energies' estimate stands."""
     refine_max_shift_m: float = 0.03
-    """The refinement may turn the axis and move it at most this much (and change the state by
-    at most half); beyond, ICP found another fit and the energies' estimate stands."""
+    """The refinement may move a revolute axis at most this much (m), as for the turn."""
     min_rotation_deg: float = 4.0
     """A rigid fit rotating more than this is revolute, else prismatic."""
     min_flow: float = 0.002
@@ -65,6 +68,7 @@ class KinematicsConfig:
     ec_points: int = 256
     """Points sampled for the O(N^2) term E_C."""
     max_iterations: int = 100
+    """Iterations of the optimiser (L-BFGS) per joint hypothesis."""
     ec_seed: int = 0
     """Seed of the point subset for E_C."""
 

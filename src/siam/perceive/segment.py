@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -26,6 +27,7 @@ from scipy.spatial import cKDTree
 from torch import nn
 from torch.nn import functional as F
 
+from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.types import JointType, PartProposals, SceneFlow
 
@@ -37,25 +39,39 @@ FLOW_SCALE = 10.0  # flow enters the network in decimetres: O(1) for motions of 
 
 
 @dataclass(frozen=True)
-class SegmenterConfig:
-    """Network size and proposal clustering."""
+class ProposalConfig:
+    """How the network's per-point output is grouped into part proposals (not learned; chosen on
+    the validation split, docs/benchmarks.md)."""
 
-    width: int = 32
-    """Channels at the finest level (doubling per level)."""
-    k: int = 16
-    """Neighbours per point in each edge convolution."""
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"ball_radius", "max_flow_angle_deg", "min_proposal_points"})
+
     ball_radius: float = 0.02
     """Ball-query radius on offset-shifted points, metres (best of 1.25-3 cm on data/val)."""
     max_flow_angle_deg: float = 40.0
-    """Neighbours whose flow turns more than this are not grouped (paper: 40°)."""
+    """Neighbours whose flow turns more than this (degrees) are not grouped (paper: 40)."""
     max_flow_length_diff: float = 0.02
-    """Neighbours whose flow length differs more than this are not grouped (paper: 0.02 m)."""
+    """Neighbours whose flow length differs more than this (m) are not grouped (paper: 0.02)."""
     min_flow_for_angle: float = 0.01
     """The direction test applies only where both flows are longer than this (m)."""
     min_motion: float = 0.005
     """Points moving more than this (m) are never labelled static."""
     min_proposal_points: int = 20
-    """Smaller clusters are dropped."""
+    """Smaller clusters (points) are dropped."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
+
+
+@dataclass(frozen=True)
+class SegmenterConfig:
+    """Network size (fixed by the trained weights) and proposal clustering."""
+
+    width: int = 32
+    """Channels at the finest level (doubling per level)."""
+    k: int = 16
+    """Neighbours per point in each edge convolution."""
+    proposals: ProposalConfig = ProposalConfig()
+    """How per-point predictions are grouped into proposals."""
 
 
 def _knn(query: torch.Tensor, ref: torch.Tensor, k: int) -> torch.Tensor:
@@ -193,7 +209,7 @@ def offset_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -
 
 
 def cluster_proposals(points: np.ndarray, flow: np.ndarray, semantic: np.ndarray, offsets: np.ndarray,
-                      cfg: SegmenterConfig) -> list[tuple[np.ndarray, int]]:
+                      cfg: ProposalConfig) -> list[tuple[np.ndarray, int]]:
     """Ball query on offset-shifted points within each movable class, filtered by flow agreement.
 
     Returns:
@@ -238,25 +254,24 @@ class Segmenter:
         self.net_: PointUNet | None = None
 
     @classmethod
-    def load(cls, path: Path) -> Segmenter:
-        """Load weights written by :meth:`save`."""
+    def load(cls, path: Path, proposals: ProposalConfig = ProposalConfig()) -> Segmenter:
+        """Load weights written by :meth:`save`; ``proposals`` groups their output."""
         path = Path(path)
         if not path.exists():
-            raise InvalidInputError(f"--weights {path}: segmenter weights do not exist "
+            raise InvalidInputError(f"--segment.weights {path}: segmenter weights do not exist "
                                     "(train with `siam train segmenter`)")
         if not path.is_file():
-            raise InvalidInputError(f"--weights {path}: expected a weights file, got a folder")
+            raise InvalidInputError(f"--segment.weights {path}: expected a weights file, got a folder")
         try:
             # weights_only: a weights file is data; it may not run code when it is read.
             state = torch.load(path, map_location="cpu", weights_only=True)
-            # The weights fix the architecture; clustering thresholds are not learned and come from
-            # the current defaults (chosen on the validation split, docs/benchmarks.md).
-            seg = cls(SegmenterConfig(**{k: state["config"][k] for k in ARCHITECTURE}))
+            # The weights fix the architecture; the clustering thresholds are not learned.
+            seg = cls(SegmenterConfig(**{k: state["config"][k] for k in ARCHITECTURE}, proposals=proposals))
             seg.net_ = PointUNet(seg.cfg)
             seg.net_.load_state_dict(state["weights"])
         except Exception as exc:  # torch raises pickle, zip, key and size errors for foreign files
             first_line = str(exc).splitlines()[0][:200] if str(exc) else ""
-            raise InvalidInputError(f"--weights {path}: expected segmenter weights written by `siam train "
+            raise InvalidInputError(f"--segment.weights {path}: expected segmenter weights written by `siam train "
                                     f"segmenter`, got a file that does not load as such ({type(exc).__name__}: "
                                     f"{first_line})") from exc
         seg.net_.eval()
@@ -280,10 +295,11 @@ class Segmenter:
         semantic = logits[0].argmax(dim=1).numpy()
         # A point that moved is not static, whatever its shape says: it takes the likelier
         # movable class (this carries the network to parts whose motion it has not seen).
-        moved = np.linalg.norm(flow.flow, axis=1) > self.cfg.min_motion
+        moved = np.linalg.norm(flow.flow, axis=1) > self.cfg.proposals.min_motion
         movable = logits[0][:, 1:].argmax(dim=1).numpy() + 1
         semantic = np.where(moved & (semantic == 0), movable, semantic)
-        groups = cluster_proposals(flow.points, flow.flow, semantic, offsets[0].numpy().astype(np.float64), self.cfg)
+        groups = cluster_proposals(flow.points, flow.flow, semantic, offsets[0].numpy().astype(np.float64),
+                                    self.cfg.proposals)
         if not groups:
             return PartProposals(np.zeros((0, len(flow.points)), bool), [], np.zeros(0)), semantic
         masks = np.stack([g[0] for g in groups])

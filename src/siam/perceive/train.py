@@ -144,7 +144,8 @@ def train_segmenter(cfg: TrainConfig) -> Path:  # noqa: PLR0915 (predates the si
             scores, targets = [], []
             sem_pred = logits.argmax(dim=2).numpy()
             for b, i in enumerate(idx):
-                groups = cluster_proposals(xyz[b], fl[b], sem_pred[b], pred_off[b].detach().numpy().astype(np.float64), seg_cfg)
+                groups = cluster_proposals(xyz[b], fl[b], sem_pred[b], pred_off[b].detach().numpy().astype(np.float64),
+                                           seg_cfg.proposals)
                 if not groups:
                     continue
                 masks = np.stack([g[0] for g in groups])

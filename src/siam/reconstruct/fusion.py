@@ -16,13 +16,14 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, cKDTree
 
+from siam.artifacts import Reconstruction
 from siam.camera import backproject, observed_depth
 from siam.config_check import check_config
 from siam.errors import EstimationError
@@ -95,20 +96,6 @@ class ReconstructConfig:
 
     def __post_init__(self) -> None:
         check_config(self)
-
-
-@dataclass
-class Reconstruction:
-    """Closed meshes in the world frame at the pre-interaction configuration."""
-
-    whole: object  # trimesh.Trimesh, the whole object's closed surface
-    parts: dict[int, object]  # 0 = static base, k = moving part -> trimesh.Trimesh
-    T_world_base: np.ndarray  # upright frame at the bottom centre of the extent, x towards the camera
-    extent: np.ndarray  # 3 full side lengths of the extent box, in T_world_base axes
-    voxel: float
-    frames: list[str]  # frames fused
-    notes: list[str] = field(default_factory=list)
-    timing_s: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,137 @@
+"""The scores of one modelled object, typed; :meth:`ObjectMetrics.to_json` is the one place that
+writes them (``metrics.json``, the benchmark's ``summary.json``) and :meth:`ObjectMetrics.from_json`
+reads them back. Non-finite values are written as null."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import ClassVar
+
+import numpy as np
+
+
+def finite_or_none(x):
+    """NaN and inf become None (in nested dicts and lists too), so that JSON output is strict."""
+    if isinstance(x, dict):
+        return {k: finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [finite_or_none(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+@dataclass(frozen=True)
+class SegmentationScores:
+    ap50_moved: float | None
+    """AP50 of the moving proposals against the part the interaction moved."""
+    ap50_all: float | None
+    """AP50 of every proposal against every movable part."""
+    ap50_all_per_class: dict[str, float | None]
+    n_gt_instances: int
+    n_proposals: int
+
+
+@dataclass(frozen=True)
+class JointScore:
+    """The moved part's joint against the moving proposal of highest IoU with it."""
+
+    part: str
+    gt_type: str
+    matched_iou: float
+    pred_type: str | None
+    type_correct: bool
+    axis_angle_error_deg: float | None
+    axis_distance_error_m: float | None
+    """Revolute joints of the right type only."""
+    state_error: float | None
+    state_unit: str | None = None
+    """``deg`` (revolute) or ``m`` (prismatic); None when no proposal matched."""
+
+
+@dataclass(frozen=True)
+class FlowScores:
+    epe3d_moving_m: float | None
+    acc_005_moving: float | None
+    acc_01_moving: float | None
+    epe3d_all_m: float | None
+    acc_005_all: float | None
+    acc_01_all: float | None
+    n_moving: int
+
+    JSON_NAMES: ClassVar[dict[str, str]] = {"acc_005_moving": "acc_0.05_moving", "acc_01_moving": "acc_0.1_moving",
+                  "acc_005_all": "acc_0.05_all", "acc_01_all": "acc_0.1_all"}
+
+
+@dataclass(frozen=True)
+class ShapeScores:
+    """Chamfer distances against the ground-truth meshes (pre configuration), per URDF link."""
+
+    chamfer_mm_whole: float | None
+    chamfer_mm_parts: dict[str, float | None]
+    chamfer_l2_unit_x1000_whole: float | None
+    chamfer_l2_unit_x1000_parts: dict[str, float | None]
+    watertight: dict[str, bool]
+    matched_gt_part: dict[str, str]
+
+
+@dataclass(frozen=True)
+class ConsistencyScore:
+    passed: bool
+    """The model explains its capture (``siam.selfcheck``)."""
+    failed: list[str]
+
+
+@dataclass(frozen=True)
+class VerifyScore:
+    """``siam verify`` of the exported URDF."""
+
+    mujoco: bool
+    pybullet: bool
+    replay_mm: float | None
+    failed: list[str]
+
+
+@dataclass(frozen=True)
+class ObjectMetrics:
+    segmentation: SegmentationScores
+    joints: list[JointScore]
+    flow: FlowScores
+    timing_s: dict[str, float]
+    shape: ShapeScores | None = None
+    consistency: ConsistencyScore | None = None
+    verify: VerifyScore | None = None
+
+    def to_json(self) -> dict:
+        flow = {FlowScores.JSON_NAMES.get(f.name, f.name): getattr(self.flow, f.name) for f in fields(FlowScores)}
+        doc = {"segmentation": asdict(self.segmentation), "joints": [asdict(j) for j in self.joints], "flow": flow,
+               "timing_s": dict(self.timing_s)}
+        if self.shape is not None:
+            s = self.shape
+            doc |= {"chamfer_mm": {"whole": s.chamfer_mm_whole, "parts": s.chamfer_mm_parts},
+                    "chamfer_l2_unit_x1000": {"whole": s.chamfer_l2_unit_x1000_whole,
+                                              "parts": s.chamfer_l2_unit_x1000_parts},
+                    "watertight": s.watertight, "matched_gt_part": s.matched_gt_part}
+        if self.consistency is not None:
+            doc["consistency"] = asdict(self.consistency)
+        if self.verify is not None:
+            doc["verify"] = asdict(self.verify)
+        return finite_or_none(doc)
+
+    @classmethod
+    def from_json(cls, doc: dict) -> ObjectMetrics:
+        names = {v: k for k, v in FlowScores.JSON_NAMES.items()}
+        flow = FlowScores(**{names.get(k, k): v for k, v in doc["flow"].items()})
+        shape = None
+        if "chamfer_mm" in doc:
+            shape = ShapeScores(doc["chamfer_mm"]["whole"], doc["chamfer_mm"]["parts"],
+                                doc["chamfer_l2_unit_x1000"]["whole"], doc["chamfer_l2_unit_x1000"]["parts"],
+                                doc["watertight"], doc["matched_gt_part"])
+        return cls(SegmentationScores(**doc["segmentation"]), [JointScore(**j) for j in doc["joints"]], flow,
+                   doc["timing_s"], shape,
+                   ConsistencyScore(**doc["consistency"]) if "consistency" in doc else None,
+                   VerifyScore(**doc["verify"]) if "verify" in doc else None)

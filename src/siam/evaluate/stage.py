@@ -1,0 +1,33 @@
+"""The evaluate stage: scores of a model against the capture's ground truth. Nothing in the
+pipeline depends on a score; they are written to ``metrics.json`` and pooled by the benchmark."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from siam.artifacts import KinematicModel, Perception, Reconstruction, part_links
+from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
+from siam.evaluate.scores import ConsistencyScore
+from siam.truth import true_flow
+from siam.types import GroundTruth
+
+
+def run(perception: Perception, kinematics: KinematicModel, reconstruction: Reconstruction | None, gt: GroundTruth,
+        timing_s: dict[str, float], failed_checks: list[str]) -> ObjectEval:
+    """Segmentation, joint, flow and (with a reconstruction) shape scores of one model.
+
+    Args:
+        timing_s: the stage times, recorded with the scores.
+        failed_checks: the names of the self-checks the model failed.
+    """
+    labels = perception.point_labels
+    flow_true = true_flow(perception.points, labels, gt)
+    evaluation = evaluate_object(labels, gt, kinematics.proposals, kinematics.moving, kinematics.joints,
+                                 perception.flow, flow_true, timing_s)
+    shape = None
+    if reconstruction is not None:
+        links = part_links(reconstruction)
+        meshes = {name: reconstruction.parts[k] for name, k in links.items()}
+        shape = evaluate_shape(meshes, reconstruction.whole, links, labels, kinematics.part_labels, gt)
+    metrics = replace(evaluation.metrics, shape=shape, consistency=ConsistencyScore(not failed_checks, failed_checks))
+    return replace(evaluation, metrics=metrics)

@@ -1,0 +1,37 @@
+"""The export stage: a reconstruction and its kinematic model -> a URDF folder (with the replay
+spec ``siam verify`` re-renders against the observation)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from siam.artifacts import KinematicModel, Reconstruction, part_links
+from siam.errors import EstimationError
+from siam.export.urdf import ExportConfig, ExportPart, ExportResult, export_urdf
+from siam.export.verify import ReplaySpec, write_replay
+from siam.types import RGBDFrame
+
+
+def run(reconstruction: Reconstruction, kinematics: KinematicModel, post: RGBDFrame, observed: np.ndarray,
+        folder: Path, cfg: ExportConfig, what: str = "model") -> ExportResult:
+    """Write ``folder/object.urdf``, its meshes and ``replay.json``.
+
+    Args:
+        post: the post-interaction frame, the view the replay re-renders.
+        observed: the dense post-interaction object cloud the replay is scored against.
+
+    Raises:
+        EstimationError: the reconstruction has no static base.
+    """
+    links = part_links(reconstruction)
+    if "base" not in links:
+        raise EstimationError(f"{what}: the reconstruction has no static base to export")
+    movable = [ExportPart(name, reconstruction.parts[k], kinematics.part_joints[k]) for name, k in links.items()
+               if name != "base"]
+    result = export_urdf(reconstruction.parts[0], movable, folder, reconstruction.T_world_base, cfg)
+    write_replay(folder, ReplaySpec(K=post.K, T_world_cam=post.T_world_cam, T_world_base=reconstruction.T_world_base,
+                                    joint_states={result.joint_names[p.name]: p.joint.delta for p in movable},
+                                    observed=observed))
+    return result

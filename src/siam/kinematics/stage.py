@@ -1,0 +1,32 @@
+"""The kinematics stage: a :class:`siam.artifacts.Perception` -> the moving parts and their joints
+(a :class:`siam.artifacts.KinematicModel`)."""
+
+from __future__ import annotations
+
+import time
+
+from siam.artifacts import KinematicModel, Perception
+from siam.kinematics.induce import GraspHint, induce_kinematics
+from siam.kinematics.parts import part_labels
+from siam.kinematics.solver import KinematicsConfig
+from siam.outputs import config_doc
+
+
+def run(perception: Perception, grasp: GraspHint, cfg: KinematicsConfig) -> KinematicModel:
+    """Which proposals moved, the joint of each (paper Eq. 5-12, refined on the dense clouds when
+    the flow was estimated), and their grouping into parts (proposals moving by one joint are one
+    part)."""
+    t = time.perf_counter()
+    dense = None if perception.flow_summary["source"] == "ground truth" else (perception.dense_pre,
+                                                                               perception.dense_post)
+    kin = induce_kinematics(perception.points, perception.flow, perception.point_moving, perception.proposals, cfg,
+                            dense, grasp)
+    labels, part_joints, groups = part_labels(kin.proposals.masks, kin.joints)
+    return KinematicModel(kin.proposals, kin.network_semantic, kin.moving, kin.joints, kin.failures, kin.refinements,
+                          labels, part_joints, groups, {"kinematics": time.perf_counter() - t}, config_of(grasp, cfg))
+
+
+def config_of(grasp: GraspHint, cfg: KinematicsConfig) -> dict:
+    """What the stage's result depends on besides its input artifact, as its artifact records it."""
+    return {"kinematics": config_doc(cfg), "grasp_pin_m": grasp.pin, "grasp_pin_limit_m": grasp.pin_limit,
+            "grasp_anchor": "from the trajectory" if grasp.anchor is not None else "none"}
