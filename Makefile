@@ -6,7 +6,7 @@ APT_PKGS  := libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libusb-1.0-0
 BENCH_N   ?= 10
 BENCH_OUT ?= bench/main
 # Unit tests on tiny fixtures and analytic scenes: no simulated interaction, no model run.
-FAST_TESTS := tests/test_types.py tests/test_metrics.py tests/test_kinematics.py tests/test_capture.py \
+FAST_TESTS := tests/test_architecture.py tests/test_types.py tests/test_metrics.py tests/test_kinematics.py tests/test_capture.py \
               tests/test_capture_fuzz.py tests/test_urdf_io.py tests/test_reconstruct.py tests/test_objects.py
 
 .PHONY: setup demo test test-fast lint bench clean

@@ -13,3 +13,23 @@ def small_capture(tmp_path_factory):
     result = simulate(SimulateConfig(out=out, category="storage", seed=3, part="drawer_1_0", views=2,
                                      width=160, height=120, storage_layout=[["door"], ["drawer"]]))
     return result
+
+
+@pytest.fixture(scope="session")
+def small_model(small_capture, tmp_path_factory):
+    """The full model of the shared small capture (``siam model`` with figures), made once.
+    Tests read it; a test that changes files copies it first."""
+    from siam.cli import main
+
+    out = tmp_path_factory.mktemp("model") / "model"
+    assert main(["model", str(small_capture.capture_dir), "--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def small_gt_segmentation(small_capture, tmp_path_factory):
+    """The model of the shared small capture with the true part masks (stage isolation)."""
+    from siam.pipeline import ModelConfig, model
+
+    out = tmp_path_factory.mktemp("model_gt_segmentation") / "model"
+    return model(ModelConfig(capture=small_capture.capture_dir, out=out, gt_segmentation=True, figures=False))

@@ -1,6 +1,9 @@
 """Bad input through the CLI: a named problem, exit code 2, no output folder left behind."""
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 
 from siam.cli import main
 
@@ -91,3 +94,70 @@ def test_demo_end_to_end(tmp_path, capsys):
         assert (tmp_path / "demo").as_posix() in path
         assert Path(path).is_file() and Path(path).stat().st_size > 500
     assert validate_capture(tmp_path / "demo" / "capture") == []
+
+
+COMMANDS = ["demo", "simulate", "model", "verify", "generate", "bench"]
+
+
+def _configs():
+    from siam.bench import BenchConfig
+    from siam.export.verify import VerifyConfig
+    from siam.generate import GenerateConfig
+    from siam.perceive.train import TrainConfig
+    from siam.pipeline import DemoConfig, ModelConfig, SimulateConfig
+
+    return [DemoConfig, SimulateConfig, ModelConfig, VerifyConfig, GenerateConfig, BenchConfig, TrainConfig]
+
+
+@pytest.mark.parametrize("cls", _configs(), ids=lambda c: c.__name__)
+def test_every_flag_has_its_own_help(cls):
+    from siam.cli_help import options
+
+    rows = options(cls)
+    assert rows and [r[0] for r in rows if not r[3]] == []
+    docs = [r[3] for r in rows]
+    repeated = {d for d in docs if docs.count(d) > 1}
+    assert not repeated, f"flags sharing one help text: {repeated}"
+
+
+@pytest.mark.parametrize("command", ["model", "simulate", "bench"])
+def test_short_help_lists_the_common_options_and_they_parse(command, capsys):
+    import tyro
+
+    from siam.cli import SHORT_HELP, Command
+
+    assert main([command, "--help"]) == 0
+    text = capsys.readouterr().out
+    cls, common, _ = SHORT_HELP[command]
+    assert len(common) <= 10 and len(text.splitlines()) < 80
+    for flag in common:
+        assert f"--{flag}" in text
+    # Each listed flag is one tyro accepts (with a value where it takes one).
+    from siam.cli_help import options
+
+    rows = {r[0].split(",")[0]: r for r in options(cls)}
+    for flag in common:
+        name, metavar = f"--{flag}", rows[f"--{flag}"][1]
+        args = [command] + (["CAP"] if command == "model" else []) + [name]
+        if metavar:
+            args.append({"PATH": "x", "INT": "1", "FLOAT": "0.1"}.get(metavar.split("|")[0], metavar.strip("{}").split(",")[0]))
+        if command == "simulate":
+            args += ["--out", "x"]
+        tyro.cli(Command, args=args)
+
+
+def test_help_of_one_group_and_of_everything(capsys):
+    assert main(["model", "--help", "reconstruct"]) == 0
+    text = capsys.readouterr().out
+    assert "--reconstruct.min-voxel FLOAT" in text and "--flow." not in text
+    assert main(["model", "--help", "nonsense"]) == 2
+    assert "expected one of cloud, flow, segment" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["model", "--help-all"])
+    assert exit_.value.code == 0
+    text = capsys.readouterr().out
+    assert "--flow.grasp-pin" in text and "--segment.proposals.ball-radius" in text
+    import siam
+
+    root = str(Path(siam.__file__).resolve().parents[2])
+    assert root not in text and str(Path.home()) not in text, "a default shows a path of this machine"

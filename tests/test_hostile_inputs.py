@@ -20,14 +20,6 @@ from siam.cli import main
 from siam.outputs import MARKER
 
 
-@pytest.fixture(scope="module")
-def small_model(small_capture, tmp_path_factory):
-    """The model of the shared small capture (URDF, meshes, replay)."""
-    out = tmp_path_factory.mktemp("model") / "model"
-    assert main(["model", str(small_capture.capture_dir), "--out", str(out), "--no-figures"]) == 0
-    return out
-
-
 @dataclass
 class Ctx:
     """A fresh copy of the capture and the model for one case, in its own folder."""
@@ -190,12 +182,19 @@ CASES: dict[str, tuple[Callable[[Ctx], list[str]], list[str]]] = {
     "post random depth": (lambda c: M + [str(_random_depth(c, "post"))], ["does not explain", "replay"]),
     "post from another pose": (lambda c: M + [str(_view_as_post(c))], ["does not explain"]),
     # --- model options
-    "weights random bytes": (lambda c: M + [str(c.cap), "--weights", str(c.write("w.pt", bytes(range(256)) * 4) / "w.pt")],
-                             ["--weights", "does not load"]),
-    "weights a folder": (lambda c: M + [str(c.cap), "--weights", str(c.mdl / "meshes")], ["--weights", "folder"]),
-    "n-points zero": (lambda c: M + [str(c.cap), "--n-points", "0"], ["--n-points", "> 0"]),
-    "voxel nan": (lambda c: M + [str(c.cap), "--voxel", "nan"], ["--voxel", "finite"]),
-    "moving share above one": (lambda c: M + [str(c.cap), "--min-moving-share", "2"], ["--min-moving-share", "[0, 1]"]),
+    "weights random bytes": (lambda c: M + [str(c.cap), "--segment.weights",
+                                            str(c.write("w.pt", bytes(range(256)) * 4) / "w.pt")],
+                             ["--segment.weights", "does not load"]),
+    "weights a folder": (lambda c: M + [str(c.cap), "--segment.weights", str(c.mdl / "meshes")],
+                         ["--segment.weights", "folder"]),
+    "n-points zero": (lambda c: M + [str(c.cap), "--cloud.n-points", "0"], ["--cloud.n-points", "> 0"]),
+    "voxel nan": (lambda c: M + [str(c.cap), "--cloud.voxel", "nan"], ["--cloud.voxel", "finite"]),
+    "moving share above one": (lambda c: M + [str(c.cap), "--kinematics.min-moving-share", "2"],
+                               ["--kinematics.min-moving-share", "[0, 1]"]),
+    "proposal radius zero": (lambda c: M + [str(c.cap), "--segment.proposals.ball-radius", "0"],
+                             ["--segment.proposals.ball-radius", "> 0"]),
+    "reuse without a model": (lambda c: M + [str(c.cap), "--from", "reconstruct", "--reuse", str(c.root / "none")],
+                              ["--reuse", "expected a model folder"]),
     "gt flow without gt": (lambda c: M + [str((shutil.rmtree(c.cap / "gt"), c.cap)[1]), "--gt-flow"], ["gt/"]),
     # --- output folders: never the input, never a user's folder
     "out is the capture": (lambda c: M + [str(c.cap), "--out", str(c.cap), "--overwrite"], ["is the input"]),

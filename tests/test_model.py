@@ -7,20 +7,20 @@ import numpy as np
 import pytest
 
 from siam.cli import main
-from siam.perceive.train import DEFAULT_WEIGHTS
+from siam.evaluate.scores import VerifyScore
+from siam.perceive.stage import SHIPPED_WEIGHTS
 from siam.pipeline import ModelConfig, model
 
 
 def test_shipped_weights_and_recipe():
-    assert DEFAULT_WEIGHTS.is_file(), "the package ships the segmenter weights"
-    assert DEFAULT_WEIGHTS.stat().st_size < 20 * 2**20
-    recipe = json.loads(DEFAULT_WEIGHTS.with_suffix(".json").read_text())
+    assert SHIPPED_WEIGHTS.is_file(), "the package ships the segmenter weights"
+    assert SHIPPED_WEIGHTS.stat().st_size < 20 * 2**20
+    recipe = json.loads(SHIPPED_WEIGHTS.with_suffix(".json").read_text())
     assert recipe["command"].startswith("siam generate") and "siam train segmenter" in recipe["command"]
 
 
-def test_model_writes_folder_and_metrics(small_capture, tmp_path, capsys):
-    out = tmp_path / "model"
-    assert main(["model", str(small_capture.capture_dir), "--out", str(out)]) == 0
+def test_model_writes_folder_and_metrics(small_capture, small_model):
+    out = small_model
     doc = json.loads((out / "model.json").read_text())
     assert doc["n_points"] == 2048 and set(doc["timing_s"]) >= {"flow", "segmentation", "kinematics"}
     metrics = json.loads((out / "metrics.json").read_text())
@@ -39,17 +39,17 @@ def test_model_writes_folder_and_metrics(small_capture, tmp_path, capsys):
     assert json.loads((out / "config.json").read_text())["config"]["capture"] == str(small_capture.capture_dir)
 
 
-def test_ground_truth_segmentation_isolates_kinematics(small_capture, tmp_path):
-    r = model(ModelConfig(capture=small_capture.capture_dir, out=tmp_path / "m", gt_segmentation=True, figures=False))
-    (joint,) = r.evaluation.metrics["joints"]
-    assert joint["type_correct"] and joint["pred_type"] == "prismatic"
-    assert joint["axis_angle_error_deg"] < 3.0
-    assert joint["state_error"] < 0.01
+def test_ground_truth_segmentation_isolates_kinematics(small_gt_segmentation):
+    (joint,) = small_gt_segmentation.evaluation.metrics.joints
+    assert joint.type_correct and joint.pred_type == "prismatic"
+    assert joint.axis_angle_error_deg < 3.0
+    assert joint.state_error < 0.01
 
 
 def test_ground_truth_flow_is_exact(small_capture, tmp_path):
-    r = model(ModelConfig(capture=small_capture.capture_dir, out=tmp_path / "m", gt_flow=True, figures=False))
-    assert r.evaluation.metrics["flow"]["epe3d_moving_m"] == pytest.approx(0.0, abs=1e-12)
+    r = model(ModelConfig(capture=small_capture.capture_dir, out=tmp_path / "m", gt_flow=True, figures=False,
+                          shape=False))
+    assert r.evaluation.metrics.flow.epe3d_moving_m == pytest.approx(0.0, abs=1e-12)
 
 
 def test_nothing_moved_is_no_motion_error(small_capture, tmp_path, capsys):
@@ -73,7 +73,7 @@ def test_missing_capture_and_isolation_without_gt(small_capture, tmp_path, capsy
     assert main(["model", str(cap), "--out", str(tmp_path / "m2"), "--gt-flow"]) == 2
     assert "gt/" in capsys.readouterr().err
     # Without gt/ (a real robot's folder) the model is still written, without metrics.
-    assert main(["model", str(cap), "--out", str(tmp_path / "m3"), "--no-figures"]) == 0
+    assert main(["model", str(cap), "--out", str(tmp_path / "m3"), "--no-figures", "--no-shape"]) == 0
     assert (tmp_path / "m3" / "model.json").is_file() and not (tmp_path / "m3" / "metrics.json").exists()
 
 
@@ -106,21 +106,23 @@ def test_generate_and_train_tiny(tmp_path):
     assert semantic.shape == (2048,) and proposals.masks.shape[1] == 2048
 
 
-def test_bench_summary_counts_failures(small_capture, tmp_path):
+def test_bench_summary_counts_failures(small_gt_segmentation):
+    from dataclasses import replace
+
     from siam.bench import summarise
 
-    r = model(ModelConfig(capture=small_capture.capture_dir, out=tmp_path / "m", gt_segmentation=True, figures=False))
+    r = small_gt_segmentation
     s = summarise([r.evaluation, None])
     assert s["n"] == 2 and s["failed"] == 1 and s["type_accuracy"] == 0.5
     assert s["ap50_all"] == pytest.approx(1.0)
     # The shape rows come from the objects that were reconstructed, the verify rows from those checked.
     metrics = r.evaluation.metrics
-    assert s["chamfer_whole_mm"]["mean"] == pytest.approx(metrics["chamfer_mm"]["whole"])
+    assert s["chamfer_whole_mm"]["mean"] == pytest.approx(metrics.shape.chamfer_mm_whole)
     assert s["watertight_rate"] == 1.0 and s["verify_mujoco_rate"] is None
-    metrics["verify"] = {"mujoco": True, "pybullet": False, "replay_mm": 4.0, "failed": ["pybullet sweep"]}
-    s = summarise([r.evaluation])
+    checked = replace(metrics, verify=VerifyScore(True, False, 4.0, ["pybullet sweep"]))
+    s = summarise([replace(r.evaluation, metrics=checked)])
     assert s["verify_mujoco_rate"] == 1.0 and s["verify_pybullet_rate"] == 0.0 and s["replay_mm"]["mean"] == 4.0
-    assert s["time_reconstruction_export_s"]["max"] == pytest.approx(metrics["timing_s"]["reconstruction_export"])
+    assert s["time_reconstruction_export_s"]["max"] == pytest.approx(metrics.timing_s["reconstruction_export"])
 
 
 def test_empty_depth_and_wrong_intrinsics_are_named(small_capture, tmp_path, capsys):
@@ -142,24 +144,24 @@ def test_empty_depth_and_wrong_intrinsics_are_named(small_capture, tmp_path, cap
     assert "320" in err and "160" in err
 
 
-def test_a_failed_export_leaves_no_model_folder(small_capture, tmp_path, capsys, monkeypatch):
-    from siam import pipeline
+def test_a_failed_export_leaves_no_model_folder(small_capture, small_model, tmp_path, capsys, monkeypatch):
     from siam.errors import ExportError
+    from siam.export import stage
 
     def broken(*args, **kwargs):
         raise ExportError("object.urdf: the re-loaded URDF does not validate (injected)")
 
-    monkeypatch.setattr(pipeline, "export_urdf", broken)
+    monkeypatch.setattr(stage, "export_urdf", broken)
     out = tmp_path / "model"
-    assert main(["model", str(small_capture.capture_dir), "--out", str(out)]) == 2
+    assert main(["model", str(small_capture.capture_dir), "--out", str(out), "--from", "export",
+                 "--reuse", str(small_model)]) == 2
     assert "does not validate (injected)" in capsys.readouterr().err
     assert not out.exists() and list(tmp_path.iterdir()) == []  # no temporary sibling either
 
 
-def test_verify_cli_exit_codes(small_capture, tmp_path, capsys):
+def test_verify_cli_exit_codes(small_model, tmp_path, capsys):
     out = tmp_path / "model"
-    assert main(["model", str(small_capture.capture_dir), "--out", str(out), "--no-figures"]) == 0
-    capsys.readouterr()
+    shutil.copytree(small_model, out)
     assert main(["verify", str(out / "object.urdf")]) == 0
     table = capsys.readouterr().out
     assert table.count(" pass ") >= 8 and "all checks passed" in table

@@ -7,18 +7,18 @@ import torch
 from siam.capture import read_capture, read_ground_truth
 from siam.errors import InvalidInputError
 from siam.evaluate import metrics as M
-from siam.truth import true_flow
 from siam.geometry import kabsch
 from siam.perceive.cloud import CloudConfig, farthest_point_sample, object_cloud
 from siam.perceive.flow import FlowConfig, estimate_flow
 from siam.perceive.segment import (
     PointUNet,
+    ProposalConfig,
     Segmenter,
-    SegmenterConfig,
     cluster_proposals,
     focal_loss,
     lovasz_softmax,
 )
+from siam.truth import true_flow
 from siam.types import CameraIntrinsics, RGBDFrame, SceneFlow, SolverStatus
 
 
@@ -99,7 +99,7 @@ def test_clustering_splits_by_space_and_flow():
     flow[100:150] = [0.05, 0, 0]
     flow[150:] = [0, 0.05, 0]  # half of blob b turns 90 degrees: split by the flow filter
     sem = np.ones(200, int)
-    groups = cluster_proposals(pts, flow, sem, np.zeros_like(pts), SegmenterConfig(ball_radius=0.05))
+    groups = cluster_proposals(pts, flow, sem, np.zeros_like(pts), ProposalConfig(ball_radius=0.05))
     sizes = sorted(int(m.sum()) for m, _ in groups)
     assert sizes == [50, 50, 100]
     assert all(c == 1 for _, c in groups)

@@ -9,7 +9,7 @@ import pytest
 from siam.capture import read_capture, read_ground_truth, validate_capture
 from siam.errors import ObjectFormatError
 from siam.pipeline import SimulateConfig, simulate
-from siam.sim.interaction import PROTOCOL_MAX_FRACTION, InteractionConfig, run_interaction
+from siam.sim.interaction import PROTOCOL_MAX_FRACTION, InteractionConfig, Recording, run_interaction
 from siam.sim.render import DepthNoiseConfig, apply_depth_noise, opengl_to_opencv
 from siam.sim.scene import build_scene, random_object_pose
 from siam.types import CameraIntrinsics, GraspProposal, GraspSource, JointType
@@ -142,7 +142,7 @@ def test_a_grasp_on_the_base_records_no_motion(tmp_path):
         return GraspProposal(point=top, approach=approach / np.linalg.norm(approach), pull=front,
                              source=GraspSource.USER)
 
-    result, _ = run_interaction(scene, grasp_top, InteractionConfig(views=0), np.random.default_rng(0))
+    result, _ = run_interaction(scene, grasp_top, InteractionConfig(), np.random.default_rng(0), Recording(views=0))
     assert not result.moved and "static base" in result.reason
     assert result.states_after == pytest.approx(result.states_before, abs=1e-4)
 
@@ -163,8 +163,6 @@ def test_depth_noise_is_seeded_grows_with_depth_and_switches_off():
     err = (a - depth)
     near, far = err[:, :40][a[:, :40] > 0], err[:, -40:][a[:, -40:] > 0]
     assert far.std() > 4 * near.std()
-    off = apply_depth_noise(depth, np.random.default_rng(1), DepthNoiseConfig(enabled=False))
-    np.testing.assert_array_equal(off, depth)
     edges = np.ones((50, 50), np.float32)
     edges[:, 25:] = 2.0
     dropped = apply_depth_noise(edges, np.random.default_rng(0), DepthNoiseConfig(n_holes_max=0, edge_dropout=1.0))

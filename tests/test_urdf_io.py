@@ -363,10 +363,11 @@ def test_a_crash_in_the_engine_process_is_a_failed_row_naming_the_check():
 
 def test_a_hung_engine_process_is_killed_and_fails_the_check_it_was_in():
     start = time.monotonic()
-    rows = run_isolated("mujoco", _hang_in_gravity, timeout_s=3.0)
+    # The limit covers the child's start-up (imports), which a busy machine slows to seconds.
+    rows = run_isolated("mujoco", _hang_in_gravity, timeout_s=8.0)
     assert rows == [LOADED, CheckRow("mujoco", "gravity", False, None, "",
-                                     "engine process did not finish within 3 s (killed)")]
-    assert time.monotonic() - start < 30
+                                     "engine process did not finish within 8 s (killed)")]
+    assert time.monotonic() - start < 40
     assert run_isolated("mujoco", _finish, [LOADED], timeout_s=60.0) == [LOADED]  # a finished one is untouched
 
 

@@ -11,7 +11,7 @@ import json
 import platform
 import shutil
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
 
@@ -22,20 +22,21 @@ from siam.capture import read_ground_truth
 from siam.config_check import check_config
 from siam.errors import SiamError, UnknownNameError
 from siam.evaluate import metrics as M
-from siam.evaluate.report import ObjectEval, finite_or_none
+from siam.evaluate.report import ObjectEval
+from siam.evaluate.scores import VerifyScore, finite_or_none
 from siam.export.verify import VerifyConfig, verify
-from siam.kinematics.solver import KinematicsConfig
 from siam.objects import CATEGORIES, SEEN, UNSEEN
 from siam.outputs import prepare_run_folder, write_config, write_json, write_marker
-from siam.pipeline import ModelConfig, SimulateConfig, model, simulate
+from siam.pipeline import ModelConfig, SimulateConfig, StageConfigs, model, simulate, stage_configs
 
 TEST_SEED_BASE = 1_000_000  # test seeds: disjoint from training seeds, which start at 0
 SUCCESS_FRACTION = 0.05  # an interaction succeeds when the part moved >= 5% of its range
 
 
-@dataclass(frozen=True)
-class BenchConfig:
-    """Benchmark simulation and modelling: ``siam bench --split all --per-category 10``."""
+@dataclass(frozen=True, kw_only=True)
+class BenchConfig(StageConfigs):
+    """Benchmark simulation and modelling: ``siam bench --split all --per-category 10``; the
+    stage settings (``--cloud.*``, ``--kinematics.*``, ...) apply to every model it makes."""
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"per_category"})
 
@@ -46,6 +47,7 @@ class BenchConfig:
     per_category: int = 10
     """Objects per category."""
     depth_noise: bool = True
+    """Structured-light depth noise in the simulated captures (off gives exact depth)."""
     keep_captures: bool = True
     """Keep every capture and model folder (else only the summary)."""
     model: bool = True
@@ -96,51 +98,75 @@ def run_bench(cfg: BenchConfig) -> dict:
     jobs = [(c, s) for c in cats for s in test_seeds(cfg.per_category)]
     for cat, seed in tqdm(jobs, desc="simulate + model", unit="object"):
         dst = out / "captures" / f"{cat}_{seed}"
-        t0 = time.perf_counter()
-        try:
-            if cfg.reuse_captures and (dst / "capture.json").is_file():
-                row = _reused_row(dst, cat, seed)
-            else:
-                r = simulate(SimulateConfig(out=dst, category=cat, seed=seed, depth_noise=cfg.depth_noise, overwrite=True))
-                row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
-                       "reason": r.reason, "error": None}
-        except SiamError as exc:
-            row = {"category": cat, "seed": seed, "wall_s": time.perf_counter() - t0, "moved": False, "fraction": None,
-                   "reason": "", "error": f"{type(exc).__name__}: {exc}"}
-        row["success"] = bool(row["fraction"] is not None and row["fraction"] >= SUCCESS_FRACTION)
+        row = _simulation_row(cfg, dst, cat, seed)
         if cfg.model and row["error"] is None:
-            row["model"] = {}
-            variants = ["siam"] + (list(ISOLATION) if cfg.isolation else []) \
-                + (list(ROBUSTNESS) if cfg.trajectoryless else []) + (list(ABLATION) if cfg.ablation else [])
-            for variant in variants:
-                flags = VARIANTS[variant]
-                try:
-                    res = model(ModelConfig(capture=dst, out=out / "models" / variant / f"{cat}_{seed}", figures=False,
-                                            overwrite=True, shape=variant == "siam", **flags))
-                    if variant == "siam" and cfg.verify and res.urdf is not None:
-                        res.evaluation.metrics["verify"] = _verify_row(res.urdf)
-                    evals[variant].append((cat, res.evaluation))
-                    row["model"][variant] = res.evaluation.metrics
-                except SiamError as exc:
-                    evals[variant].append((cat, None))
-                    row["model"][variant] = {"error": f"{type(exc).__name__}: {exc}"}
+            row["model"] = _model_variants(cfg, dst, out, f"{cat}_{seed}", cat, evals)
         rows.append(row)
         if not cfg.keep_captures:
             shutil.rmtree(dst, ignore_errors=True)
             shutil.rmtree(out / "models", ignore_errors=True)
+    summary = _summary(cfg, cats, rows, evals)
+    write_json(out / "summary.json", summary)
+    (out / "table.md").write_text(format_table(summary))
+    write_config(out, cfg, None)
+    write_marker(out, "bench")
+    return summary
+
+
+def _simulation_row(cfg: BenchConfig, dst: Path, cat: str, seed: int) -> dict:
+    """Simulate one object (or reuse its capture): whether and how far the part moved."""
+    t0 = time.perf_counter()
+    try:
+        if cfg.reuse_captures and (dst / "capture.json").is_file():
+            row = _reused_row(dst, cat, seed)
+        else:
+            r = simulate(SimulateConfig(out=dst, category=cat, seed=seed, depth_noise=cfg.depth_noise, overwrite=True))
+            row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
+                   "reason": r.reason, "error": None}
+    except SiamError as exc:
+        row = {"category": cat, "seed": seed, "wall_s": time.perf_counter() - t0, "moved": False, "fraction": None,
+               "reason": "", "error": f"{type(exc).__name__}: {exc}"}
+    row["success"] = bool(row["fraction"] is not None and row["fraction"] >= SUCCESS_FRACTION)
+    return row
+
+
+def _model_variants(cfg: BenchConfig, capture: Path, out: Path, name: str, cat: str, evals: dict[str, list]) -> dict:
+    """Model one capture with every variant asked for; their metrics (or errors) by variant, the
+    evaluations appended to ``evals``."""
+    variants = ["siam"] + (list(ISOLATION) if cfg.isolation else []) \
+        + (list(ROBUSTNESS) if cfg.trajectoryless else []) + (list(ABLATION) if cfg.ablation else [])
+    results = {}
+    for variant in variants:
+        try:
+            res = model(_variant_config(cfg, VARIANTS[variant], capture, out / "models" / variant / name,
+                                        shape=variant == "siam"))
+            evaluation = res.evaluation
+            if variant == "siam" and cfg.verify and res.urdf is not None:
+                evaluation = replace(evaluation, metrics=replace(evaluation.metrics, verify=_verify_row(res.urdf)))
+            evals[variant].append((cat, evaluation))
+            results[variant] = evaluation.metrics.to_json()
+        except SiamError as exc:
+            evals[variant].append((cat, None))
+            results[variant] = {"error": f"{type(exc).__name__}: {exc}"}
+    return results
+
+
+def _simulation_stats(rows: list[dict]) -> dict:
+    return {"success_rate": float(np.mean([x["success"] for x in rows])) if rows else None,
+            "errors": sum(x["error"] is not None for x in rows),
+            "wall_s": _stats([x["wall_s"] for x in rows if x["wall_s"] is not None]),
+            "moved_fraction": _stats([x["fraction"] for x in rows if x["fraction"] is not None])}
+
+
+def _summary(cfg: BenchConfig, cats: tuple[str, ...], rows: list[dict], evals: dict[str, list]) -> dict:
+    """``summary.json``: per category, per split, and every object's row."""
     per_cat = {}
     for cat in cats:
         r = [x for x in rows if x["category"] == cat]
-        per_cat[cat] = {
-            "n": len(r),
-            "success_rate": float(np.mean([x["success"] for x in r])) if r else None,
-            "errors": sum(x["error"] is not None for x in r),
-            "wall_s": _stats([x["wall_s"] for x in r if x["wall_s"] is not None]),
-            "moved_fraction": _stats([x["fraction"] for x in r if x["fraction"] is not None]),
-            "model": {v: summarise([e for c, e in evals[v] if c == cat]) for v in evals if evals[v]},
-        }
+        per_cat[cat] = {"n": len(r), **_simulation_stats(r),
+                        "model": {v: summarise([e for c, e in evals[v] if c == cat]) for v in evals if evals[v]}}
     groups = {"seen": [c for c in cats if c in SEEN], "unseen": [c for c in cats if c in UNSEEN], "all": list(cats)}
-    summary = {
+    return {
         "stage": "simulate + model" if cfg.model else "simulate",
         "n_objects": len(rows),
         "machine": f"{platform.machine()}, {__import__('os').cpu_count()} cores, {platform.python_version()}",
@@ -148,21 +174,13 @@ def run_bench(cfg: BenchConfig) -> dict:
         "date": time.strftime("%Y-%m-%d"),
         "depth_noise": cfg.depth_noise,
         "overall": {
-            "success_rate": float(np.mean([x["success"] for x in rows])) if rows else None,
-            "errors": sum(x["error"] is not None for x in rows),
-            "wall_s": _stats([x["wall_s"] for x in rows if x["wall_s"] is not None]),
-            "moved_fraction": _stats([x["fraction"] for x in rows if x["fraction"] is not None]),
+            **_simulation_stats(rows),
             "model": {g: {v: summarise([e for c, e in evals[v] if c in members]) for v in evals if evals[v]}
                       for g, members in groups.items() if members},
         },
         "per_category": per_cat,
         "objects": rows,
     }
-    write_json(out / "summary.json", summary)
-    (out / "table.md").write_text(format_table(summary))
-    write_config(out, cfg, None)
-    write_marker(out, "bench")
-    return summary
 
 
 def _reused_row(capture: Path, cat: str, seed: int) -> dict:
@@ -177,17 +195,26 @@ def _reused_row(capture: Path, cat: str, seed: int) -> dict:
             "reason": doc.get("moved_reason", ""), "error": None}
 
 
-def _verify_row(urdf: Path) -> dict:
+def _variant_config(cfg: BenchConfig, flags: dict, capture: Path, out: Path, shape: bool) -> ModelConfig:
+    """The model configuration of one variant: the benchmark's stage settings, with the
+    variant's switches (a ``kinematics`` entry changes those fields of the kinematics settings)."""
+    stages = stage_configs(cfg)
+    flags = dict(flags)
+    if "kinematics" in flags:
+        stages = replace(stages, kinematics=replace(stages.kinematics, **flags.pop("kinematics")))
+    return ModelConfig(capture=capture, out=out, figures=False, overwrite=True, shape=shape, **vars(stages), **flags)
+
+
+def _verify_row(urdf: Path) -> VerifyScore:
     """``siam verify`` of one exported URDF: pass per engine, the replay distance, what failed."""
     try:
         report = verify(VerifyConfig(urdf=urdf))
     except SiamError as exc:
-        return {"mujoco": False, "pybullet": False, "replay_mm": None, "failed": [f"{type(exc).__name__}: {exc}"]}
-    out = {engine: all(r.passed for r in report.rows if r.engine == engine) for engine in ("mujoco", "pybullet")}
+        return VerifyScore(False, False, None, [f"{type(exc).__name__}: {exc}"])
+    passed = {engine: all(r.passed for r in report.rows if r.engine == engine) for engine in ("mujoco", "pybullet")}
     replay = [r.value for r in report.rows if r.check == "replay" and r.value is not None]
-    out["replay_mm"] = float(np.mean(replay)) if replay else None
-    out["failed"] = [f"{r.engine} {r.check}: {r.detail}" for r in report.rows if not r.passed]
-    return out
+    return VerifyScore(passed["mujoco"], passed["pybullet"], float(np.mean(replay)) if replay else None,
+                       [f"{r.engine} {r.check}: {r.detail}" for r in report.rows if not r.passed])
 
 
 ISOLATION = {
@@ -195,9 +222,9 @@ ISOLATION = {
     "gt_segmentation": {"gt_segmentation": True},
 }
 ABLATION = {
-    f"no_{term}": {"kinematics": KinematicsConfig(**{f"use_{term}": False})}
+    f"no_{term}": {"kinematics": {f"use_{term}": False}}
     for term in ("ev", "ec", "ek_revolute", "eg", "ek_prismatic")
-} | {"no_rigid_init": {"kinematics": KinematicsConfig(rigid_init=False)}}
+} | {"no_rigid_init": {"kinematics": {"rigid_init": False}}}
 # A robot that logs no end-effector path; every model is kept and scored, and the self-check
 # failures (which `siam model` would refuse without --accept-inconsistent) are counted.
 ROBUSTNESS = {"no_trajectory": {"without_trajectory": True, "accept_inconsistent": True}}
@@ -213,17 +240,17 @@ def summarise(evals: list[ObjectEval | None]) -> dict:
     classes = ["revolute", "prismatic"]
     ap_all = M.average_precision([e.predictions_all for e in ok], [e.gt_all for e in ok], classes=classes)
     ap_moved = M.average_precision([e.predictions_moved for e in ok], [e.gt_moved for e in ok], classes=classes)
-    joints = [j for e in ok for j in e.metrics["joints"]]
+    joints = [j for e in ok for j in e.metrics.joints]
     failed = len(evals) - len(ok)
 
     def vals(key, cond=lambda j: True):
-        return [j[key] for j in joints if j.get(key) is not None and cond(j)]
+        return [getattr(j, key) for j in joints if getattr(j, key) is not None and cond(j)]
 
     def timing(key):
-        return _stats([e.metrics["timing_s"][key] for e in ok])
+        return _stats([e.metrics.timing_s[key] for e in ok])
 
     def flow(key):
-        return _stats([e.metrics["flow"][key] for e in ok if e.metrics["flow"][key] is not None])
+        return _stats([getattr(e.metrics.flow, key) for e in ok if getattr(e.metrics.flow, key) is not None])
 
     n_joints = len(joints) + failed
     return {
@@ -232,19 +259,19 @@ def summarise(evals: list[ObjectEval | None]) -> dict:
         "ap50_moved": finite_or_none(ap_moved["mean"]),
         "ap50_all": finite_or_none(ap_all["mean"]),
         "ap50_all_per_class": {k: finite_or_none(v) for k, v in ap_all["per_class"].items()},
-        "type_accuracy": (sum(bool(j["type_correct"]) for j in joints) / n_joints) if n_joints else None,
-        "unmatched_joints": sum(j["pred_type"] is None for j in joints) + failed,
-        "self_check_failed": sum(not e.metrics.get("consistency", {}).get("passed", True) for e in ok),
+        "type_accuracy": (sum(bool(j.type_correct) for j in joints) / n_joints) if n_joints else None,
+        "unmatched_joints": sum(j.pred_type is None for j in joints) + failed,
+        "self_check_failed": sum(e.metrics.consistency is not None and not e.metrics.consistency.passed for e in ok),
         "axis_angle_error_deg": _stats(vals("axis_angle_error_deg")),
         "axis_distance_error_m": _stats(vals("axis_distance_error_m")),
-        "state_error_deg": _stats(vals("state_error", lambda j: j["gt_type"] == "revolute")),
-        "state_error_m": _stats(vals("state_error", lambda j: j["gt_type"] == "prismatic")),
+        "state_error_deg": _stats(vals("state_error", lambda j: j.gt_type == "revolute")),
+        "state_error_m": _stats(vals("state_error", lambda j: j.gt_type == "prismatic")),
         "flow_epe3d_moving_m": flow("epe3d_moving_m"),
         "flow_epe3d_all_m": flow("epe3d_all_m"),
-        "flow_acc_0.05_moving": flow("acc_0.05_moving"),
-        "flow_acc_0.1_moving": flow("acc_0.1_moving"),
-        "flow_acc_0.05_all": flow("acc_0.05_all"),
-        "flow_acc_0.1_all": flow("acc_0.1_all"),
+        "flow_acc_0.05_moving": flow("acc_005_moving"),
+        "flow_acc_0.1_moving": flow("acc_01_moving"),
+        "flow_acc_0.05_all": flow("acc_005_all"),
+        "flow_acc_0.1_all": flow("acc_01_all"),
         "time_flow_s": timing("flow"),
         "time_segmentation_s": timing("segmentation"),
         "time_kinematics_s": timing("kinematics"),
@@ -256,23 +283,25 @@ def summarise(evals: list[ObjectEval | None]) -> dict:
 def _shape_summary(ok: list[ObjectEval]) -> dict:
     """Chamfer, watertightness, verify pass rates and reconstruction time over the objects that
     have them (the full pipeline only)."""
-    shaped = [e.metrics for e in ok if "chamfer_mm" in e.metrics]
+    shaped = [e.metrics for e in ok if e.metrics.shape is not None]
     if not shaped:
         return {}
-    parts = [v for m in shaped for k, v in m["chamfer_mm"]["parts"].items() if k != "base" and v is not None]
-    water = [w for m in shaped for w in m["watertight"].values()]
-    checked = [m["verify"] for m in shaped if "verify" in m]
+    parts = [v for m in shaped for k, v in m.shape.chamfer_mm_parts.items() if k != "base" and v is not None]
+    water = [w for m in shaped for w in m.shape.watertight.values()]
+    checked = [m.verify for m in shaped if m.verify is not None]
     return {
-        "chamfer_whole_mm": _stats([m["chamfer_mm"]["whole"] for m in shaped if m["chamfer_mm"]["whole"] is not None]),
+        "chamfer_whole_mm": _stats([m.shape.chamfer_mm_whole for m in shaped if m.shape.chamfer_mm_whole is not None]),
         "chamfer_moving_parts_mm": _stats(parts),
-        "chamfer_base_mm": _stats([m["chamfer_mm"]["parts"]["base"] for m in shaped if "base" in m["chamfer_mm"]["parts"]]),
-        "chamfer_l2_unit_x1000_whole": _stats([m["chamfer_l2_unit_x1000"]["whole"] for m in shaped]),
+        "chamfer_base_mm": _stats([m.shape.chamfer_mm_parts["base"] for m in shaped
+                                   if m.shape.chamfer_mm_parts.get("base") is not None]),
+        "chamfer_l2_unit_x1000_whole": _stats([m.shape.chamfer_l2_unit_x1000_whole for m in shaped
+                                               if m.shape.chamfer_l2_unit_x1000_whole is not None]),
         "watertight_rate": float(np.mean(water)) if water else None,
-        "verify_mujoco_rate": float(np.mean([v["mujoco"] for v in checked])) if checked else None,
-        "verify_pybullet_rate": float(np.mean([v["pybullet"] for v in checked])) if checked else None,
-        "replay_mm": _stats([v["replay_mm"] for v in checked if v["replay_mm"] is not None]),
-        "time_reconstruction_export_s": _stats([m["timing_s"]["reconstruction_export"] for m in shaped
-                                                if "reconstruction_export" in m["timing_s"]]),
+        "verify_mujoco_rate": float(np.mean([v.mujoco for v in checked])) if checked else None,
+        "verify_pybullet_rate": float(np.mean([v.pybullet for v in checked])) if checked else None,
+        "replay_mm": _stats([v.replay_mm for v in checked if v.replay_mm is not None]),
+        "time_reconstruction_export_s": _stats([m.timing_s["reconstruction_export"] for m in shaped
+                                                if "reconstruction_export" in m.timing_s]),
     }
 
 
@@ -282,61 +311,76 @@ def _fmt(v, spec: str) -> str:
 
 def format_table(summary: dict) -> str:
     """Markdown tables: the paper's Table 1 layout (categories as columns), then simulation."""
+    lines = _model_table(summary) if summary["stage"] != "simulate" else []
+    lines += _simulation_table(summary)
+    return "\n".join(lines) + "\n"
+
+
+def _cell_formats() -> list[tuple[str, object]]:
+    """The model table's sections: a title and how a summary becomes its cell."""
+
+    def ap(key):
+        return lambda s: "-" if not s else _fmt(None if s[key] is None else 100 * s[key], ".1f")
+
+    def axis(s):
+        if not s:
+            return "-"
+        a, d = s["axis_angle_error_deg"]["mean"], s["axis_distance_error_m"]["mean"]
+        return f"{_fmt(a, '.2f')}°, {_fmt(d, '.3f')} m"
+
+    return [
+        ("Part segmentation, AP50 of the moved part", ap("ap50_moved")),
+        ("Part segmentation, AP50 of all movable parts", ap("ap50_all")),
+        ("Kinematic induction, mean axis angle error and revolute axis distance error", axis),
+        ("Joint type accuracy (moved part)", lambda s: "-" if not s else _fmt(s["type_accuracy"], ".0%")),
+        ("Models failing the self-check (`siam model` refuses them) / modelled", lambda s: "-" if not s else
+         f"{s.get('self_check_failed', 0)} / {s['n'] - s['failed']}"),
+        ("Joint state error, mean (revolute deg / prismatic m)", lambda s: "-" if not s else
+         f"{_fmt(s['state_error_deg']['mean'], '.2f')}° / {_fmt(s['state_error_m']['mean'], '.4f')} m"),
+        ("Scene flow EPE3D on moving points, mean (m)", lambda s: "-" if not s else
+         _fmt(s["flow_epe3d_moving_m"]["mean"], ".4f")),
+        ("Time, flow + segmentation + kinematics, median (s)", lambda s: "-" if not s else
+         _fmt(s["time_flow_segmentation_kinematics_s"]["median"], ".2f")),
+        ("Shape reconstruction, Chamfer distance mean (mm): moving parts, whole", lambda s: "-" if not s or
+         "chamfer_whole_mm" not in s else
+         f"{_fmt(s['chamfer_moving_parts_mm']['mean'], '.1f')}, {_fmt(s['chamfer_whole_mm']['mean'], '.1f')}"),
+        ("Part meshes watertight", lambda s: "-" if not s or "watertight_rate" not in s else
+         _fmt(s["watertight_rate"], ".0%")),
+        ("siam verify passed: MuJoCo / PyBullet", lambda s: "-" if not s or s.get("verify_mujoco_rate") is None
+         else f"{_fmt(s['verify_mujoco_rate'], '.0%')} / {_fmt(s['verify_pybullet_rate'], '.0%')}"),
+        ("Time, reconstruction + export, median (s)", lambda s: "-" if not s or "time_reconstruction_export_s" not in s
+         else _fmt(s["time_reconstruction_export_s"]["median"], ".1f")),
+    ]
+
+
+def _model_table(summary: dict) -> list[str]:
+    """The paper's Table 1 layout: a section per metric, a row per variant, categories as columns."""
     cats = list(summary["per_category"])
-    lines: list[str] = []
-    if summary["stage"] != "simulate":
-        head = "| method | " + " | ".join(cats) + " | seen | unseen | all |"
-        sep = "|---" * (len(cats) + 4) + "|"
-        groups = summary["overall"]["model"]
+    head = "| method | " + " | ".join(cats) + " | seen | unseen | all |"
+    sep = "|---" * (len(cats) + 4) + "|"
+    groups = summary["overall"]["model"]
 
-        def cells(variant, fn):
-            per = [fn(summary["per_category"][c]["model"].get(variant)) for c in cats]
-            tot = [fn(groups[g].get(variant)) if g in groups else "-" for g in ("seen", "unseen", "all")]
-            return " | ".join(per + tot)
+    def cells(variant, fn):
+        per = [fn(summary["per_category"][c]["model"].get(variant)) for c in cats]
+        tot = [fn(groups[g].get(variant)) if g in groups else "-" for g in ("seen", "unseen", "all")]
+        return " | ".join(per + tot)
 
-        def ap(key):
-            return lambda s: "-" if not s else _fmt(None if s[key] is None else 100 * s[key], ".1f")
+    variants = [v for v in VARIANT_NAMES if any(v in g for g in groups.values())]
+    lines = [head, sep]
+    for title, fn in _cell_formats():
+        lines.append(f"| **{title}** |" + " |" * (len(cats) + 3))
+        for v in variants:
+            if v != "siam" and (("flow" in title.lower() and "EPE" in title) or title.startswith(
+                    ("Shape", "Part meshes", "siam verify", "Time, reconstruction"))):
+                continue
+            lines.append(f"| {VARIANT_NAMES[v]} | {cells(v, fn)} |")
+    lines.append("")
+    return lines
 
-        def axis(s):
-            if not s:
-                return "-"
-            a, d = s["axis_angle_error_deg"]["mean"], s["axis_distance_error_m"]["mean"]
-            return f"{_fmt(a, '.2f')}°, {_fmt(d, '.3f')} m"
 
-        variants = [v for v in VARIANT_NAMES if any(v in g for g in groups.values())]
-        sections = [
-            ("Part segmentation, AP50 of the moved part", ap("ap50_moved")),
-            ("Part segmentation, AP50 of all movable parts", ap("ap50_all")),
-            ("Kinematic induction, mean axis angle error and revolute axis distance error", axis),
-            ("Joint type accuracy (moved part)", lambda s: "-" if not s else _fmt(s["type_accuracy"], ".0%")),
-            ("Models failing the self-check (`siam model` refuses them) / modelled", lambda s: "-" if not s else
-             f"{s.get('self_check_failed', 0)} / {s['n'] - s['failed']}"),
-            ("Joint state error, mean (revolute deg / prismatic m)", lambda s: "-" if not s else
-             f"{_fmt(s['state_error_deg']['mean'], '.2f')}° / {_fmt(s['state_error_m']['mean'], '.4f')} m"),
-            ("Scene flow EPE3D on moving points, mean (m)", lambda s: "-" if not s else
-             _fmt(s["flow_epe3d_moving_m"]["mean"], ".4f")),
-            ("Time, flow + segmentation + kinematics, median (s)", lambda s: "-" if not s else
-             _fmt(s["time_flow_segmentation_kinematics_s"]["median"], ".2f")),
-            ("Shape reconstruction, Chamfer distance mean (mm): moving parts, whole", lambda s: "-" if not s or
-             "chamfer_whole_mm" not in s else
-             f"{_fmt(s['chamfer_moving_parts_mm']['mean'], '.1f')}, {_fmt(s['chamfer_whole_mm']['mean'], '.1f')}"),
-            ("Part meshes watertight", lambda s: "-" if not s or "watertight_rate" not in s else
-             _fmt(s["watertight_rate"], ".0%")),
-            ("siam verify passed: MuJoCo / PyBullet", lambda s: "-" if not s or s.get("verify_mujoco_rate") is None
-             else f"{_fmt(s['verify_mujoco_rate'], '.0%')} / {_fmt(s['verify_pybullet_rate'], '.0%')}"),
-            ("Time, reconstruction + export, median (s)", lambda s: "-" if not s or "time_reconstruction_export_s" not in s
-             else _fmt(s["time_reconstruction_export_s"]["median"], ".1f")),
-        ]
-        lines += [head, sep]
-        for title, fn in sections:
-            lines.append(f"| **{title}** |" + " |" * (len(cats) + 3))
-            for v in variants:
-                if v != "siam" and (("flow" in title.lower() and "EPE" in title) or title.startswith(
-                        ("Shape", "Part meshes", "siam verify", "Time, reconstruction"))):
-                    continue
-                lines.append(f"| {VARIANT_NAMES[v]} | {cells(v, fn)} |")
-        lines.append("")
-    lines += ["| category | n | success (moved >= 5% of range) | moved fraction, mean | simulate s, median | simulate s, max | errors |",
+def _simulation_table(summary: dict) -> list[str]:
+    """Per category: how often the interaction moved the part, and how long simulation took."""
+    lines = ["| category | n | success (moved >= 5% of range) | moved fraction, mean | simulate s, median | simulate s, max | errors |",
               "|---|---|---|---|---|---|---|"]
     for cat, s in [*summary["per_category"].items(), ("**all**", {**summary["overall"], "n": summary["n_objects"]})]:
         lines.append(f"| {cat} | {s['n']} | {_fmt(s['success_rate'], '.0%')} | {_fmt(s['moved_fraction']['mean'], '.2f')} | "
@@ -347,4 +391,5 @@ def format_table(summary: dict) -> str:
         lines += ["", "Failures:", ""]
         lines += [f"- {x['category']} seed {x['seed']}: {x['error'] or x['reason']}" for x in failures]
         lines += [f"- {x['category']} seed {x['seed']} ({v}): {err}" for x, v, err in model_errors]
-    return "\n".join(lines) + "\n"
+    return lines
+

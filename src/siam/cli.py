@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import fields, is_dataclass
 from pathlib import Path
 from typing import Annotated, Union
 
 import numpy as np
 import tyro
 
-from siam.bench import BenchConfig
-from siam.errors import SiamError
-from siam.export.verify import VerifyConfig
-from siam.generate import GenerateConfig
-from siam.perceive.train import TrainConfig
-from siam.pipeline import DemoConfig, ModelConfig, SimulateConfig
+from siam.bench import BenchConfig, run_bench
+from siam.cli_help import group_help, prefixed, prefixes, short_help
+from siam.errors import ConfigError, SiamError, format_problems
+from siam.export.verify import VerifyConfig, verify
+from siam.generate import GenerateConfig, generate_pairs
+from siam.perceive.train import TrainConfig, train_segmenter
+from siam.pipeline import DemoConfig, ModelConfig, SimulateConfig, demo, model, simulate
 
 Command = Union[
     Annotated[DemoConfig, tyro.conf.subcommand("demo")],
@@ -25,6 +27,15 @@ Command = Union[
     Annotated[BenchConfig, tyro.conf.subcommand("bench")],
 ]
 TRAINABLE = {"segmenter": TrainConfig}  # siam train <name>
+# The short ``--help`` of the commands with many flags: the options people change.
+SHORT_HELP = {
+    "model": (ModelConfig, ("out", "overwrite", "from", "reuse", "figures", "shape", "without-trajectory",
+                            "accept-inconsistent", "segment.weights", "cloud.floor-z"), ("capture",)),
+    "simulate": (SimulateConfig, ("out", "category", "urdf", "mjcf", "part", "seed", "views", "depth-noise",
+                                  "yaw-deg", "overwrite"), ()),
+    "bench": (BenchConfig, ("out", "split", "per-category", "isolation", "trajectoryless", "ablation", "verify",
+                            "reuse-captures", "keep-captures", "depth-noise"), ()),
+}
 
 
 def _print_joints(r) -> None:
@@ -50,83 +61,134 @@ def _print_shape(shape) -> None:
     print(f"watertight: {', '.join(f'{k} {v}' for k, v in shape.watertight.items())}")
 
 
+def _simulate(cmd: SimulateConfig) -> int:
+    r = simulate(cmd)
+    print(f"capture: {r.capture_dir}")
+    print(f"moved: {r.moved} ({r.reason})")
+    print(f"wall time: {r.wall_s:.1f} s")
+    return 0
+
+
+def _print_scores(metrics) -> None:
+    seg = metrics.segmentation
+    print(f"against ground truth: AP50 moved part {seg.ap50_moved}, all movable parts {seg.ap50_all}")
+    for row in metrics.joints:
+        if row.pred_type is None:
+            print(f"  {row.part}: no moving proposal overlaps it")
+            continue
+        state = "-" if row.state_error is None else f"{row.state_error:.4f} {row.state_unit}"
+        print(f"  {row.part}: type {'right' if row.type_correct else 'wrong'}, axis error "
+              f"{row.axis_angle_error_deg:.2f} deg, state error {state}")
+    if metrics.shape is not None:
+        _print_shape(metrics.shape)
+
+
+def _demo(cmd: DemoConfig) -> int:
+    out = demo(cmd)
+    r = out.pop("result")
+    m = out.pop("model_result")
+    print(f"simulated: moved {r.moved} ({r.reason}); {r.wall_s:.1f} s")
+    _print_joints(m)
+    _print_scores(m.evaluation.metrics)
+    report = out.pop("verify")
+    print(report.table())
+    print(f"model URDF:               {out.pop('urdf')}")
+    print(f"ground-truth object URDF: {out.pop('gt_urdf')}")
+    print(f"capture folder:           {out.pop('capture')}")
+    print(f"model:                    {out.pop('model')}")
+    print(f"metrics:                  {out.pop('metrics')}")
+    for name, path in out.items():
+        print(f"picture ({name}): {path}")
+    return 0 if report.passed else 1
+
+
+def _model(cmd: ModelConfig) -> int:
+    r = model(cmd)
+    print(f"model folder: {r.out}")
+    _print_joints(r)
+    if r.evaluation is not None:
+        seg = r.evaluation.metrics.segmentation
+        print(f"metrics: {r.out / 'metrics.json'} (AP50 moved {seg.ap50_moved}, all {seg.ap50_all})")
+    if r.shape_metrics is not None:
+        _print_shape(r.shape_metrics)
+    if r.urdf is not None:
+        print(f"URDF: {r.urdf}  (check it: siam verify {r.urdf})")
+    return 0
+
+
+def _verify(cmd: VerifyConfig) -> int:
+    report = verify(cmd)
+    print(report.table())
+    print(f"{cmd.urdf}: {'all checks passed' if report.passed else 'FAILED'}")
+    return 0 if report.passed else 1
+
+
+def _generate(cmd: GenerateConfig) -> int:
+    print(f"training pairs: {generate_pairs(cmd)}")
+    return 0
+
+
+def _train(cmd: TrainConfig) -> int:
+    print(f"weights: {train_segmenter(cmd)}")
+    return 0
+
+
+def _bench(cmd: BenchConfig) -> int:
+    summary = run_bench(cmd)
+    print((Path(cmd.out) / "table.md").read_text())
+    print(f"summary: {Path(cmd.out) / 'summary.json'}")
+    return 0 if summary["overall"]["errors"] == 0 else 1
+
+
+RUNNERS = {SimulateConfig: _simulate, DemoConfig: _demo, ModelConfig: _model, VerifyConfig: _verify,
+           GenerateConfig: _generate, TrainConfig: _train, BenchConfig: _bench}
+
+
 def _run(cmd) -> int:
-    from siam import pipeline
+    return RUNNERS[type(cmd)](cmd)
 
-    if isinstance(cmd, SimulateConfig):
-        r = pipeline.simulate(cmd)
-        print(f"capture: {r.capture_dir}")
-        print(f"moved: {r.moved} ({r.reason})")
-        print(f"wall time: {r.wall_s:.1f} s")
-        return 0
-    if isinstance(cmd, DemoConfig):
-        out = pipeline.demo(cmd)
-        r = out.pop("result")
-        m = out.pop("model_result")
-        print(f"simulated: moved {r.moved} ({r.reason}); {r.wall_s:.1f} s")
-        _print_joints(m)
-        seg = m.evaluation.metrics.segmentation
-        print(f"against ground truth: AP50 moved part {seg.ap50_moved}, all movable parts {seg.ap50_all}")
-        for row in m.evaluation.metrics.joints:
-            if row.pred_type is None:
-                print(f"  {row.part}: no moving proposal overlaps it")
-                continue
-            state = "-" if row.state_error is None else f"{row.state_error:.4f} {row.state_unit}"
-            print(f"  {row.part}: type {'right' if row.type_correct else 'wrong'}, axis error "
-                  f"{row.axis_angle_error_deg:.2f} deg, state error {state}")
-        if m.shape_metrics is not None:
-            _print_shape(m.shape_metrics)
-        report = out.pop("verify")
-        print(report.table())
-        print(f"model URDF:               {out.pop('urdf')}")
-        print(f"ground-truth object URDF: {out.pop('gt_urdf')}")
-        print(f"capture folder:           {out.pop('capture')}")
-        print(f"model:                    {out.pop('model')}")
-        print(f"metrics:                  {out.pop('metrics')}")
-        for name, path in out.items():
-            print(f"picture ({name}): {path}")
-        return 0 if report.passed else 1
-    if isinstance(cmd, ModelConfig):
-        r = pipeline.model(cmd)
-        print(f"model folder: {r.out}")
-        _print_joints(r)
-        if r.evaluation is not None:
-            seg = r.evaluation.metrics.segmentation
-            print(f"metrics: {r.out / 'metrics.json'} (AP50 moved {seg.ap50_moved}, all {seg.ap50_all})")
-        if r.shape_metrics is not None:
-            _print_shape(r.shape_metrics)
-        if r.urdf is not None:
-            print(f"URDF: {r.urdf}  (check it: siam verify {r.urdf})")
-        return 0
-    if isinstance(cmd, VerifyConfig):
-        from siam.export.verify import verify
 
-        report = verify(cmd)
-        print(report.table())
-        print(f"{cmd.urdf}: {'all checks passed' if report.passed else 'FAILED'}")
-        return 0 if report.passed else 1
-    if isinstance(cmd, GenerateConfig):
-        from siam.generate import generate_pairs
+def _help(argv: list[str]) -> tuple[list[str], int | None]:
+    """Answer ``siam CMD --help [GROUP]`` for the commands with a short help; ``--help-all`` is
+    passed to tyro as ``--help``. Returns the arguments to parse and an exit code when answered."""
+    if argv[:1] and argv[0] in SHORT_HELP and "--help-all" in argv:
+        return [a if a != "--help-all" else "--help" for a in argv], None
+    asks = [i for i, a in enumerate(argv) if a in ("-h", "--help")]
+    if not argv[:1] or argv[0] not in SHORT_HELP or not asks:
+        return argv, None
+    cls, common, positional = SHORT_HELP[argv[0]]
+    rest = argv[asks[0] + 1:]
+    if not rest or rest[0].startswith("-"):
+        print(short_help(cls, argv[0], common, positional), end="")
+        return argv, 0
+    text = group_help(cls, argv[0], rest[0])
+    if text is None:
+        groups = ", ".join(f.name for f in fields(cls) if f.name in _group_names(cls))
+        print(f"siam: error: --help {rest[0]}: expected one of {groups}", file=sys.stderr)
+        return argv, 2
+    print(text, end="")
+    return argv, 0
 
-        print(f"training pairs: {generate_pairs(cmd)}")
-        return 0
-    if isinstance(cmd, TrainConfig):
-        from siam.perceive.train import train_segmenter
 
-        print(f"weights: {train_segmenter(cmd)}")
-        return 0
-    if isinstance(cmd, BenchConfig):
-        from siam.bench import run_bench
+def _group_names(cls) -> set[str]:
+    return {f.name for f in fields(cls) if is_dataclass(f.default)}
 
-        summary = run_bench(cmd)
-        print((Path(cmd.out) / "table.md").read_text())
-        print(f"summary: {Path(cmd.out) / 'summary.json'}")
-        return 0 if summary["overall"]["errors"] == 0 else 1
-    raise AssertionError(f"unhandled command {type(cmd).__name__}")
+
+def _config_message(exc: ConfigError, argv: list[str]) -> str:
+    """A nested config's problems under the flags this command gives it (``--cloud.voxel``)."""
+    commands = {"train": TrainConfig} | {name: cls for name, (cls, _, _) in SHORT_HELP.items()}
+    top = commands.get(argv[0]) if argv else None
+    where = prefixes(top).get(exc.config_type, []) if top is not None else []
+    if len(where) != 1:
+        return str(exc)
+    return format_problems(f"{argv[0]} options", prefixed(exc.problems, where[0]))
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    argv, answered = _help(argv)
+    if answered is not None:
+        return answered
     if argv[:1] == ["train"] and (len(argv) < 2 or argv[1] not in TRAINABLE):
         print(f"siam: error: train: expected one of {', '.join(TRAINABLE)}, got {argv[1] if len(argv) > 1 else 'nothing'}",
               file=sys.stderr)
@@ -138,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             cmd = tyro.cli(Command, args=argv)
         return _run(cmd)
+    except ConfigError as exc:
+        print(f"siam: error: {_config_message(exc, argv)}", file=sys.stderr)
+        return exc.exit_code
     except SiamError as exc:
         print(f"siam: error: {exc}", file=sys.stderr)
         return exc.exit_code

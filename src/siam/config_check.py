@@ -11,7 +11,7 @@ import math
 from dataclasses import fields, is_dataclass
 from numbers import Real
 
-from siam.errors import InvalidInputError, format_problems
+from siam.errors import ConfigError
 
 
 def flag(name: str) -> str:
@@ -52,8 +52,8 @@ def check_config(cfg, extra: list[str] | None = None) -> None:
     """Raise one error listing every problem of ``cfg`` (and the caller's ``extra`` ones).
 
     Raises:
-        InvalidInputError: a number is not finite or out of its range.
+        ConfigError: a number is not finite or out of its range.
     """
     problems = config_problems(cfg) + list(extra or [])
     if problems:
-        raise InvalidInputError(format_problems(type(cfg).__name__, problems))
+        raise ConfigError(type(cfg), problems)

@@ -11,6 +11,16 @@ class InvalidInputError(SiamError):
     """An argument, file or field is not what the contract expects."""
 
 
+class ConfigError(InvalidInputError):
+    """A configuration holds values out of range; ``problems`` each start with the field's flag
+    as the config names it alone (``--voxel``), which a command nesting the config prefixes."""
+
+    def __init__(self, config_type: type, problems: list[str]) -> None:
+        super().__init__(format_problems(config_type.__name__, problems))
+        self.config_type = config_type
+        self.problems = problems
+
+
 class ContractError(InvalidInputError):
     """A data contract (``siam.types``) was built from values that break it."""
 

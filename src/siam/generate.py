@@ -49,9 +49,13 @@ class GenerateConfig:
     pairs_per_object: int = 6
     """Pairs rendered from each generated object (other camera, part and motion)."""
     width: int = 640
+    """Image width (pixels)."""
     height: int = 480
+    """Image height (pixels)."""
     depth_noise: bool = True
+    """Structured-light depth noise (off gives exact depth)."""
     overwrite: bool = False
+    """Replace an existing dataset folder (only once the new one is complete)."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -89,7 +93,7 @@ def _random_camera(scene, rng: np.random.Generator) -> np.ndarray:
     return look_at_camera(center + dist * direction, center + rng.normal(0, 0.02, 3))
 
 
-def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics, noise: DepthNoiseConfig,
+def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics, noise: DepthNoiseConfig | None,
                      rng: np.random.Generator, workdir: Path) -> list[dict]:
     asset = generate(category, seed)
     urdf = write_urdf(asset, workdir / f"{category}_{seed}")
@@ -156,7 +160,7 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
         raise InvalidInputError(f"generate: expected n >= 1 and pairs_per_object >= 1, got {cfg.n}, {cfg.pairs_per_object}")
     check_output_folder(cfg.out, cfg.overwrite, kind="dataset")
     K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
-    noise = DepthNoiseConfig(enabled=cfg.depth_noise)
+    noise = DepthNoiseConfig() if cfg.depth_noise else None
     seed0 = TRAIN_SEED_BASE if cfg.split == "train" else 500_000
     rng = np.random.default_rng(seed0)
     pairs: list[dict] = []

@@ -58,7 +58,7 @@ from siam.perceive.flow import FlowConfig
 from siam.reconstruct import ReconstructConfig
 from siam.registration import grasp_anchor
 from siam.selfcheck import Check, SelfCheckConfig, held_point_checks, replay_checks, trajectory_check
-from siam.sim.interaction import InteractionConfig, run_interaction
+from siam.sim.interaction import InteractionConfig, Recording, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
 from siam.sim.scene import Scene, build_scene, random_object_pose
@@ -91,15 +91,19 @@ class SimulateConfig:
     views: int = 8
     """RGB-D views recorded along the interaction."""
     depth_noise: bool = True
-    """Structured-light depth noise (off gives exact depth)."""
+    """Structured-light depth noise (``--noise.*``; off gives exact depth)."""
     width: int = 640
+    """Image width of the wrist camera (pixels)."""
     height: int = 480
+    """Image height of the wrist camera (pixels)."""
     yaw_deg: float = 0.0
     """Extra rotation of the object about z (external objects whose front is not +x)."""
     overwrite: bool = False
     """Replace an existing output folder (only once the new capture is complete)."""
     storage_layout: list[list[str]] | None = field(default=None, repr=False)
     """Storage only: rows of cells from the bottom, each 'drawer' or 'door'."""
+    interaction: InteractionConfig = InteractionConfig()
+    noise: DepthNoiseConfig = DepthNoiseConfig()
 
     def sources(self) -> int:
         return sum(x is not None for x in (self.category, self.urdf, self.mjcf))
@@ -144,6 +148,45 @@ def _external_extent(cfg: SimulateConfig, K: CameraIntrinsics) -> np.ndarray:
     return np.stack([pts.min(axis=0), pts.max(axis=0)])
 
 
+@dataclass(frozen=True)
+class _ObjectSource:
+    """The object to simulate: its files, name, extent and the procedural asset (None: external)."""
+
+    asset: Asset | None
+    urdf: Path | None
+    mjcf: Path | None
+    name: str
+    extent: np.ndarray
+    source: str
+
+
+def _object_source(cfg: SimulateConfig, K: CameraIntrinsics, workdir: Path) -> _ObjectSource:
+    """Generate the procedural object into ``workdir``, or describe the external one."""
+    if cfg.category is not None:
+        options = {"layout": cfg.storage_layout} if cfg.storage_layout is not None else {}
+        if options and cfg.category != "storage":
+            raise InvalidInputError("storage_layout: only the storage category takes a layout")
+        asset = generate(cfg.category, cfg.seed, **options)
+        return _ObjectSource(asset, write_urdf(asset, workdir), None, asset.name, asset.extent,
+                             f"generated:{cfg.category}")
+    path = Path(cfg.urdf or cfg.mjcf)
+    return _ObjectSource(None, cfg.urdf, cfg.mjcf, path.parent.name + "/" + path.name, _external_extent(cfg, K),
+                         f"{'urdf' if cfg.urdf else 'mjcf'}:{path.resolve()}")
+
+
+def _ground_truth(scene: Scene, result, T_world_object: np.ndarray) -> GroundTruth:
+    """Ground truth at the pre-interaction state (the simulation is left at its final state)."""
+    final_qpos = scene.data.qpos.copy()
+    scene.data.qpos[:] = result.qpos_pre
+    mujoco.mj_kinematics(scene.model, scene.data)
+    gt = GroundTruth(parts=scene.parts, joints=scene.gt_joints(result.states_before, result.states_after),
+                     moved_part=result.grasped_part if result.moved else None, T_world_object=T_world_object,
+                     meshes=scene.part_meshes())
+    scene.data.qpos[:] = final_qpos
+    mujoco.mj_forward(scene.model, scene.data)
+    return gt
+
+
 def simulate(cfg: SimulateConfig) -> SimulateResult:
     """Simulate one interaction and write the capture folder ``cfg.out`` (all or nothing).
 
@@ -160,53 +203,32 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
     rng = np.random.default_rng(cfg.seed)
     workdir = Path(tempfile.mkdtemp(prefix="siam-object-"))
     try:
-        asset = None
-        if cfg.category is not None:
-            options = {"layout": cfg.storage_layout} if cfg.storage_layout is not None else {}
-            if options and cfg.category != "storage":
-                raise InvalidInputError("storage_layout: only the storage category takes a layout")
-            asset = generate(cfg.category, cfg.seed, **options)
-            urdf, mjcf, object_name = write_urdf(asset, workdir), None, asset.name
-            extent = asset.extent
-            source = f"generated:{cfg.category}"
-        else:
-            urdf, mjcf = cfg.urdf, cfg.mjcf
-            extent = _external_extent(cfg, K)
-            object_name = Path(urdf or mjcf).parent.name + "/" + Path(urdf or mjcf).name
-            source = f"{'urdf' if urdf else 'mjcf'}:{Path(urdf or mjcf).resolve()}"
-        T_world_object = random_object_pose(extent, rng) @ (_yaw(cfg.yaw_deg) if asset is None else np.eye(4))
-        scene = build_scene(T_world_object, K, urdf=urdf, mjcf=mjcf, object_name=object_name)
-        _set_initial_state(scene, asset)
-        interaction = InteractionConfig(views=cfg.views, noise=DepthNoiseConfig(enabled=cfg.depth_noise))
+        obj = _object_source(cfg, K, workdir)
+        T_world_object = random_object_pose(obj.extent, rng) @ (_yaw(cfg.yaw_deg) if obj.asset is None else np.eye(4))
+        scene = build_scene(T_world_object, K, urdf=obj.urdf, mjcf=obj.mjcf, object_name=obj.name)
+        _set_initial_state(scene, obj.asset)
 
         def grasp_fn(s: Scene, pre):
-            if asset is not None:
-                return handle_grasp(s, asset, pre, rng, cfg.part)
+            if obj.asset is not None:
+                return handle_grasp(s, obj.asset, pre, rng, cfg.part)
             return surface_grasp(s, pre, rng, cfg.part)
 
-        result, grasp = run_interaction(scene, grasp_fn, interaction, rng)
-        # Ground truth at the pre-interaction state.
-        final_qpos = scene.data.qpos.copy()
-        scene.data.qpos[:] = result.qpos_pre
-        mujoco.mj_kinematics(scene.model, scene.data)
-        gt = GroundTruth(parts=scene.parts, joints=scene.gt_joints(result.states_before, result.states_after),
-                         moved_part=result.grasped_part if result.moved else None, T_world_object=T_world_object,
-                         meshes=scene.part_meshes())
-        scene.data.qpos[:] = final_qpos
-        mujoco.mj_forward(scene.model, scene.data)
-        meta = CaptureMeta(robot=ROBOT_NAME, object_name=object_name, grasp_source=grasp.source, moved=result.moved,
+        recording = Recording(cfg.views, cfg.noise if cfg.depth_noise else None)
+        result, grasp = run_interaction(scene, grasp_fn, cfg.interaction, rng, recording)
+        gt = _ground_truth(scene, result, T_world_object)
+        meta = CaptureMeta(robot=ROBOT_NAME, object_name=obj.name, grasp_source=grasp.source, moved=result.moved,
                            moved_reason=result.reason, seed=cfg.seed, depth_noise=cfg.depth_noise, sim=True)
         capture = Capture(pre=result.pre, post=result.post, views=result.views, trajectory=result.trajectory,
                           grasp=grasp, meta=meta)
 
         def object_files(dst: Path) -> None:
-            if asset is not None:
+            if obj.asset is not None:
                 shutil.copytree(workdir, dst)
             else:
-                copy_model_files(Path(urdf or mjcf), dst)
+                copy_model_files(Path(obj.urdf or obj.mjcf), dst)
 
         def fill(folder: Path) -> None:
-            write_capture(capture, folder, gt, object_files, source)
+            write_capture(capture, folder, gt, object_files, obj.source)
             write_config(folder, cfg, cfg.seed)
 
         out = write_atomically(cfg.out, fill, "capture", overwrite=cfg.overwrite, inputs=inputs)
@@ -227,8 +249,11 @@ class DemoConfig:
     out: Path = Path("runs/demo")
     """Run folder: capture/, model/ and figures/ go inside."""
     seed: int = 0
+    """Seeds the object, its pose, the interaction and the depth noise."""
     views: int = 8
+    """RGB-D views recorded along the interaction."""
     depth_noise: bool = True
+    """Structured-light depth noise (off gives exact depth)."""
 
     def __post_init__(self) -> None:
         check_config(self)

@@ -351,23 +351,6 @@ class JointEstimate:
 
 
 @dataclass(frozen=True)
-class PartMesh:
-    """A watertight triangle mesh of one part (``trimesh.Trimesh``), world frame."""
-
-    part_id: int
-    mesh: Any  # trimesh.Trimesh
-
-
-@dataclass(frozen=True)
-class ArticulatedModel:
-    """What ``siam model`` produces: a static base and one joint per movable part."""
-
-    parts: list[PartMesh]
-    joints: dict[int, JointEstimate]  # part id -> joint
-    base: int = 0
-
-
-@dataclass(frozen=True)
 class GTPart:
     """A rigid part of the ground truth: the links fused to it by fixed joints."""
 

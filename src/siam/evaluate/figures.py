@@ -10,7 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from siam.types import Capture, RGBDFrame  # noqa: E402
+from siam.raycast import camera_rays, mesh_scene
+from siam.types import Capture, JointType, RGBDFrame  # noqa: E402
 
 
 def project(frame: RGBDFrame, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -113,8 +114,6 @@ def _over_rgb(frame: RGBDFrame, title: str):
 def model_figures(frame: RGBDFrame, points: np.ndarray, flow: np.ndarray, proposals, moving: np.ndarray,
                   joints: dict, folder: Path) -> dict[str, Path]:
     """Segmentation, scene flow and estimated axes drawn over the pre-interaction RGB view."""
-    from siam.types import JointType
-
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     paths = {}
@@ -173,8 +172,6 @@ def model_figures(frame: RGBDFrame, points: np.ndarray, flow: np.ndarray, propos
 def _raycast(meshes: list, T_world_cam: np.ndarray, K, scale: float = 0.5) -> np.ndarray:
     """Shaded render of ``meshes`` (one colour each) from a pinhole camera (OpenCV axes)."""
     import open3d.core as o3c
-
-    from siam.raycast import camera_rays, mesh_scene
 
     scene = mesh_scene(meshes)
     W, H = int(K.width * scale), int(K.height * scale)

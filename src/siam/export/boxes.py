@@ -15,6 +15,7 @@ import trimesh
 from scipy import ndimage
 
 from siam.geometry import apply, joint_transform
+from siam.raycast import mesh_scene
 from siam.types import JointType
 
 
@@ -33,8 +34,6 @@ class MovingLink:
 def occupancy(mesh: trimesh.Trimesh, centres: np.ndarray) -> np.ndarray:
     """Which points lie inside the closed ``mesh`` (ray parity, Open3D/Embree)."""
     import open3d.core as o3c
-
-    from siam.raycast import mesh_scene
 
     return mesh_scene([mesh]).compute_occupancy(o3c.Tensor(centres.astype(np.float32))).numpy().astype(bool)
 

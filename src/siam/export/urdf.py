@@ -26,7 +26,9 @@ import trimesh
 
 from siam.config_check import check_config
 from siam.errors import ExportError, InvalidInputError, format_problems
+from siam.export.boxes import MovingLink, box_collisions
 from siam.geometry import apply, joint_transform
+from siam.raycast import mesh_scene
 from siam.types import JointEstimate, JointType
 from siam.urdf_io import parse_xml_strict
 
@@ -200,54 +202,14 @@ def export_urdf(
     if cfg.collision not in ("boxes", "vhacd"):
         raise InvalidInputError(f"collision: expected 'boxes' or 'vhacd', got {cfg.collision!r}")
     (folder / MESH_DIR).mkdir()
+    boxes, box_notes, box_seconds = _box_pieces(base, parts, T_base_world, cfg) if cfg.collision == "boxes" \
+        else (None, [], 0.0)
     joints, written, swept = [], {}, []
-    boxes: dict[str, list[trimesh.Trimesh]] | None = None
-    box_notes: list[str] = []
-    box_seconds = 0.0
-    if cfg.collision == "boxes":
-        from siam.export.boxes import MovingLink, box_collisions
-
-        t0 = time.perf_counter()
-        moving = []
-        for part in parts:
-            j = part.joint
-            axis = T_base_world[:3, :3] @ j.axis
-            axis = axis / np.linalg.norm(axis)
-            mesh_base = _transformed(part.mesh, T_base_world)
-            origin = apply(T_base_world, np.asarray(j.origin if j.origin is not None else part.mesh.centroid, float)[None])[0]
-            lower, upper = joint_limits(j, mesh_base, axis, cfg)
-            moving.append(MovingLink(part.name, mesh_base, j.type, axis, origin, (lower, upper)))
-        boxes, box_notes = box_collisions(_transformed(base, T_base_world), moving, cfg.box_pitch_m,
-                                          cfg.max_collision_pieces)
-        box_seconds = time.perf_counter() - t0
     for part in parts:
-        j = part.joint
-        axis = T_base_world[:3, :3] @ j.axis
-        axis = axis / np.linalg.norm(axis)
-        # A revolute joint frame sits on the axis; a prismatic one has no preferred point, so
-        # the part's centroid keeps the frame on the part.
-        anchor_world = j.origin if j.type is JointType.REVOLUTE else part.mesh.centroid
-        T_base_joint = np.eye(4)
-        T_base_joint[:3, 3] = apply(T_base_world, np.asarray(anchor_world, float)[None])[0]
-        mesh_local = _transformed(part.mesh, np.linalg.inv(T_base_joint) @ T_base_world)
-        lower, upper = joint_limits(j, mesh_local, axis, cfg)
-        given = None if boxes is None else [_transformed(b, np.linalg.inv(T_base_joint)) for b in boxes[part.name]]
-        written[part.name] = _write_link(folder, part.name, mesh_local, cfg, inset=cfg.part_collision_inset_m,
-                                         pieces=given)
-        # Where a part is too thin for the full inset, the gap asked of the base shrinks with it.
-        gap = min(cfg.min_part_clearance_m, 0.8 * written[part.name].inset)
-        if boxes is None:
-            swept.append((_swept_points(written[part.name].pieces, T_base_joint, j.type, axis, (lower, upper)), gap))
-        revolute = j.type is JointType.REVOLUTE
-        joints.append(yd.Joint(
-            name=joint_name(part.name), type=j.type.value, parent=BASE_LINK, child=part.name,
-            origin=T_base_joint, axis=axis,
-            limit=yd.Limit(effort=cfg.revolute_effort if revolute else cfg.prismatic_effort,
-                           velocity=cfg.revolute_velocity if revolute else cfg.prismatic_velocity,
-                           lower=lower, upper=upper),
-            dynamics=yd.Dynamics(damping=cfg.revolute_damping if revolute else cfg.prismatic_damping,
-                                 friction=cfg.revolute_friction if revolute else cfg.prismatic_friction),
-        ))
+        joint, written[part.name], moved = _movable_link(folder, part, T_base_world, cfg, boxes)
+        joints.append(joint)
+        if moved is not None:
+            swept.append(moved)
     # The base goes last: its pieces are cut until they clear the parts' swept pieces.
     written = {BASE_LINK: _write_link(folder, BASE_LINK, _transformed(base, T_base_world), cfg,
                                       obstacles=swept, pieces=None if boxes is None else boxes[BASE_LINK]),
@@ -271,6 +233,59 @@ def export_urdf(
         + ([f"T_world_base: the base z axis is tilted {tilt:.1f} deg from the world's; simulators "
             "apply gravity along the base frame's -z"] if tilt > 1.0 else []),
     )
+
+
+def _box_pieces(base: trimesh.Trimesh, parts: list[ExportPart], T_base_world: np.ndarray,
+                cfg: ExportConfig) -> tuple[dict[str, list[trimesh.Trimesh]], list[str], float]:
+    """Box collision pieces of every link (base frame), their notes and the time they took."""
+    t0 = time.perf_counter()
+    moving = []
+    for part in parts:
+        j = part.joint
+        axis = T_base_world[:3, :3] @ j.axis
+        axis = axis / np.linalg.norm(axis)
+        mesh_base = _transformed(part.mesh, T_base_world)
+        origin = apply(T_base_world, np.asarray(j.origin if j.origin is not None else part.mesh.centroid, float)[None])[0]
+        lower, upper = joint_limits(j, mesh_base, axis, cfg)
+        moving.append(MovingLink(part.name, mesh_base, j.type, axis, origin, (lower, upper)))
+    boxes, notes = box_collisions(_transformed(base, T_base_world), moving, cfg.box_pitch_m, cfg.max_collision_pieces)
+    return boxes, notes, time.perf_counter() - t0
+
+
+def _movable_link(folder: Path, part: ExportPart, T_base_world: np.ndarray, cfg: ExportConfig,
+                  boxes: dict[str, list[trimesh.Trimesh]] | None):
+    """Write one movable link; its URDF joint, the written link, and (without box pieces) the
+    points its collision pieces sweep with the clearance the base must keep from them."""
+    import yourdfpy as yd
+
+    j = part.joint
+    axis = T_base_world[:3, :3] @ j.axis
+    axis = axis / np.linalg.norm(axis)
+    # A revolute joint frame sits on the axis; a prismatic one has no preferred point, so
+    # the part's centroid keeps the frame on the part.
+    anchor_world = j.origin if j.type is JointType.REVOLUTE else part.mesh.centroid
+    T_base_joint = np.eye(4)
+    T_base_joint[:3, 3] = apply(T_base_world, np.asarray(anchor_world, float)[None])[0]
+    mesh_local = _transformed(part.mesh, np.linalg.inv(T_base_joint) @ T_base_world)
+    lower, upper = joint_limits(j, mesh_local, axis, cfg)
+    given = None if boxes is None else [_transformed(b, np.linalg.inv(T_base_joint)) for b in boxes[part.name]]
+    written = _write_link(folder, part.name, mesh_local, cfg, inset=cfg.part_collision_inset_m, pieces=given)
+    # Where a part is too thin for the full inset, the gap asked of the base shrinks with it.
+    gap = min(cfg.min_part_clearance_m, 0.8 * written.inset)
+    swept = None
+    if boxes is None:
+        swept = (_swept_points(written.pieces, T_base_joint, j.type, axis, (lower, upper)), gap)
+    revolute = j.type is JointType.REVOLUTE
+    joint = yd.Joint(
+        name=joint_name(part.name), type=j.type.value, parent=BASE_LINK, child=part.name,
+        origin=T_base_joint, axis=axis,
+        limit=yd.Limit(effort=cfg.revolute_effort if revolute else cfg.prismatic_effort,
+                       velocity=cfg.revolute_velocity if revolute else cfg.prismatic_velocity,
+                       lower=lower, upper=upper),
+        dynamics=yd.Dynamics(damping=cfg.revolute_damping if revolute else cfg.prismatic_damping,
+                             friction=cfg.revolute_friction if revolute else cfg.prismatic_friction),
+    )
+    return joint, written, swept
 
 
 @dataclass
@@ -532,8 +547,6 @@ def _hull(points: np.ndarray) -> trimesh.Trimesh | None:
 def _concavity(piece: trimesh.Trimesh, hull: trimesh.Trimesh, spacing: float) -> float:
     """Largest distance from ``hull``'s surface to ``piece`` (how far the hull bridges empty space)."""
     import open3d as o3d
-
-    from siam.raycast import mesh_scene
 
     scene = mesh_scene([piece])
     n = int(np.clip(hull.area / spacing**2, 200, 20_000))

@@ -30,6 +30,7 @@ import tyro
 from siam.config_check import config_problems, flag
 from siam.errors import InvalidInputError, ObjectFormatError, UnknownNameError, format_problems
 from siam.outputs import write_json
+from siam.raycast import camera_rays, mesh_scene
 from siam.types import CameraIntrinsics
 from siam.urdf_io import load_urdf
 
@@ -871,8 +872,6 @@ def _check_replay(engine: str, sim: _Sim, model: _Model, replay: ReplaySpec | No
 def _raycast_points(meshes: list[trimesh.Trimesh], K: CameraIntrinsics, T_world_cam: np.ndarray) -> np.ndarray:
     """World points the camera (OpenCV: x right, y down, z forward) sees on ``meshes``."""
     import open3d as o3d
-
-    from siam.raycast import camera_rays, mesh_scene
 
     scene = mesh_scene(meshes)
     v, u = np.mgrid[0:K.height, 0:K.width]

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from siam.objects.asset import Asset, Link
+from siam.objects.asset import Asset, Link, box_between
 from siam.objects.furniture import BODY_COLOURS, HANDLE_COLOURS, carcass, pick, top_lid
 
 
@@ -13,8 +13,6 @@ def generate(rng: np.random.Generator) -> Asset:
     base = Link("base")
     carcass(base, w, d, h, t, body, top=False)
     # Close the front too: a box has four walls.
-    from siam.objects.asset import box_between
-
     base.pieces.append(box_between((d / 2 - t, -w / 2, 0.0), (d / 2, w / 2, h), body))
     lid, joint = top_lid("lid", "base", d, w, h, t, body, handle, upper=rng.uniform(1.6, 2.2))
     return Asset("box", "box", [base, lid], [joint])

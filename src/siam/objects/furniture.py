@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from siam.objects.asset import JointSpec, Link, Piece, box_between, make_handle
+from siam.objects.asset import JointSpec, Link, Piece, box_between, cylinder, make_handle
 from siam.types import JointType
 
 BODY_COLOURS = [
@@ -119,8 +119,6 @@ def top_lid(name: str, parent: str, d: float, w: float, z: float, t: float, rgba
 
 def knobs(link: Link, x_face: float, ys, z: float, rgba, radius: float = 0.012) -> None:
     """Decorative knobs (fixed to the body) on a front face."""
-    from siam.objects.asset import cylinder
-
     for y in ys:
         link.pieces.append(cylinder((x_face + 0.008, y, z), radius, 0.016, "x", rgba))
 

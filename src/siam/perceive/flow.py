@@ -186,38 +186,13 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
     if len(src) > cfg.max_icp_points:
         src = src[rng.choice(len(src), cfg.max_icp_points, replace=False)]
 
-    hypotheses: dict[str, np.ndarray] = {}
-    T = np.eye(4)
-    T[:3, 3] = arrived.mean(axis=0) - left.mean(axis=0)
-    hypotheses["centroid shift"] = T
     path = grasp_path(trajectory) if cfg.use_trajectory else None
-    if path is not None:
-        T = np.eye(4)
-        T[:3, 3] = path[-1] - path[0]
-        hypotheses["grasp translation"] = T
-        R = _circle_rotation(path)
-        if R is not None:
-            hypotheses["grasp rotation"] = R
-
+    hypotheses = _hypotheses(left, arrived, path)
     # Score both ways: the motion must carry what left onto the post cloud and bring what arrived
     # back onto the pre cloud; a fit sliding the left points along a surface fails the second.
     back = arrived if len(arrived) <= cfg.max_icp_points else arrived[rng.choice(len(arrived), cfg.max_icp_points, replace=False)]
+    score = _MotionScore(src, back, pre_frame, post_frame, tree_pre, tree_post, path, cfg)
     best = None
-    # A moved surface may turn away from the camera, so hidden is no evidence against the motion;
-    # a point the camera sees past is. Score: explained 1, hidden 1/2, contradicted 0.
-    credit = np.array([1.0, 0.5, 0.0])
-
-    def score(T: np.ndarray) -> float:
-        fwd = _evidence(apply(T, src), post_frame, tree_post, tol)
-        bwd = _evidence(apply(np.linalg.inv(T), back), pre_frame, tree_pre, tol)
-        s = float((credit[fwd].mean() + credit[bwd].mean()) / 2)
-        if path is not None:
-            # The gripper held the part: the motion must carry the grasped point along with it.
-            # Two views alone can be ambiguous (a lid whose outer face turns edge-on).
-            miss = float(np.linalg.norm(apply(T, path[:1])[0] - path[-1]))
-            s *= float(np.exp(-0.5 * (miss / cfg.grasp_tolerance) ** 2))
-        return s
-
     for name, T0 in hypotheses.items():
         T_icp = trimmed_icp(src, tree_post, post_dense, T0, cfg.icp_iterations, cfg.icp_trim)
         # ICP on a partial, partly hidden set can drift from a good start: keep whichever is better.
@@ -226,10 +201,64 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
             if best is None or s > best[0]:
                 best = (s, label, T)
     support, name, T = best
+    T, support, name, moving = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T, support, name,
+                                               score, rng, cfg)
+    T_pinned = pin_to_grasp(T, None if path is None else (path[0], path[-1]), cfg.grasp_pin, cfg.grasp_tolerance)
+    if T_pinned is not T:
+        T, name = T_pinned, f"{name} + grasp pin"
+        moving = _assign(P, T, post_frame, tree_post, cfg)
+    flow = np.where(moving[:, None], apply(T, P) - P, 0.0)
+    return FlowEstimate(SceneFlow(points=P, flow=flow), moving, T, len(left), float(support), name,
+                        SolverStatus.CONVERGED, centroid, len(arrived))
 
+
+def _hypotheses(left: np.ndarray, arrived: np.ndarray, path: np.ndarray | None) -> dict[str, np.ndarray]:
+    """Initial motions: the shift between what left and what arrived, and, while the gripper
+    held the part, its path's translation and the rotation of the circle it followed."""
+    T = np.eye(4)
+    T[:3, 3] = arrived.mean(axis=0) - left.mean(axis=0)
+    hypotheses = {"centroid shift": T}
+    if path is not None:
+        T = np.eye(4)
+        T[:3, 3] = path[-1] - path[0]
+        hypotheses["grasp translation"] = T
+        R = _circle_rotation(path)
+        if R is not None:
+            hypotheses["grasp rotation"] = R
+    return hypotheses
+
+
+class _MotionScore:
+    """How well a motion explains the change, in [0, 1]: what left must land on surfaces the post
+    camera saw, what arrived must go back onto surfaces the pre camera saw. A moved surface may
+    turn away from the camera, so hidden is no evidence against the motion; a point the camera
+    sees past is. Explained 1, hidden 1/2, contradicted 0."""
+
+    CREDIT = np.array([1.0, 0.5, 0.0])
+
+    def __init__(self, src, back, pre_frame, post_frame, tree_pre, tree_post, path, cfg: FlowConfig) -> None:
+        self.src, self.back, self.pre_frame, self.post_frame = src, back, pre_frame, post_frame
+        self.tree_pre, self.tree_post, self.path, self.cfg = tree_pre, tree_post, path, cfg
+
+    def __call__(self, T: np.ndarray) -> float:
+        tol = self.cfg.static_threshold
+        fwd = _evidence(apply(T, self.src), self.post_frame, self.tree_post, tol)
+        bwd = _evidence(apply(np.linalg.inv(T), self.back), self.pre_frame, self.tree_pre, tol)
+        s = float((self.CREDIT[fwd].mean() + self.CREDIT[bwd].mean()) / 2)
+        if self.path is not None:
+            # The gripper held the part: the motion must carry the grasped point along with it.
+            # Two views alone can be ambiguous (a lid whose outer face turns edge-on).
+            miss = float(np.linalg.norm(apply(T, self.path[:1])[0] - self.path[-1]))
+            s *= float(np.exp(-0.5 * (miss / self.cfg.grasp_tolerance) ** 2))
+        return s
+
+
+def _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T, support, name, score, rng,
+                    cfg: FlowConfig) -> tuple[np.ndarray, float, str, np.ndarray]:
+    """Refine the motion on the whole moving part (the changed points alone miss what slid along
+    itself), keeping the refinement only when it explains the changes at least as well; the
+    motion, its score and name, and the points it moves."""
     moving = _assign(P, T, post_frame, tree_post, cfg)
-    # Refine on the whole moving part (the changed points alone miss what slid along itself),
-    # keeping the refinement only when it explains the changes at least as well.
     near = cKDTree(P).query(pre_dense)[1]
     part = pre_dense[moving[near]]
     if len(part) >= cfg.min_changed_points:
@@ -240,44 +269,4 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
         if s_ref >= support:
             T, support, name = T_ref, s_ref, f"{name} + part refinement"
             moving = _assign(P, T, post_frame, tree_post, cfg)
-    T_pinned = pin_to_grasp(T, None if path is None else (path[0], path[-1]), cfg.grasp_pin, cfg.grasp_tolerance)
-    if T_pinned is not T:
-        T, name = T_pinned, f"{name} + grasp pin"
-        moving = _assign(P, T, post_frame, tree_post, cfg)
-    flow = np.where(moving[:, None], apply(T, P) - P, 0.0)
-    return FlowEstimate(SceneFlow(points=P, flow=flow), moving, T, len(left), float(support), name,
-                        SolverStatus.CONVERGED, centroid, len(arrived))
-
-
-@dataclass(frozen=True)
-class NSFPConfig:
-    """The comparison baseline: a neural-scene-flow-prior style fit (Li et al. 2021)."""
-
-    iterations: int = 500
-    hidden: int = 128
-    lr: float = 3e-3
-    seed: int = 0
-
-
-def nsfp_flow(pre: ObjectCloud, post: ObjectCloud, cfg: NSFPConfig = NSFPConfig()) -> SceneFlow:
-    """Flow as a small MLP of position, fitted so that the moved pre cloud matches the post cloud
-    (two-way Chamfer). Kept to measure the rigid-motion-aware estimator against; not the default."""
-    import torch
-
-    torch.manual_seed(cfg.seed)
-    P = torch.as_tensor(pre.sampled.points, dtype=torch.float32)
-    Q = torch.as_tensor(post.sampled.points, dtype=torch.float32)
-    center = P.mean(dim=0)
-    net = torch.nn.Sequential(torch.nn.Linear(3, cfg.hidden), torch.nn.ReLU(), torch.nn.Linear(cfg.hidden, cfg.hidden),
-                              torch.nn.ReLU(), torch.nn.Linear(cfg.hidden, 3))
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
-    for _ in range(cfg.iterations):
-        moved = P + net(P - center)
-        d = torch.cdist(moved, Q)
-        loss = d.min(dim=1).values.mean() + d.min(dim=0).values.mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    with torch.no_grad():
-        flow = net(P - center).numpy().astype(np.float64)
-    return SceneFlow(points=pre.sampled.points, flow=flow)
+    return T, support, name, moving

@@ -58,6 +58,7 @@ class ReconstructConfig:
     extent_margin: float = 0.002
     """The occupied extent reaches this far beyond the observed points."""
     outlier_neighbours: int = 8
+    """The neighbour (by rank) whose distance decides whether a point is a stray."""
     outlier_factor: float = 3.0
     """Points whose outlier_neighbours-th neighbour is farther than outlier_factor times the
     median such distance are strays (depth edges) and do not shape the extent."""

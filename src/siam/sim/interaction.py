@@ -11,13 +11,16 @@ moving a part by at most 40% of its range, used only to stop the arm, never by m
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import partial
+from typing import ClassVar
 
 import mujoco
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
+from siam.config_check import check_config
 from siam.errors import InvalidInputError, UnreachableError
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
 from siam.sim.robot import HOME_Q, IKSolver
@@ -33,24 +36,30 @@ IK_SEEDS = (HOME_Q, np.array([0.0, -0.9, -0.6, 0.0, 1.2, 0.0]), np.array([0.0, 0
 
 @dataclass(frozen=True)
 class InteractionConfig:
-    """How the arm interacts; the field comments are the CLI help."""
+    """How the arm interacts."""
 
-    views: int = 8  # RGB-D views recorded along the interaction
-    target_fraction: tuple[float, float] = (0.25, 0.37)  # fraction of the joint range to move, drawn per run
-    pregrasp_distance: float = 0.10  # m, stand-off before the final approach
-    touch_tolerance: float = 0.02  # m, the grasp engages when the fingertips are this close to the part
-    pull_lead: float = 0.03  # m, how far the compliant target runs ahead of the gripper
-    pull_speed: float = 0.08  # m/s, target speed of the handle during the pull
-    pull_timeout: float = 8.0  # s
+    target_fraction: tuple[float, float] = (0.25, 0.37)
+    """Range of the share of the joint range to move, drawn per run (at most the protocol's 0.4)."""
+    pregrasp_distance: float = 0.10
+    """Stand-off before the final approach (m)."""
+    touch_tolerance: float = 0.02
+    """The grasp engages when the fingertips are this close to the part (m)."""
+    pull_lead: float = 0.03
+    """How far the compliant target runs ahead of the gripper (m)."""
+    pull_speed: float = 0.08
+    """Target speed of the handle during the pull (m/s)."""
+    pull_timeout: float = 8.0
+    """The pull gives up after this long (s)."""
     control_hz: float = 100.0
-    noise: DepthNoiseConfig = field(default_factory=DepthNoiseConfig)
+    """Rate of the arm's position control loop (Hz)."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"control_hz", "pull_speed", "pull_timeout"})
 
     def __post_init__(self) -> None:
+        check_config(self)
         lo, hi = self.target_fraction
         if not 0 < lo <= hi <= PROTOCOL_MAX_FRACTION:
             raise InvalidInputError(f"target_fraction: expected 0 < lo <= hi <= {PROTOCOL_MAX_FRACTION}, got {self.target_fraction}")
-        if self.views < 0:
-            raise InvalidInputError(f"views: expected >= 0, got {self.views}")
 
 
 @dataclass
@@ -257,7 +266,20 @@ def fit_distance(K, corners: np.ndarray, center: np.ndarray, direction: np.ndarr
     return hi
 
 
-def run_interaction(scene: Scene, grasp_fn, cfg: InteractionConfig, rng: np.random.Generator) -> tuple[InteractionResult, GraspProposal]:
+@dataclass(frozen=True)
+class Recording:
+    """What the wrist camera records: views along the interaction, and the depth noise."""
+
+    views: int = 8
+    noise: DepthNoiseConfig | None = DepthNoiseConfig()
+
+    def __post_init__(self) -> None:
+        if self.views < 0:
+            raise InvalidInputError(f"views: expected >= 0, got {self.views}")
+
+
+def run_interaction(scene: Scene, grasp_fn, cfg: InteractionConfig, rng: np.random.Generator,
+                    recording: Recording = Recording()) -> tuple[InteractionResult, GraspProposal]:
     """Run the whole interaction.
 
     Args:
@@ -265,6 +287,7 @@ def run_interaction(scene: Scene, grasp_fn, cfg: InteractionConfig, rng: np.rand
         grasp_fn: ``(scene, pre_frame) -> GraspProposal``, called once the pre frame is taken.
         cfg: interaction settings.
         rng: the only source of randomness (noise, target fraction).
+        recording: views to record along the interaction, and the depth noise (None: exact).
 
     Returns:
         The recorded frames, trajectory and outcome, and the grasp that was executed.
@@ -272,22 +295,54 @@ def run_interaction(scene: Scene, grasp_fn, cfg: InteractionConfig, rng: np.rand
     run = _Runner(scene, cfg)
     renderer = FrameRenderer(scene)
     try:
-        return _interact(run, renderer, scene, grasp_fn, cfg, rng)
+        return _interact(run, renderer, scene, grasp_fn, cfg, rng, recording)
     finally:
         renderer.close()
 
 
-def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg, rng):  # noqa: PLR0915 (predates the size limit; issue 11 splits it)
+def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg, rng, rec: Recording):
+    """The phases in order: observe, pre frame, grasp, pull, release, look around, post frame, views.
+
+    The order of the simulation steps and of the draws from ``rng`` is part of the result.
+    """
+    d = scene.data
+    ik_check = partial(_camera_ik, run)
+    T_cam_obs, q_obs = _go_to_observation(run, scene, ik_check)
+    states_before = {p: scene.joint_state(p) for p in scene.part_joint}
+    qpos_pre = d.qpos.copy()
+    pre = renderer.render(0.0, rng, rec.noise)
+    grasp = grasp_fn(scene, pre)
+    t_start = d.time
+    _reach_and_close(run, grasp, cfg)
+    grasped, reason = _engage(run, scene, cfg)
+    if grasped is not None:
+        reason = _pull_and_let_go(run, scene, grasped, grasp, cfg, rng)
+    _open_and_retreat(run, grasp)
+    _look_around(run, T_cam_obs, q_obs, ik_check)
+    t_end = d.time
+    states_after = {p: scene.joint_state(p) for p in scene.part_joint}
+    post = renderer.render(t_end - t_start, rng, rec.noise)
+    # The views restore earlier states, then leave the simulation at the final state.
+    views = _render_views(run, renderer, rec, rng, t_start, t_end)
+    moved, reason = _outcome(scene, grasped, reason, states_before, states_after)
+    traj = _trajectory(run.log, t_start)
+    result = InteractionResult(pre, post, views, traj, grasped, moved, reason, states_before, states_after, qpos_pre)
+    return result, grasp
+
+
+def _camera_ik(run: _Runner, T_cam_cv: np.ndarray) -> tuple[bool, np.ndarray | None]:
+    """Whether the wrist camera can take the pose ``T_cam_cv`` (OpenCV axes), and the joints that do."""
+    T_gl = opengl_to_opencv(T_cam_cv)  # the conversion is its own inverse
+    for seed in IK_SEEDS:
+        q, ep, er = run.ik.solve(T_gl, seed, camera=True, iters=300)
+        if ep < 0.005 and er < np.radians(2):
+            return True, q
+    return False, None
+
+
+def _go_to_observation(run: _Runner, scene: Scene, ik_check) -> tuple[np.ndarray, np.ndarray]:
+    """Put the arm at the observation pose, let it settle, and start the recording there."""
     m, d, arm = scene.model, scene.data, scene.arm
-
-    def ik_check(T_cam_cv):
-        T_gl = opengl_to_opencv(T_cam_cv)  # the conversion is its own inverse
-        for seed in IK_SEEDS:
-            q, ep, er = run.ik.solve(T_gl, seed, camera=True, iters=300)
-            if ep < 0.005 and er < np.radians(2):
-                return True, q
-        return False, None
-
     T_cam_obs, q_obs = observation_camera(scene, ik_check)
     d.qpos[arm.qpos] = q_obs
     run.q_cmd = q_obs.copy()
@@ -296,12 +351,11 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     for key in run.log:  # the recording starts at the pre frame
         run.log[key].clear()
     run.snapshots.clear()
-    states_before = {p: scene.joint_state(p) for p in scene.part_joint}
-    qpos_pre = d.qpos.copy()
-    pre = renderer.render(0.0, rng, cfg.noise)
-    grasp = grasp_fn(scene, pre)
-    t_start = d.time
+    return T_cam_obs, q_obs
 
+
+def _reach_and_close(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig) -> None:
+    """Move to the pre-grasp stand-off, approach the grasp point in a straight line, close the gripper."""
     toward_robot = unit(np.array([-grasp.point[0], -grasp.point[1], 0.0]))
     R_grasp = grasp_orientation(grasp.approach, toward_robot)
     T_pre = np.eye(4)
@@ -315,32 +369,41 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     run.move_cartesian(T_grasp, 1.0, "grasp pose")
     run.set_gripper(True, 0.4)
 
+
+def _engage(run: _Runner, scene: Scene, cfg: InteractionConfig) -> tuple[int | None, str]:
+    """The part the closed gripper holds (None, and why, if none), tied to the hand by its grasp constraint."""
+    m, d, arm = scene.model, scene.data, scene.arm
     index = _surface_index(scene)
     tcp = run.tcp_pose()[:3, 3]
     touched, gap = _touching(scene, index, tcp)
-    grasped: int | None = None
-    reason = ""
     if touched is None or gap > cfg.touch_tolerance:
-        reason = f"the gripper closed {gap * 100:.1f} cm from the nearest object surface; nothing was grasped"
-    elif touched == 0:
-        reason = "the gripper closed on the static base; there is nothing there to move"
-    else:
-        grasped = touched
-    if grasped is not None:
-        eq = scene.grasp_eq[grasped]
-        body = scene.part_body[grasped]
-        # Anchor the ball joint where the fingertips are now, in both bodies' frames.
-        ee = arm.ee_body
-        m.eq_data[eq, 0:3] = (tcp - d.xpos[ee]) @ d.xmat[ee].reshape(3, 3)
-        m.eq_data[eq, 3:6] = (tcp - d.xpos[body]) @ d.xmat[body].reshape(3, 3)
-        d.eq_active[eq] = 1
-        run.active_eq = eq
-        reason = _pull(run, scene, grasped, grasp, cfg, rng)
-        # Stop where the arm is and let the part come to rest in the hand before letting go.
-        run.q_cmd = d.qpos[arm.qpos].copy()
-        run.hold(0.3)
-        d.eq_active[eq] = 0
-        run.active_eq = None
+        return None, f"the gripper closed {gap * 100:.1f} cm from the nearest object surface; nothing was grasped"
+    if touched == 0:
+        return None, "the gripper closed on the static base; there is nothing there to move"
+    eq = scene.grasp_eq[touched]
+    body = scene.part_body[touched]
+    # Anchor the ball joint where the fingertips are now, in both bodies' frames.
+    ee = arm.ee_body
+    m.eq_data[eq, 0:3] = (tcp - d.xpos[ee]) @ d.xmat[ee].reshape(3, 3)
+    m.eq_data[eq, 3:6] = (tcp - d.xpos[body]) @ d.xmat[body].reshape(3, 3)
+    d.eq_active[eq] = 1
+    run.active_eq = eq
+    return touched, ""
+
+
+def _pull_and_let_go(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: InteractionConfig, rng) -> str:
+    """Pull the engaged part, then stop, let it rest in the hand and release its constraint; say why the pull stopped."""
+    reason = _pull(run, scene, part, grasp, cfg, rng)
+    # Stop where the arm is and let the part come to rest in the hand before letting go.
+    run.q_cmd = scene.data.qpos[scene.arm.qpos].copy()
+    run.hold(0.3)
+    scene.data.eq_active[scene.grasp_eq[part]] = 0
+    run.active_eq = None
+    return reason
+
+
+def _open_and_retreat(run: _Runner, grasp: GraspProposal) -> None:
+    """Open the gripper and back away along the approach direction (where the arm can)."""
     run.set_gripper(False, 0.4)
     T_back = run.ik.frame_pose(run.q_cmd)
     T_back[:3, 3] = run.tcp_pose()[:3, 3] - grasp.approach * 0.12
@@ -348,7 +411,10 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
         run.move_cartesian(T_back, 0.8, "retreat pose")
     except UnreachableError:
         pass  # the joint-space moves below take the arm away anyway
-    # Look at the object from two more viewpoints (multi-view for reconstruction), then return.
+
+
+def _look_around(run: _Runner, T_cam_obs: np.ndarray, q_obs: np.ndarray, ik_check) -> None:
+    """Look at the object from two more viewpoints (multi-view for reconstruction), then return and settle."""
     center = T_cam_obs[:3, 3] + T_cam_obs[:3, 2] * 0.5
     for yaw in (np.radians(18), -np.radians(18)):
         Rz = Rotation.from_rotvec([0, 0, yaw]).as_matrix()
@@ -358,30 +424,32 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
             run.move_joints(q_view, 1.0)
     run.move_joints(q_obs, 1.2)
     run.hold(0.6)
-    t_end = d.time
-    states_after = {p: scene.joint_state(p) for p in scene.part_joint}
-    post = renderer.render(t_end - t_start, rng, cfg.noise)
-    views = _render_views(run, renderer, cfg, rng, t_start, t_end)
-    # Leave the simulation at the final state (views restored earlier states).
-    if grasped is not None:
-        j = scene.part_joint[grasped]
-        rng_j = m.jnt_range[j][1] - m.jnt_range[j][0] if m.jnt_limited[j] else 2 * np.pi
-        moved_by = states_after[grasped] - states_before[grasped]
-        moved = abs(moved_by) >= 0.01 * rng_j
-        unit_name = "rad" if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else "m"
-        reason = f"{reason}; the part moved {moved_by:+.4f} {unit_name} ({abs(moved_by) / rng_j:.0%} of its range)"
-    else:
-        moved = False
-    log = run.log
-    traj = EETrajectory(
+
+
+def _outcome(scene: Scene, grasped: int | None, reason: str, states_before: dict[int, float],
+             states_after: dict[int, float]) -> tuple[bool, str]:
+    """Whether the grasped part moved (at least 1% of its range), and the reason with how far it moved."""
+    if grasped is None:
+        return False, reason
+    m = scene.model
+    j = scene.part_joint[grasped]
+    rng_j = m.jnt_range[j][1] - m.jnt_range[j][0] if m.jnt_limited[j] else 2 * np.pi
+    moved_by = states_after[grasped] - states_before[grasped]
+    moved = abs(moved_by) >= 0.01 * rng_j
+    unit_name = "rad" if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else "m"
+    reason = f"{reason}; the part moved {moved_by:+.4f} {unit_name} ({abs(moved_by) / rng_j:.0%} of its range)"
+    return bool(moved), reason
+
+
+def _trajectory(log: dict[str, list], t_start: float) -> EETrajectory:
+    """The recorded end-effector trajectory, with time from the pre frame."""
+    return EETrajectory(
         t=np.asarray(log["t"]) - t_start if log["t"] else np.zeros(0),
         positions=np.asarray(log["pos"]).reshape(-1, 3),
         quaternions=np.asarray(log["quat"]).reshape(-1, 4),
         gripper=np.asarray(log["gripper"], float),
         force=np.asarray(log["force"], float),
     )
-    result = InteractionResult(pre, post, views, traj, grasped, bool(moved), reason, states_before, states_after, qpos_pre)
-    return result, grasp
 
 
 def _pull(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: InteractionConfig, rng) -> str:
@@ -427,7 +495,7 @@ def _pull(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: Inte
         run.tick()
 
 
-def _render_views(run: _Runner, renderer: FrameRenderer, cfg: InteractionConfig, rng, t_start, t_end) -> list[RGBDFrame]:
+def _render_views(run: _Runner, renderer: FrameRenderer, cfg: Recording, rng, t_start, t_end) -> list[RGBDFrame]:
     """Render ``cfg.views`` frames evenly spaced in time over the interaction by restoring the
     recorded states (rendering depends only on positions), then restore the final state."""
     if cfg.views == 0 or not run.snapshots:

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import mujoco
 import numpy as np
 from scipy import ndimage
 
+from siam.config_check import check_config
 from siam.errors import SiamError
 from siam.sim.scene import Scene
 from siam.types import RGBDFrame
@@ -26,19 +28,27 @@ class DepthNoiseConfig:
     """A structured-light depth model: axial noise growing with depth squared, dropout at depth
     edges, and holes."""
 
-    enabled: bool = True
-    sigma_0: float = 0.0005  # m, axial noise at zero range
-    sigma_z2: float = 0.0015  # m per m^2: sigma = sigma_0 + sigma_z2 * z^2
-    edge_jump: float = 0.02  # m: a depth step larger than this is an edge
-    edge_dropout: float = 0.5  # probability an edge pixel is lost
+    sigma_0: float = 0.0005
+    """Axial noise at zero range (m)."""
+    sigma_z2: float = 0.0015
+    """Axial noise growth (m per m^2): sigma = sigma_0 + sigma_z2 * z^2."""
+    edge_jump: float = 0.02
+    """A depth step larger than this (m) is an edge."""
+    edge_dropout: float = 0.5
+    """Probability that an edge pixel is lost."""
     n_holes_max: int = 4
+    """At most this many holes (missing depth) per image."""
     hole_radius_px: tuple[int, int] = (3, 12)
+    """Range of a hole's radius (pixels)."""
+
+    SHARES: ClassVar[frozenset[str]] = frozenset({"edge_dropout"})
+
+    def __post_init__(self) -> None:
+        check_config(self)
 
 
 def apply_depth_noise(depth: np.ndarray, rng: np.random.Generator, cfg: DepthNoiseConfig) -> np.ndarray:
     """Noisy copy of ``depth`` (float32 metres, 0 = invalid); the input is left untouched."""
-    if not cfg.enabled:
-        return depth.copy()
     valid = depth > 0
     noisy = depth + rng.normal(0.0, 1.0, depth.shape).astype(np.float32) * (cfg.sigma_0 + cfg.sigma_z2 * depth**2)
     # Edges: the largest depth jump to a 4-neighbour.
@@ -97,8 +107,9 @@ class FrameRenderer:
         T[:3, 3] = d.cam_xpos[cam]
         return opengl_to_opencv(T)
 
-    def render(self, t: float, rng: np.random.Generator | None, noise: DepthNoiseConfig) -> RGBDFrame:
-        """RGB, noisy depth and ground-truth labels (robot and floor -1) at the current state."""
+    def render(self, t: float, rng: np.random.Generator | None, noise: DepthNoiseConfig | None) -> RGBDFrame:
+        """RGB, depth (with ``noise``; exact when None) and ground-truth labels (robot and floor -1)
+        at the current state."""
         self._update()
         rgb = self._renderer.render().copy()
         self._renderer.enable_depth_rendering()
@@ -110,7 +121,7 @@ class FrameRenderer:
         seg = self._renderer.render()
         self._renderer.disable_segmentation_rendering()
         depth[(depth > MAX_DEPTH_M) | ~np.isfinite(depth)] = 0.0
-        if noise.enabled:
+        if noise is not None:
             if rng is None:
                 raise ValueError("render: a random generator is needed when depth noise is on")
             depth = apply_depth_noise(depth, rng, noise)

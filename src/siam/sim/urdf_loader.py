@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -52,7 +53,7 @@ def _mesh_data(filename: str, scale, urdf_path: Path) -> trimesh.Trimesh:
     return mesh
 
 
-def add_urdf(  # noqa: C901, PLR0915 (predates the size limit; issue 11 splits it)
+def add_urdf(
     spec: mujoco.MjSpec,
     parent: mujoco.MjsBody,
     urdf_path: Path,
@@ -89,81 +90,129 @@ def add_urdf(  # noqa: C901, PLR0915 (predates the size limit; issue 11 splits i
     # Validated before MuJoCo sees it: a link with two parents or a NaN crashes engines.
     checked, urdf = load_urdf(urdf_path, meshes="resolve", filename_handler=handler,
                               triangle_inequality=triangle_inequality)
-    robot = urdf.robot
-    links = {link.name: link for link in robot.links}
-    children: dict[str, list] = {}
-    for j in robot.joints:
-        children.setdefault(j.parent, []).append(j)
-    materials = {m.name: m for m in robot.materials}
-    tree = LoadedTree(root=checked.root)
-    mesh_count = [0]
-
-    def rgba_of(visual) -> tuple:
-        mat = visual.material
-        if mat is not None and mat.color is None and mat.name in materials:
-            mat = materials[mat.name]
-        if mat is not None and mat.color is not None:
-            return tuple(float(c) for c in mat.color.rgba)
-        return tuple(default_rgba)
-
-    def add_link(body: mujoco.MjsBody, link) -> None:
-        tree.bodies[link.name] = body.name
-        if link.inertial is not None and link.inertial.mass is not None and link.inertial.mass > 0:
-            T = link.inertial.origin if link.inertial.origin is not None else np.eye(4)
-            inertia = np.asarray(link.inertial.inertia if link.inertial.inertia is not None else np.eye(3) * 1e-4)
-            body.mass = float(link.inertial.mass)
-            body.ipos = T[:3, 3]
-            # MuJoCo takes the full inertia tensor in the inertial frame's orientation.
-            I = T[:3, :3] @ inertia @ T[:3, :3].T
-            body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
-            body.explicitinertial = True
-        else:
-            body.mass, body.fullinertia, body.explicitinertial = 1e-3, [1e-6, 1e-6, 1e-6, 0, 0, 0], True
-        body.gravcomp = 1.0 if gravcomp else 0.0
-        for k, visual in enumerate(link.visuals):
-            T = visual.origin if visual.origin is not None else np.eye(4)
-            geom_kw = dict(pos=T[:3, 3], quat=_quat_wxyz(T[:3, :3]), rgba=rgba_of(visual), contype=0,
-                           conaffinity=0, group=VISUAL_GROUP, name=f"{prefix}{link.name}_visual_{k}")
-            g = visual.geometry
-            if g.mesh is not None:
-                filename = handler(g.mesh.filename)
-                mesh = _mesh_data(filename, g.mesh.scale, urdf_path)
-                name = f"{prefix}mesh_{mesh_count[0]}"
-                mesh_count[0] += 1
-                spec.add_mesh(name=name, uservert=mesh.vertices.astype(np.float32).ravel(),
-                              userface=mesh.faces.astype(np.int32).ravel())
-                body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, **geom_kw)
-            elif g.box is not None:
-                body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(g.box.size) / 2, **geom_kw)
-            elif g.cylinder is not None:
-                body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[g.cylinder.radius, g.cylinder.length / 2, 0], **geom_kw)
-            elif g.sphere is not None:
-                body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[g.sphere.radius, 0, 0], **geom_kw)
-        for j in children.get(link.name, []):
-            T = j.origin if j.origin is not None else np.eye(4)
-            child = body.add_body(name=f"{prefix}{j.child}", pos=T[:3, 3], quat=_quat_wxyz(T[:3, :3]))
-            tree.parent_link[j.child] = link.name
-            if j.type in ("revolute", "continuous", "prismatic"):
-                axis = np.asarray(j.axis if j.axis is not None else [1.0, 0, 0], float)
-                kw = dict(name=f"{prefix}{j.name}", axis=axis / np.linalg.norm(axis),
-                          type=mujoco.mjtJoint.mjJNT_SLIDE if j.type == "prismatic" else mujoco.mjtJoint.mjJNT_HINGE)
-                if j.type != "continuous" and j.limit is not None and j.limit.lower is not None and j.limit.upper is not None:
-                    kw.update(range=[j.limit.lower, j.limit.upper], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
-                else:
-                    kw.update(limited=mujoco.mjtLimited.mjLIMITED_FALSE)
-                damping = j.dynamics.damping if j.dynamics is not None and j.dynamics.damping else 0.0
-                friction = j.dynamics.friction if j.dynamics is not None and j.dynamics.friction else 0.0
-                kw.update(damping=max(float(damping), joint_damping_min), frictionloss=float(friction))
-                child.add_joint(**kw)
-                tree.joints[j.name] = f"{prefix}{j.name}"
-                tree.joint_child[j.name] = j.child
-                if j.mimic is not None:
-                    spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=f"{prefix}{j.name}",
-                                      name2=f"{prefix}{j.mimic.joint}", objtype=mujoco.mjtObj.mjOBJ_JOINT,
-                                      data=[j.mimic.offset or 0.0, j.mimic.multiplier or 1.0] + [0.0] * 10)
-            add_link(child, links[j.child])
-
+    builder = _TreeBuilder(spec, urdf.robot, urdf_path, prefix, handler, joint_damping_min, gravcomp, default_rgba,
+                           LoadedTree(root=checked.root))
     root_body = parent.add_body(name=f"{prefix}{checked.root}", pos=T_parent_root[:3, 3],
                                 quat=_quat_wxyz(T_parent_root[:3, :3]))
-    add_link(root_body, links[checked.root])
-    return tree
+    builder.add_link(root_body, builder.links[checked.root])
+    return builder.tree
+
+
+def _set_inertial(body: mujoco.MjsBody, link, gravcomp: bool) -> None:
+    """The link's mass and full inertia tensor (a tiny placeholder where it has none), and gravity compensation."""
+    if link.inertial is not None and link.inertial.mass is not None and link.inertial.mass > 0:
+        T = link.inertial.origin if link.inertial.origin is not None else np.eye(4)
+        inertia = np.asarray(link.inertial.inertia if link.inertial.inertia is not None else np.eye(3) * 1e-4)
+        body.mass = float(link.inertial.mass)
+        body.ipos = T[:3, 3]
+        # MuJoCo takes the full inertia tensor in the inertial frame's orientation.
+        I = T[:3, :3] @ inertia @ T[:3, :3].T
+        body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+        body.explicitinertial = True
+    else:
+        body.mass, body.fullinertia, body.explicitinertial = 1e-3, [1e-6, 1e-6, 1e-6, 0, 0, 0], True
+    body.gravcomp = 1.0 if gravcomp else 0.0
+
+
+def _joint_kwargs(j, name: str, joint_damping_min: float) -> dict:
+    """``MjsBody.add_joint`` arguments for a movable URDF joint: type, axis, limits, damping, friction."""
+    axis = np.asarray(j.axis if j.axis is not None else [1.0, 0, 0], float)
+    kw = dict(name=name, axis=axis / np.linalg.norm(axis),
+              type=mujoco.mjtJoint.mjJNT_SLIDE if j.type == "prismatic" else mujoco.mjtJoint.mjJNT_HINGE)
+    if j.type != "continuous" and j.limit is not None and j.limit.lower is not None and j.limit.upper is not None:
+        kw.update(range=[j.limit.lower, j.limit.upper], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+    else:
+        kw.update(limited=mujoco.mjtLimited.mjLIMITED_FALSE)
+    damping = j.dynamics.damping if j.dynamics is not None and j.dynamics.damping else 0.0
+    friction = j.dynamics.friction if j.dynamics is not None and j.dynamics.friction else 0.0
+    kw.update(damping=max(float(damping), joint_damping_min), frictionloss=float(friction))
+    return kw
+
+
+@dataclass
+class _TreeBuilder:
+    """Adds one URDF's links depth first: bodies, inertia, visual geoms and meshes, joints and mimics."""
+
+    spec: mujoco.MjSpec
+    robot: Any  # the parsed URDF (yourdfpy's Robot)
+    urdf_path: Path
+    prefix: str
+    handler: Callable[[str], str]
+    joint_damping_min: float
+    gravcomp: bool
+    default_rgba: Any
+    tree: LoadedTree
+    mesh_count: int = 0
+    links: dict = field(init=False)
+    children: dict[str, list] = field(init=False)
+    materials: dict = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.links = {link.name: link for link in self.robot.links}
+        self.children = {}
+        for j in self.robot.joints:
+            self.children.setdefault(j.parent, []).append(j)
+        self.materials = {m.name: m for m in self.robot.materials}
+
+    def add_link(self, body: mujoco.MjsBody, link) -> None:
+        """Fill ``body`` from ``link``, then add the links below it."""
+        self.tree.bodies[link.name] = body.name
+        _set_inertial(body, link, self.gravcomp)
+        for k, visual in enumerate(link.visuals):
+            self.add_visual(body, link, k, visual)
+        for j in self.children.get(link.name, []):
+            self.add_child(body, link, j)
+
+    def rgba_of(self, visual) -> tuple:
+        mat = visual.material
+        if mat is not None and mat.color is None and mat.name in self.materials:
+            mat = self.materials[mat.name]
+        if mat is not None and mat.color is not None:
+            return tuple(float(c) for c in mat.color.rgba)
+        return tuple(self.default_rgba)
+
+    def add_visual(self, body: mujoco.MjsBody, link, k: int, visual) -> None:
+        """One visual geom (mesh, box, cylinder or sphere); it does not collide."""
+        T = visual.origin if visual.origin is not None else np.eye(4)
+        geom_kw = dict(pos=T[:3, 3], quat=_quat_wxyz(T[:3, :3]), rgba=self.rgba_of(visual), contype=0,
+                       conaffinity=0, group=VISUAL_GROUP, name=f"{self.prefix}{link.name}_visual_{k}")
+        g = visual.geometry
+        if g.mesh is not None:
+            name = self.add_mesh(g.mesh)
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, **geom_kw)
+        elif g.box is not None:
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(g.box.size) / 2, **geom_kw)
+        elif g.cylinder is not None:
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[g.cylinder.radius, g.cylinder.length / 2, 0],
+                          **geom_kw)
+        elif g.sphere is not None:
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[g.sphere.radius, 0, 0], **geom_kw)
+
+    def add_mesh(self, urdf_mesh) -> str:
+        """Read a URDF mesh into the spec (vertices as data); its MuJoCo name."""
+        mesh = _mesh_data(self.handler(urdf_mesh.filename), urdf_mesh.scale, self.urdf_path)
+        name = f"{self.prefix}mesh_{self.mesh_count}"
+        self.mesh_count += 1
+        self.spec.add_mesh(name=name, uservert=mesh.vertices.astype(np.float32).ravel(),
+                           userface=mesh.faces.astype(np.int32).ravel())
+        return name
+
+    def add_child(self, body: mujoco.MjsBody, link, j) -> None:
+        """The child body of URDF joint ``j`` (with its MuJoCo joint unless fixed), and everything below it."""
+        T = j.origin if j.origin is not None else np.eye(4)
+        child = body.add_body(name=f"{self.prefix}{j.child}", pos=T[:3, 3], quat=_quat_wxyz(T[:3, :3]))
+        self.tree.parent_link[j.child] = link.name
+        if j.type in ("revolute", "continuous", "prismatic"):
+            self.add_joint(child, j)
+        self.add_link(child, self.links[j.child])
+
+    def add_joint(self, child: mujoco.MjsBody, j) -> None:
+        """A movable joint on ``child``, and an equality constraint for a mimic joint."""
+        prefix = self.prefix
+        child.add_joint(**_joint_kwargs(j, f"{prefix}{j.name}", self.joint_damping_min))
+        self.tree.joints[j.name] = f"{prefix}{j.name}"
+        self.tree.joint_child[j.name] = j.child
+        if j.mimic is not None:
+            self.spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=f"{prefix}{j.name}",
+                                   name2=f"{prefix}{j.mimic.joint}", objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                                   data=[j.mimic.offset or 0.0, j.mimic.multiplier or 1.0] + [0.0] * 10)
