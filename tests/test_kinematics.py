@@ -140,3 +140,25 @@ def test_refine_pins_a_lid_whose_views_share_no_surface():
     # 1 mm of grasp noise per axis, over 2 sin(angle / 2) = 0.59: a few millimetres at most.
     assert M.line_distance(pinned.origin, pinned.axis, origin, axis) < 0.006
     assert abs(pinned.delta - angle) < np.radians(0.5)
+
+
+def test_proposals_moving_by_one_joint_become_one_proposal():
+    from siam.kinematics.parts import merge_groups, part_labels
+    from siam.types import PartProposals
+
+    n = 30
+    masks = np.zeros((4, n), bool)
+    masks[0, :5], masks[1, 5:15], masks[2, 15:20], masks[3, 20:] = True, True, True, True
+    door = JointEstimate(JointType.REVOLUTE, np.array([0, 0, 1.0]), np.zeros(3), 0.5, 0.0, SolverStatus.CONVERGED)
+    drawer = JointEstimate(JointType.PRISMATIC, np.array([1.0, 0, 0]), None, 0.1, 0.0, SolverStatus.CONVERGED)
+    joints = {1: door, 2: drawer, 3: door}  # a door split in two (1 and 3), a drawer; 0 did not move
+    proposals = PartProposals(masks, [JointType.PRISMATIC, JointType.REVOLUTE, JointType.PRISMATIC,
+                                      JointType.REVOLUTE], np.array([0.9, 0.6, 0.8, 0.7]))
+    _, _, groups = part_labels(masks, joints)
+    moving = np.array([False, True, True, True])
+    merged, semantic, moved, new_joints, new, merged_from = merge_groups(proposals, list(proposals.semantic), moving,
+                                                                         joints, groups)
+    assert len(merged.scores) == 3 and new == {0: 0, 1: 1, 2: 2}
+    np.testing.assert_array_equal(merged.masks[1], masks[1] | masks[3])
+    assert merged.scores[1] == 0.7 and merged_from == {1: [1, 3]} and moved.tolist() == [False, True, True]
+    assert new_joints == {1: door, 2: drawer}

@@ -138,3 +138,32 @@ def test_split_by_motion_separates_a_mixed_proposal():
     sizes = sorted(int(m.sum()) for m in out.masks)
     assert sizes == [30, 30, 40]
     assert not any((m & moving).any() and (m & ~moving).sum() >= 20 for m in out.masks)
+
+
+def test_a_part_moving_straight_at_the_camera_is_seen_moving():
+    """A drawer front pulled straight towards a camera on its axis leaves nothing the post camera
+    sees past (only points arrive): one-sided evidence still gives the motion."""
+    from test_reconstruct import box, frame, look_at
+
+    from siam.perceive.cloud import CloudConfig, object_cloud
+
+    floor = box((-2, -2, -0.02), (2, 2, 0.0))
+    carcass = [box((0.3, -0.2, 0.0), (0.6, 0.2, 0.05)), box((0.3, -0.2, 0.35), (0.6, 0.2, 0.4)),
+               box((0.3, -0.2, 0.05), (0.6, -0.18, 0.35)), box((0.3, 0.18, 0.05), (0.6, 0.2, 0.35))]
+    drawer = box((0.55, -0.18, 0.05), (0.6, 0.18, 0.35))  # a front filling the opening
+    T = look_at(np.array([1.25, 0.0, 0.2]), [0.45, 0.0, 0.2])  # on the drawer's axis
+    pre_frame = frame([floor, *carcass, drawer], T)
+    pulled = drawer.copy().apply_translation((0.06, 0, 0))
+    post_frame = frame([floor, *carcass, pulled], T, t=1.0)
+    cfg = CloudConfig(floor_margin=0.01)
+    pre, post = object_cloud(pre_frame, cfg), object_cloud(post_frame, cfg)
+    est = estimate_flow(pre, post, pre_frame, post_frame, None, FlowConfig())
+    assert est.status is not SolverStatus.FAILED and est.n_changed < FlowConfig().min_changed_points
+    np.testing.assert_allclose(est.T_motion[:3, 3], [0.06, 0, 0], atol=0.006)
+    x, y, z = pre.sampled.points.T
+    on_front = (x > 0.595) & (np.abs(y) < 0.175) & (z > 0.055) & (z < 0.345)
+    assert est.moving[on_front].mean() > 0.9
+    # Off the front, only the rim bordering it may look moved: the pulled front, nearer the
+    # camera, covers a band of it in the post view.
+    near_front = (np.abs(y) < 0.18 + 0.015) & (z > 0.05 - 0.015) & (z < 0.35 + 0.015)
+    assert not (est.moving & ~on_front & ~near_front).any()

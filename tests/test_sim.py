@@ -176,3 +176,68 @@ def test_opengl_to_opencv_flips_y_and_z_and_is_its_own_inverse():
     np.testing.assert_allclose(cv[:3, 2], [0, 0, -1])  # OpenGL cameras look along -z
     np.testing.assert_allclose(opengl_to_opencv(cv), T)
     assert mujoco.mjtJoint.mjJNT_HINGE == 3  # the scene relies on MuJoCo's enum values
+
+
+WORLD_BASE_MJCF = """
+<mujoco model="wall_cabinet">
+  <compiler angle="degree"/>
+  <default><default class="panel"><geom type="box" rgba="0.8 0.7 0.55 1"/></default></default>
+  <worldbody>
+    <geom class="panel" pos="0 0 0.01" size="0.15 0.2 0.01"/>
+    <geom class="panel" pos="0 0 0.39" size="0.15 0.2 0.01"/>
+    <geom class="panel" pos="0 -0.19 0.2" size="0.15 0.01 0.18"/>
+    <geom class="panel" pos="0 0.19 0.2" size="0.15 0.01 0.18"/>
+    <geom class="panel" pos="-0.14 0 0.2" size="0.01 0.18 0.18"/>
+    <body name="door" pos="0.16 -0.2 0.2">
+      <joint name="door_hinge" type="hinge" axis="0 0 -1" range="0 110"/>
+      <geom class="panel" pos="0 0.2 0" size="0.01 0.2 0.19"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_mjcf_whose_world_is_the_base(tmp_path):
+    """Static geoms straight in the worldbody, the door jointed to the world (as robosuite and
+    other MJCF libraries write it): one fixed base holding the world geoms, the door a part."""
+    path = tmp_path / "cabinet.xml"
+    path.write_text(WORLD_BASE_MJCF)
+    scene = build_scene(np.eye(4), CameraIntrinsics.realsense_like(160, 120), mjcf=path)
+    assert [p.name for p in scene.parts] == ["world_base", "door"]
+    meshes = scene.part_meshes()
+    assert np.ptp(meshes[0].vertices, axis=0) == pytest.approx([0.3, 0.4, 0.4], abs=1e-6)
+    (joint,) = scene.gt_joints({1: 0.0}, {1: 0.0})
+    assert joint.name == "door_hinge" and np.isclose(joint.upper, np.radians(110))
+    assert path.read_text() == WORLD_BASE_MJCF  # the user's file is read, never rewritten
+
+
+def test_urdf_scale_gives_lengths_and_prismatic_limits_in_metres(tmp_path):
+    path = tmp_path / "obj" / "mobility.urdf"
+    path.parent.mkdir()
+    path.write_text(NESTED_URDF)
+    K = CameraIntrinsics.realsense_like(160, 120)
+    full, half = build_scene(np.eye(4), K, urdf=path), build_scene(np.eye(4), K, urdf=path, scale=0.5)
+    for part in full.part_meshes():
+        np.testing.assert_allclose(np.ptp(half.part_meshes()[part].vertices, axis=0),
+                                   0.5 * np.ptp(full.part_meshes()[part].vertices, axis=0), atol=1e-6)
+    slide = {j.name: j for j in half.gt_joints({1: 0.0, 2: 0.0}, {1: 0.0, 2: 0.0})}["slide"]
+    assert np.isclose(slide.upper, 0.1)
+
+
+def test_scale_only_for_urdf_objects(tmp_path, capsys):
+    from siam.cli import main
+
+    assert main(["simulate", "--category", "box", "--scale", "0.5", "--out", str(tmp_path / "c")]) == 2
+    assert "--scale" in capsys.readouterr().err and not (tmp_path / "c").exists()
+
+
+def test_the_external_set_loads(tmp_path):
+    from siam.objects.external_set import CONVENTIONS, write_external_set
+
+    objects = write_external_set(tmp_path)
+    assert len(objects) >= 20 and {o.convention for o in objects} == set(CONVENTIONS)
+    assert json.loads((tmp_path / "manifest.json").read_text())[0]["path"] == objects[0].path
+    K = CameraIntrinsics.realsense_like(160, 120)
+    for o in objects:
+        scene = build_scene(np.eye(4), K, scale=o.scale, **{o.kind: tmp_path / o.path})
+        assert scene.part_joint, o.name

@@ -94,6 +94,8 @@ class KinematicModel:
     """Moving part -> the proposals it groups."""
     timing_s: dict[str, float] = field(default_factory=dict)
     config: dict = field(default_factory=dict)
+    merged_from: dict[int, list[int]] = field(default_factory=dict)
+    """Proposal -> the perception proposals it merges (those merging two or more)."""
 
 
 @dataclass(frozen=True)
@@ -169,7 +171,8 @@ def write_kinematics(folder: Path, k: KinematicModel) -> None:
            "failures": {str(i): m for i, m in k.failures.items()},
            "refinements": {str(i): r for i, r in k.refinements.items()},
            "part_joints": {str(i): joint_to_json(e) for i, e in k.part_joints.items()},
-           "groups": {str(i): g for i, g in k.groups.items()}, "timing_s": k.timing_s, "config": k.config}
+           "groups": {str(i): g for i, g in k.groups.items()}, "timing_s": k.timing_s, "config": k.config,
+           "merged_from": {str(i): m for i, m in k.merged_from.items()}}
     _write(folder, "kinematics", doc, arrays)
 
 
@@ -230,7 +233,7 @@ def read_kinematics(folder: Path) -> KinematicModel:
             {i: joint_from_json(e) for i, e in _int_keys(doc["joints"]).items()}, _int_keys(doc["failures"]),
             _int_keys(doc["refinements"]), a["part_labels"],
             {i: joint_from_json(e) for i, e in _int_keys(doc["part_joints"]).items()}, _int_keys(doc["groups"]),
-            doc["timing_s"], doc["config"])
+            doc["timing_s"], doc["config"], _int_keys(doc["merged_from"]))
     except (KeyError, TypeError, ValueError) as exc:
         raise _artifact_error(Path(folder) / FOLDER / "kinematics.json", "kinematics", exc) from exc
 

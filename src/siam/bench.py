@@ -26,6 +26,7 @@ from siam.evaluate.report import ObjectEval
 from siam.evaluate.scores import VerifyScore, finite_or_none
 from siam.export.verify import VerifyConfig, verify
 from siam.objects import CATEGORIES, SEEN, UNSEEN
+from siam.objects.external_set import CONVENTIONS, write_external_set
 from siam.outputs import prepare_run_folder, write_config, write_json, write_marker
 from siam.pipeline import ModelConfig, SimulateConfig, StageConfigs, model, simulate, stage_configs
 
@@ -38,12 +39,15 @@ class BenchConfig(StageConfigs):
     """Benchmark simulation and modelling: ``siam bench --split all --per-category 10``; the
     stage settings (``--cloud.*``, ``--kinematics.*``, ...) apply to every model it makes."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"per_category"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"external_seeds", "per_category"})
 
     out: Path = Path("bench/main")
     """Benchmark folder: captures/, summary.json, table.md."""
     split: str = "all"
-    """seen, unseen or all categories."""
+    """seen, unseen or all procedural categories, or external: files in other people's
+    conventions (siam.objects.external_set), each object modelled with --external-seeds seeds."""
+    external_seeds: int = 1
+    """Seeds (placements) per object of the external split."""
     per_category: int = 10
     """Objects per category."""
     depth_noise: bool = True
@@ -70,10 +74,34 @@ class BenchConfig(StageConfigs):
 
 
 def split_categories(split: str) -> tuple[str, ...]:
-    splits = {"seen": SEEN, "unseen": UNSEEN, "all": tuple(CATEGORIES)}
+    splits = {"seen": SEEN, "unseen": UNSEEN, "all": tuple(CATEGORIES), "external": CONVENTIONS}
     if split not in splits:
         raise UnknownNameError(f"split: expected one of {', '.join(splits)}; got {split!r}")
     return splits[split]
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One object to simulate: its column, seed, folder name and ``SimulateConfig`` fields."""
+
+    category: str
+    seed: int
+    name: str
+    source: dict
+
+
+def _jobs(cfg: BenchConfig, out: Path) -> list[_Job]:
+    if cfg.split != "external":
+        return [_Job(c, s, f"{c}_{s}", {"category": c}) for c in split_categories(cfg.split)
+                for s in test_seeds(cfg.per_category)]
+    folder = out / "external_objects"
+    folder.mkdir(exist_ok=True)
+    jobs = []
+    for obj in write_external_set(folder):
+        for s in test_seeds(cfg.external_seeds):
+            source = {obj.kind: folder / obj.path, "scale": obj.scale, "yaw_deg": obj.yaw_deg}
+            jobs.append(_Job(obj.convention, s, f"{obj.name}_{s}", source))
+    return jobs
 
 
 def test_seeds(n: int) -> list[int]:
@@ -95,12 +123,11 @@ def run_bench(cfg: BenchConfig) -> dict:
     (out / "captures").mkdir(exist_ok=True)
     rows = []
     evals: dict[str, list] = {v: [] for v in VARIANTS}
-    jobs = [(c, s) for c in cats for s in test_seeds(cfg.per_category)]
-    for cat, seed in tqdm(jobs, desc="simulate + model", unit="object"):
-        dst = out / "captures" / f"{cat}_{seed}"
-        row = _simulation_row(cfg, dst, cat, seed)
+    for job in tqdm(_jobs(cfg, out), desc="simulate + model", unit="object"):
+        dst = out / "captures" / job.name
+        row = _simulation_row(cfg, dst, job)
         if cfg.model and row["error"] is None:
-            row["model"] = _model_variants(cfg, dst, out, f"{cat}_{seed}", cat, evals)
+            row["model"] = _model_variants(cfg, dst, out, job.name, job.category, evals)
         rows.append(row)
         if not cfg.keep_captures:
             shutil.rmtree(dst, ignore_errors=True)
@@ -113,19 +140,21 @@ def run_bench(cfg: BenchConfig) -> dict:
     return summary
 
 
-def _simulation_row(cfg: BenchConfig, dst: Path, cat: str, seed: int) -> dict:
+def _simulation_row(cfg: BenchConfig, dst: Path, job: _Job) -> dict:
     """Simulate one object (or reuse its capture): whether and how far the part moved."""
     t0 = time.perf_counter()
+    cat, seed = job.category, job.seed
     try:
         if cfg.reuse_captures and (dst / "capture.json").is_file():
             row = _reused_row(dst, cat, seed)
         else:
-            r = simulate(SimulateConfig(out=dst, category=cat, seed=seed, depth_noise=cfg.depth_noise, overwrite=True))
+            r = simulate(SimulateConfig(out=dst, seed=seed, depth_noise=cfg.depth_noise, overwrite=True, **job.source))
             row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
                    "reason": r.reason, "error": None}
     except SiamError as exc:
         row = {"category": cat, "seed": seed, "wall_s": time.perf_counter() - t0, "moved": False, "fraction": None,
                "reason": "", "error": f"{type(exc).__name__}: {exc}"}
+    row["name"] = job.name
     row["success"] = bool(row["fraction"] is not None and row["fraction"] >= SUCCESS_FRACTION)
     return row
 
@@ -378,6 +407,10 @@ def _model_table(summary: dict) -> list[str]:
     return lines
 
 
+def _object_name(row: dict) -> str:
+    return row.get("name") or f"{row['category']} seed {row['seed']}"
+
+
 def _simulation_table(summary: dict) -> list[str]:
     """Per category: how often the interaction moved the part, and how long simulation took."""
     lines = ["| category | n | success (moved >= 5% of range) | moved fraction, mean | simulate s, median | simulate s, max | errors |",
@@ -389,7 +422,7 @@ def _simulation_table(summary: dict) -> list[str]:
     model_errors = [(x, v, m["error"]) for x in summary["objects"] for v, m in x.get("model", {}).items() if "error" in m]
     if failures or model_errors:
         lines += ["", "Failures:", ""]
-        lines += [f"- {x['category']} seed {x['seed']}: {x['error'] or x['reason']}" for x in failures]
-        lines += [f"- {x['category']} seed {x['seed']} ({v}): {err}" for x, v, err in model_errors]
+        lines += [f"- {_object_name(x)}: {x['error'] or x['reason']}" for x in failures]
+        lines += [f"- {_object_name(x)} ({v}): {err}" for x, v, err in model_errors]
     return lines
 

@@ -73,7 +73,7 @@ DEFAULT_DEMO_PART = "drawer_1_0"
 class SimulateConfig:
     """Simulate one interaction with an object and write a capture folder (with gt/)."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "width"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "scale", "width"})
     SIGNED: ClassVar[frozenset[str]] = frozenset({"yaw_deg"})
 
     out: Path
@@ -98,6 +98,9 @@ class SimulateConfig:
     """Image height of the wrist camera (pixels)."""
     yaw_deg: float = 0.0
     """Extra rotation of the object about z (external objects whose front is not +x)."""
+    scale: float = 1.0
+    """Metres per length unit of an external URDF (PartNet-Mobility objects are normalised to
+    about 1-2 units across; e.g. 0.4 gives a 0.8 m object), applied before it is placed."""
     overwrite: bool = False
     """Replace an existing output folder (only once the new capture is complete)."""
     storage_layout: list[list[str]] | None = field(default=None, repr=False)
@@ -142,7 +145,7 @@ def _yaw(deg: float) -> np.ndarray:
 
 def _external_extent(cfg: SimulateConfig, K: CameraIntrinsics) -> np.ndarray:
     """Object-frame bounds of an external object (compiled once at the origin)."""
-    probe = build_scene(_yaw(cfg.yaw_deg), K, urdf=cfg.urdf, mjcf=cfg.mjcf)
+    probe = build_scene(_yaw(cfg.yaw_deg), K, urdf=cfg.urdf, mjcf=cfg.mjcf, scale=cfg.scale)
     _set_initial_state(probe, None)
     pts = np.vstack([m.vertices for m in probe.part_meshes().values()])
     return np.stack([pts.min(axis=0), pts.max(axis=0)])
@@ -197,6 +200,9 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
     t0 = time.perf_counter()
     if cfg.sources() != 1:
         raise InvalidInputError("simulate: give exactly one of --category, --urdf, --mjcf")
+    if cfg.scale != 1.0 and cfg.urdf is None:
+        raise InvalidInputError(f"--scale: applies to --urdf objects only (procedural objects come at their generated size; "
+                                f"scale an MJCF with its own <mesh scale> and body positions), got {cfg.scale}")
     inputs = [p for p in (cfg.urdf, cfg.mjcf) if p is not None]
     check_output_folder(cfg.out, cfg.overwrite, inputs, kind="capture")
     K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
@@ -205,7 +211,7 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
     try:
         obj = _object_source(cfg, K, workdir)
         T_world_object = random_object_pose(obj.extent, rng) @ (_yaw(cfg.yaw_deg) if obj.asset is None else np.eye(4))
-        scene = build_scene(T_world_object, K, urdf=obj.urdf, mjcf=obj.mjcf, object_name=obj.name)
+        scene = build_scene(T_world_object, K, urdf=obj.urdf, mjcf=obj.mjcf, object_name=obj.name, scale=cfg.scale)
         _set_initial_state(scene, obj.asset)
 
         def grasp_fn(s: Scene, pre):
@@ -549,6 +555,7 @@ def model_doc(cfg: ModelConfig, p: Perception, kin: KinematicModel, recon: Recon
                    "n_points": int(proposals.masks[k].sum()), "moving": bool(kin.moving[k]),
                    "joint": joint_to_json(kin.joints.get(k)), "joint_error": kin.failures.get(k),
                    "joint_refinement": kin.refinements.get(k)}
+                  | ({"merged_from_proposals": kin.merged_from[k]} if k in kin.merged_from else {})
                   for k in range(len(proposals.scores))],
         "timing_s": timing,
         "stages": {"from": cfg.from_stage, "reused": list(STAGES[:STAGES.index(cfg.from_stage)]),

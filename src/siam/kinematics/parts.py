@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from siam.geometry import axis_angle_error_deg, line_distance
-from siam.types import JointEstimate, JointType
+from siam.types import JointEstimate, JointType, PartProposals
 
 
 def same_motion(a: JointEstimate, b: JointEstimate, angle_deg: float = 3.0, distance: float = 0.02,
@@ -43,3 +43,26 @@ def part_labels(masks: np.ndarray, joints: dict[int, JointEstimate]) -> tuple[np
         for k in members:
             labels[masks[k] & (labels == 0)] = part
     return labels, {part: joints[members[0]] for part, members in groups.items()}, groups
+
+
+def merge_groups(proposals: PartProposals, network_semantic: list[JointType], moving: np.ndarray,
+                 joints: dict[int, JointEstimate], groups: dict[int, list[int]]) -> tuple[
+                     PartProposals, list[JointType], np.ndarray, dict[int, JointEstimate], dict[int, int],
+                     dict[int, list[int]]]:
+    """One proposal per part: the proposals of a part (moving by one joint) become one, their
+    union, scored by the best of them, at the place of the first.
+
+    Returns:
+        the proposals, their network semantic, moving flags and joints; the new index of every
+        kept proposal (old -> new); the original proposals of each merged one (new -> old, only
+        those merging two or more).
+    """
+    head = {min(members): sorted(members) for members in groups.values() if len(members) > 1}
+    dropped = {k for members in head.values() for k in members[1:]}
+    kept = [k for k in range(len(proposals.scores)) if k not in dropped]
+    new = {old: i for i, old in enumerate(kept)}
+    masks = np.stack([proposals.masks[head.get(k, [k])].any(axis=0) for k in kept]) if kept else proposals.masks
+    scores = np.array([proposals.scores[head.get(k, [k])].max() for k in kept], float)
+    merged = PartProposals(masks, [proposals.semantic[k] for k in kept], scores)
+    return (merged, [network_semantic[k] for k in kept], moving[kept], {new[k]: e for k, e in joints.items() if k in new},
+            new, {new[k]: members for k, members in head.items()})

@@ -39,6 +39,9 @@ class KinematicsConfig:
 
     min_moving_share: float = 0.5
     """A proposal moves when this share of its points follow the estimated motion."""
+    merge_parts: bool = True
+    """Proposals that move by one joint are one part, and one proposal everywhere (model.json,
+    scores, figures); off, they stay separate proposals of one part (the earlier output)."""
     use_ev: bool = True
     """Revolute: flow perpendicular to the axis (Eq. 6-7)."""
     use_ec: bool = True

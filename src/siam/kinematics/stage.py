@@ -7,7 +7,7 @@ import time
 
 from siam.artifacts import KinematicModel, Perception
 from siam.kinematics.induce import GraspHint, induce_kinematics
-from siam.kinematics.parts import part_labels
+from siam.kinematics.parts import merge_groups, part_labels
 from siam.kinematics.solver import KinematicsConfig
 from siam.outputs import config_doc
 
@@ -22,8 +22,15 @@ def run(perception: Perception, grasp: GraspHint, cfg: KinematicsConfig) -> Kine
     kin = induce_kinematics(perception.points, perception.flow, perception.point_moving, perception.proposals, cfg,
                             dense, grasp)
     labels, part_joints, groups = part_labels(kin.proposals.masks, kin.joints)
-    return KinematicModel(kin.proposals, kin.network_semantic, kin.moving, kin.joints, kin.failures, kin.refinements,
-                          labels, part_joints, groups, {"kinematics": time.perf_counter() - t}, config_of(grasp, cfg))
+    proposals, semantic, moving, joints = kin.proposals, kin.network_semantic, kin.moving, kin.joints
+    failures, refinements, merged = kin.failures, kin.refinements, {}
+    if cfg.merge_parts:
+        proposals, semantic, moving, joints, new, merged = merge_groups(proposals, semantic, moving, joints, groups)
+        failures = {new[k]: v for k, v in failures.items() if k in new}
+        refinements = {new[k]: v for k, v in refinements.items() if k in new}
+        groups = {part: sorted({new[k] for k in members if k in new}) for part, members in groups.items()}
+    return KinematicModel(proposals, semantic, moving, joints, failures, refinements, labels, part_joints, groups,
+                          {"kinematics": time.perf_counter() - t}, config_of(grasp, cfg), merged)
 
 
 def config_of(grasp: GraspHint, cfg: KinematicsConfig) -> dict:

@@ -179,22 +179,32 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
     arrived = post_dense[_evidence(post_dense, pre_frame, tree_pre, tol) == CONTRADICTED]
     centroid = left.mean(axis=0) if len(left) else np.zeros(3)
     zero = SceneFlow(points=P, flow=np.zeros_like(P))
-    if len(left) < cfg.min_changed_points or len(arrived) < cfg.min_changed_points:
+    if max(len(left), len(arrived)) < cfg.min_changed_points:
         return FlowEstimate(zero, np.zeros(len(P), bool), np.eye(4), len(left), 0.0, "none",
                             SolverStatus.FAILED, centroid, len(arrived))
-    src = left
+    # A part moving straight towards the camera leaves nothing behind that the post camera sees
+    # past (only points arrive), one moving straight away brings nothing new: one side suffices,
+    # registered the other way when the part left nothing.
+    reverse = len(left) < cfg.min_changed_points
+    src = arrived if reverse else left
     if len(src) > cfg.max_icp_points:
         src = src[rng.choice(len(src), cfg.max_icp_points, replace=False)]
 
     path = grasp_path(trajectory) if cfg.use_trajectory else None
-    hypotheses = _hypotheses(left, arrived, path)
+    hypotheses = _hypotheses(left, arrived, path, tree_pre, tree_post, pre_dense, post_dense, cfg.min_changed_points)
     # Score both ways: the motion must carry what left onto the post cloud and bring what arrived
     # back onto the pre cloud; a fit sliding the left points along a surface fails the second.
-    back = arrived if len(arrived) <= cfg.max_icp_points else arrived[rng.choice(len(arrived), cfg.max_icp_points, replace=False)]
-    score = _MotionScore(src, back, pre_frame, post_frame, tree_pre, tree_post, path, cfg)
+    other = left if reverse else arrived
+    back = other if len(other) <= cfg.max_icp_points else other[rng.choice(len(other), cfg.max_icp_points, replace=False)]
+    fwd, bwd = (back, src) if reverse else (src, back)
+    score = _MotionScore(fwd, bwd, pre_frame, post_frame, tree_pre, tree_post, path, cfg)
     best = None
     for name, T0 in hypotheses.items():
-        T_icp = trimmed_icp(src, tree_post, post_dense, T0, cfg.icp_iterations, cfg.icp_trim)
+        if reverse:
+            T_icp = np.linalg.inv(trimmed_icp(src, tree_pre, pre_dense, np.linalg.inv(T0), cfg.icp_iterations,
+                                              cfg.icp_trim))
+        else:
+            T_icp = trimmed_icp(src, tree_post, post_dense, T0, cfg.icp_iterations, cfg.icp_trim)
         # ICP on a partial, partly hidden set can drift from a good start: keep whichever is better.
         for label, T in ((name, T0), (f"{name} + ICP", T_icp)):
             s = score(T)
@@ -212,11 +222,19 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
                         SolverStatus.CONVERGED, centroid, len(arrived))
 
 
-def _hypotheses(left: np.ndarray, arrived: np.ndarray, path: np.ndarray | None) -> dict[str, np.ndarray]:
-    """Initial motions: the shift between what left and what arrived, and, while the gripper
-    held the part, its path's translation and the rotation of the circle it followed."""
+def _hypotheses(left: np.ndarray, arrived: np.ndarray, path: np.ndarray | None, tree_pre: cKDTree,
+                tree_post: cKDTree, pre_dense: np.ndarray, post_dense: np.ndarray,
+                min_points: int) -> dict[str, np.ndarray]:
+    """Initial motions: the shift between what left and what arrived (when one side is too small,
+    between that side and the nearest surface of the other cloud), and, while the gripper held the
+    part, its path's translation and the rotation of the circle it followed."""
     T = np.eye(4)
-    T[:3, 3] = arrived.mean(axis=0) - left.mean(axis=0)
+    if len(left) >= min_points and len(arrived) >= min_points:
+        T[:3, 3] = arrived.mean(axis=0) - left.mean(axis=0)
+    elif len(left) >= min_points:
+        T[:3, 3] = post_dense[tree_post.query(left)[1]].mean(axis=0) - left.mean(axis=0)
+    else:
+        T[:3, 3] = arrived.mean(axis=0) - pre_dense[tree_pre.query(arrived)[1]].mean(axis=0)
     hypotheses = {"centroid shift": T}
     if path is not None:
         T = np.eye(4)
@@ -242,9 +260,13 @@ class _MotionScore:
 
     def __call__(self, T: np.ndarray) -> float:
         tol = self.cfg.static_threshold
-        fwd = _evidence(apply(T, self.src), self.post_frame, self.tree_post, tol)
-        bwd = _evidence(apply(np.linalg.inv(T), self.back), self.pre_frame, self.tree_pre, tol)
-        s = float((self.CREDIT[fwd].mean() + self.CREDIT[bwd].mean()) / 2)
+        fwd = _evidence(apply(T, self.src), self.post_frame, self.tree_post, tol) if len(self.src) else None
+        bwd = _evidence(apply(np.linalg.inv(T), self.back), self.pre_frame, self.tree_pre, tol) if len(self.back) \
+            else None
+        if fwd is not None and bwd is not None:
+            s = float((self.CREDIT[fwd].mean() + self.CREDIT[bwd].mean()) / 2)
+        else:  # one side changed only: its evidence alone
+            s = float(self.CREDIT[fwd if fwd is not None else bwd].mean())
         if self.path is not None:
             # The gripper held the part: the motion must carry the grasped point along with it.
             # Two views alone can be ambiguous (a lid whose outer face turns edge-on).

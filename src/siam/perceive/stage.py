@@ -112,8 +112,8 @@ def _require_motion(est: FlowEstimate, pre: ObjectCloud, post: ObjectCloud, cfg:
         raise NoMotionError(
             f"{what}: nothing moved between pre and post: {est.n_changed} of {len(pre.dense.points)} pre object "
             f"points vanished and {est.n_arrived} of {len(post.dense.points)} post points appeared (free space "
-            f"beyond {cfg.static_threshold * 1000:.0f} mm; at least {cfg.min_changed_points} of each "
-            f"needed), around {np.round(est.changed_centroid, 3).tolist()} in the world frame")
+            f"beyond {cfg.static_threshold * 1000:.0f} mm; at least {cfg.min_changed_points} "
+            f"needed on either side), around {np.round(est.changed_centroid, 3).tolist()} in the world frame")
 
 
 def _propose(cfg: PerceiveConfig, points: np.ndarray, flow: np.ndarray, point_moving: np.ndarray,

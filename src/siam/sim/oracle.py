@@ -79,6 +79,10 @@ def handle_grasp(scene: Scene, asset: Asset, pre: RGBDFrame, rng: np.random.Gene
     return GraspProposal(point=point, approach=-normal, pull=pull, source=GraspSource.ORACLE, part=link.name)
 
 
+MAX_SURFACE_QUERIES = 4000
+"""Visible pixels of a part matched to its surface (more exhaust trimesh's proximity query)."""
+
+
 def surface_grasp(scene: Scene, pre: RGBDFrame, rng: np.random.Generator, part_name: str | None = None) -> GraspProposal:
     """Grasp a visible point of a movable part of an object without handle annotations."""
     part = _choose_part(scene, pre, list(scene.part_joint), part_name, rng)
@@ -86,6 +90,8 @@ def surface_grasp(scene: Scene, pre: RGBDFrame, rng: np.random.Generator, part_n
     if len(pts) < 10:
         raise UnreachableError(f"part {scene.parts[part].name!r} shows only {len(pts)} pixels from the observation pose")
     mesh = scene.part_meshes()[part]
+    if len(pts) > MAX_SURFACE_QUERIES:  # a part filling the view: every k-th pixel
+        pts = pts[:: int(np.ceil(len(pts) / MAX_SURFACE_QUERIES))]
     closest, _, tri = mesh.nearest.on_surface(pts)
     normals = mesh.face_normals[tri]
     to_cam = unit(pre.T_world_cam[:3, 3] - closest.mean(axis=0))

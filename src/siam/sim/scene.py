@@ -9,6 +9,7 @@ that hold a part where it is left.
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -132,8 +133,9 @@ def new_spec() -> mujoco.MjSpec:
 
 
 def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | None = None,
-                mjcf: Path | None = None, object_name: str = "object") -> Scene:
-    """Compile the world with the object (from ``urdf`` or ``mjcf``) at ``T_world_object``.
+                mjcf: Path | None = None, object_name: str = "object", scale: float = 1.0) -> Scene:
+    """Compile the world with the object (from ``urdf`` or ``mjcf``) at ``T_world_object``, a URDF
+    scaled by ``scale`` metres per unit.
 
     Raises:
         ObjectFormatError: the object file fails :mod:`siam.urdf_io`'s validation (every problem
@@ -144,7 +146,7 @@ def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | No
     spec = new_spec()
     if urdf is not None:
         add_urdf(spec, spec.worldbody, Path(urdf), OBJECT_PREFIX, T_world_object, joint_damping_min=OBJECT_DAMPING_MIN,
-                 triangle_inequality=True)
+                 triangle_inequality=True, scale=scale)
     else:
         _attach_mjcf(spec, Path(mjcf), T_world_object)
     fovy = float(np.degrees(2 * np.arctan(K.height / 2 / K.fy)))
@@ -186,6 +188,8 @@ def _attach_mjcf(spec: mujoco.MjSpec, path: Path, T_world_object: np.ndarray) ->
     try:
         child = mujoco.MjSpec.from_file(str(path))
         child.compile()
+        if child.worldbody.geoms or any(b.joints for b in child.worldbody.bodies):
+            child = _world_as_base(child, path)
     except ValueError as exc:
         raise ObjectFormatError(f"{path}: MJCF does not load: {exc}") from exc
     pos, quat = _pose_quat(T_world_object)
@@ -200,6 +204,35 @@ def _attach_mjcf(spec: mujoco.MjSpec, path: Path, T_world_object: np.ndarray) ->
         frame = root.add_frame()
     for b in bodies:
         frame.attach_body(b, OBJECT_PREFIX, "")
+
+
+WORLD_BASE = "world_base"
+"""The body that holds an MJCF's world geoms when the world is its base."""
+
+
+def _world_as_base(child: mujoco.MjSpec, path: Path) -> mujoco.MjSpec:
+    """An MJCF whose base is the world itself (static geoms directly in the worldbody, parts jointed
+    to the world), as one fixed body ``world_base`` holding those geoms and the top-level bodies.
+
+    The model is re-read from its own resolved XML (includes inlined, default classes kept), with
+    the mesh and texture folders made absolute so that its assets still load; the file is not
+    changed.
+    """
+    base_dir = path.resolve().parent
+    for attr in ("meshdir", "texturedir"):
+        folder = getattr(child, attr)
+        setattr(child, attr, str(base_dir / folder) if folder else str(base_dir))
+    root = ET.fromstring(child.to_xml())
+    world = root.find("worldbody")
+    base = ET.Element("body", name=WORLD_BASE)
+    for element in list(world):
+        if element.tag in ("geom", "site", "body", "frame"):
+            world.remove(element)
+            base.append(element)
+    world.append(base)
+    rebuilt = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
+    rebuilt.compile()
+    return rebuilt
 
 
 def _parts(model: mujoco.MjModel, arm: ArmIndex, source) -> tuple[list[GTPart], np.ndarray, dict, dict]:

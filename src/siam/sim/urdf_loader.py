@@ -65,6 +65,7 @@ def add_urdf(
     gravcomp: bool = False,
     default_rgba=(0.7, 0.7, 0.7, 1.0),
     triangle_inequality: bool = False,
+    scale: float = 1.0,
 ) -> LoadedTree:
     """Add every link of the URDF at ``urdf_path`` below ``parent`` (visual geoms only).
 
@@ -79,6 +80,8 @@ def add_urdf(
         gravcomp: compensate gravity on every body (robots holding themselves up).
         triangle_inequality: reject inertias that break the triangle inequality (off by default:
             the scene compiles with ``balanceinertia``, and the xArm's shipped inertias break it).
+        scale: metres per URDF length unit (PartNet-Mobility objects come normalised): lengths,
+            meshes and prismatic limits are scaled, masses kept, inertias scaled with the square.
 
     Raises:
         ObjectFormatError: the file fails :func:`siam.urdf_io.validate_urdf` (every problem
@@ -91,20 +94,21 @@ def add_urdf(
     checked, urdf = load_urdf(urdf_path, meshes="resolve", filename_handler=handler,
                               triangle_inequality=triangle_inequality)
     builder = _TreeBuilder(spec, urdf.robot, urdf_path, prefix, handler, joint_damping_min, gravcomp, default_rgba,
-                           LoadedTree(root=checked.root))
+                           LoadedTree(root=checked.root), scale)
     root_body = parent.add_body(name=f"{prefix}{checked.root}", pos=T_parent_root[:3, 3],
                                 quat=_quat_wxyz(T_parent_root[:3, :3]))
     builder.add_link(root_body, builder.links[checked.root])
     return builder.tree
 
 
-def _set_inertial(body: mujoco.MjsBody, link, gravcomp: bool) -> None:
+def _set_inertial(body: mujoco.MjsBody, link, gravcomp: bool, scale: float = 1.0) -> None:
     """The link's mass and full inertia tensor (a tiny placeholder where it has none), and gravity compensation."""
     if link.inertial is not None and link.inertial.mass is not None and link.inertial.mass > 0:
         T = link.inertial.origin if link.inertial.origin is not None else np.eye(4)
         inertia = np.asarray(link.inertial.inertia if link.inertial.inertia is not None else np.eye(3) * 1e-4)
+        inertia = inertia * scale**2
         body.mass = float(link.inertial.mass)
-        body.ipos = T[:3, 3]
+        body.ipos = T[:3, 3] * scale
         # MuJoCo takes the full inertia tensor in the inertial frame's orientation.
         I = T[:3, :3] @ inertia @ T[:3, :3].T
         body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
@@ -114,13 +118,15 @@ def _set_inertial(body: mujoco.MjsBody, link, gravcomp: bool) -> None:
     body.gravcomp = 1.0 if gravcomp else 0.0
 
 
-def _joint_kwargs(j, name: str, joint_damping_min: float) -> dict:
-    """``MjsBody.add_joint`` arguments for a movable URDF joint: type, axis, limits, damping, friction."""
+def _joint_kwargs(j, name: str, joint_damping_min: float, scale: float = 1.0) -> dict:
+    """``MjsBody.add_joint`` arguments for a movable URDF joint: type, axis, limits (a prismatic
+    one's in scaled lengths), damping, friction."""
     axis = np.asarray(j.axis if j.axis is not None else [1.0, 0, 0], float)
     kw = dict(name=name, axis=axis / np.linalg.norm(axis),
               type=mujoco.mjtJoint.mjJNT_SLIDE if j.type == "prismatic" else mujoco.mjtJoint.mjJNT_HINGE)
     if j.type != "continuous" and j.limit is not None and j.limit.lower is not None and j.limit.upper is not None:
-        kw.update(range=[j.limit.lower, j.limit.upper], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+        unit = scale if j.type == "prismatic" else 1.0
+        kw.update(range=[j.limit.lower * unit, j.limit.upper * unit], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
     else:
         kw.update(limited=mujoco.mjtLimited.mjLIMITED_FALSE)
     damping = j.dynamics.damping if j.dynamics is not None and j.dynamics.damping else 0.0
@@ -142,6 +148,7 @@ class _TreeBuilder:
     gravcomp: bool
     default_rgba: Any
     tree: LoadedTree
+    scale: float = 1.0
     mesh_count: int = 0
     links: dict = field(init=False)
     children: dict[str, list] = field(init=False)
@@ -157,7 +164,7 @@ class _TreeBuilder:
     def add_link(self, body: mujoco.MjsBody, link) -> None:
         """Fill ``body`` from ``link``, then add the links below it."""
         self.tree.bodies[link.name] = body.name
-        _set_inertial(body, link, self.gravcomp)
+        _set_inertial(body, link, self.gravcomp, self.scale)
         for k, visual in enumerate(link.visuals):
             self.add_visual(body, link, k, visual)
         for j in self.children.get(link.name, []):
@@ -174,23 +181,26 @@ class _TreeBuilder:
     def add_visual(self, body: mujoco.MjsBody, link, k: int, visual) -> None:
         """One visual geom (mesh, box, cylinder or sphere); it does not collide."""
         T = visual.origin if visual.origin is not None else np.eye(4)
-        geom_kw = dict(pos=T[:3, 3], quat=_quat_wxyz(T[:3, :3]), rgba=self.rgba_of(visual), contype=0,
+        s = self.scale
+        geom_kw = dict(pos=T[:3, 3] * s, quat=_quat_wxyz(T[:3, :3]), rgba=self.rgba_of(visual), contype=0,
                        conaffinity=0, group=VISUAL_GROUP, name=f"{self.prefix}{link.name}_visual_{k}")
         g = visual.geometry
         if g.mesh is not None:
             name = self.add_mesh(g.mesh)
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, **geom_kw)
         elif g.box is not None:
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(g.box.size) / 2, **geom_kw)
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(g.box.size) / 2 * s, **geom_kw)
         elif g.cylinder is not None:
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[g.cylinder.radius, g.cylinder.length / 2, 0],
-                          **geom_kw)
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                          size=[g.cylinder.radius * s, g.cylinder.length / 2 * s, 0], **geom_kw)
         elif g.sphere is not None:
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[g.sphere.radius, 0, 0], **geom_kw)
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[g.sphere.radius * s, 0, 0], **geom_kw)
 
     def add_mesh(self, urdf_mesh) -> str:
         """Read a URDF mesh into the spec (vertices as data); its MuJoCo name."""
         mesh = _mesh_data(self.handler(urdf_mesh.filename), urdf_mesh.scale, self.urdf_path)
+        if self.scale != 1.0:
+            mesh.apply_scale(self.scale)
         name = f"{self.prefix}mesh_{self.mesh_count}"
         self.mesh_count += 1
         self.spec.add_mesh(name=name, uservert=mesh.vertices.astype(np.float32).ravel(),
@@ -200,7 +210,7 @@ class _TreeBuilder:
     def add_child(self, body: mujoco.MjsBody, link, j) -> None:
         """The child body of URDF joint ``j`` (with its MuJoCo joint unless fixed), and everything below it."""
         T = j.origin if j.origin is not None else np.eye(4)
-        child = body.add_body(name=f"{self.prefix}{j.child}", pos=T[:3, 3], quat=_quat_wxyz(T[:3, :3]))
+        child = body.add_body(name=f"{self.prefix}{j.child}", pos=T[:3, 3] * self.scale, quat=_quat_wxyz(T[:3, :3]))
         self.tree.parent_link[j.child] = link.name
         if j.type in ("revolute", "continuous", "prismatic"):
             self.add_joint(child, j)
@@ -209,10 +219,11 @@ class _TreeBuilder:
     def add_joint(self, child: mujoco.MjsBody, j) -> None:
         """A movable joint on ``child``, and an equality constraint for a mimic joint."""
         prefix = self.prefix
-        child.add_joint(**_joint_kwargs(j, f"{prefix}{j.name}", self.joint_damping_min))
+        child.add_joint(**_joint_kwargs(j, f"{prefix}{j.name}", self.joint_damping_min, self.scale))
         self.tree.joints[j.name] = f"{prefix}{j.name}"
         self.tree.joint_child[j.name] = j.child
         if j.mimic is not None:
             self.spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=f"{prefix}{j.name}",
                                    name2=f"{prefix}{j.mimic.joint}", objtype=mujoco.mjtObj.mjOBJ_JOINT,
-                                   data=[j.mimic.offset or 0.0, j.mimic.multiplier or 1.0] + [0.0] * 10)
+                                   data=[(j.mimic.offset or 0.0) * (self.scale if j.type == "prismatic" else 1.0),
+                                         j.mimic.multiplier or 1.0] + [0.0] * 10)
