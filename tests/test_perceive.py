@@ -143,9 +143,8 @@ def test_split_by_motion_separates_a_mixed_proposal():
 def test_a_part_moving_straight_at_the_camera_is_seen_moving():
     """A drawer front pulled straight towards a camera on its axis leaves nothing the post camera
     sees past (only points arrive): one-sided evidence still gives the motion."""
-    from test_reconstruct import box, frame, look_at
-
     from siam.perceive.cloud import CloudConfig, object_cloud
+    from test_reconstruct import box, frame, look_at
 
     floor = box((-2, -2, -0.02), (2, 2, 0.0))
     carcass = [box((0.3, -0.2, 0.0), (0.6, 0.2, 0.05)), box((0.3, -0.2, 0.35), (0.6, 0.2, 0.4)),
