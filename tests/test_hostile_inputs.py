@@ -138,6 +138,7 @@ CASES: dict[str, tuple[Callable[[Ctx], list[str]], list[str]]] = {
                                                            .replace('"fx": ', '"fx": NaN, "_": ', 1)))], ["NaN"]),
     "format wrong": (lambda c: M + [str(c.capture_json(_set("format", "bag")))], ["format", "'bag'"]),
     "format_version wrong": (lambda c: M + [str(c.capture_json(_set("format_version", 99)))], ["format_version", "99"]),
+    "attempts not a list": (lambda c: M + [str(c.capture_json(_set("attempts", 5)))], ["attempts", "list"]),
     "intrinsics missing": (lambda c: M + [str(c.capture_json(_delete("intrinsics")))], ["intrinsics", "missing"]),
     "fx zero": (lambda c: M + [str(c.capture_json(_set("intrinsics.fx", 0)))], ["fx"]),
     "fx a string": (lambda c: M + [str(c.capture_json(_set("intrinsics.fx", "wide")))], ["fx"]),

@@ -62,6 +62,8 @@ def check_interaction(result, capture_dir, expected_type):
     assert abs(np.linalg.norm(joint.axis) - 1) < 1e-9
     np.testing.assert_allclose(cap.pre.T_world_cam, cap.post.T_world_cam, atol=5e-3)
     assert len(cap.views) == 2 and cap.meta.grasp_source is GraspSource.ORACLE
+    assert [a["action"] for a in cap.meta.attempts] == ["proposed"]  # every attempt recorded (one here)
+    assert cap.meta.attempts[0]["held_point_moved_m"] >= 0.01
     # The part moved only while the gripper held it: force flows through the grasp.
     assert cap.trajectory.force.max() > 0.5
     # Labels: background/robot -1 and object part ids only; the moved part is seen before and after.
@@ -145,6 +147,32 @@ def test_a_grasp_on_the_base_records_no_motion(tmp_path):
     result, _ = run_interaction(scene, grasp_top, InteractionConfig(), np.random.default_rng(0), Recording(views=0))
     assert not result.moved and "static base" in result.reason
     assert result.states_after == pytest.approx(result.states_before, abs=1e-4)
+    # Every attempt is recorded: the proposal, the opposite direction, the next candidate.
+    assert [a["action"] for a in result.attempts] == ["proposed", "opposite direction", "next candidate"]
+    assert all(a["held_point_moved_m"] == 0.0 for a in result.attempts)
+
+
+def test_a_wrong_direction_is_retried_the_other_way(tmp_path):
+    """The robot pushes a door shut against its stop, senses that the held point does not move,
+    and pulls instead: judged from its own sensing, recorded in the attempts."""
+    K = CameraIntrinsics.realsense_like(160, 120)
+    path = tmp_path / "cabinet.xml"
+    path.write_text(HINGE_SLIDE_MJCF)
+    T = random_object_pose(np.array([[-0.16, -0.2, 0.0], [0.17, 0.2, 0.4]]), np.random.default_rng(0))
+    scene = build_scene(T, K, mjcf=path)
+    front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
+    edge = T[:3, :3] @ np.array([0.17, -0.12, 0.2]) + T[:3, 3]  # the door's free edge, outer face
+
+    def push_in(s, pre):
+        return GraspProposal(point=edge, approach=-front, pull=-front, source=GraspSource.USER, part="door")
+
+    result, grasp = run_interaction(scene, push_in, InteractionConfig(), np.random.default_rng(0), Recording(views=0))
+    assert [a["action"] for a in result.attempts] == ["proposed", "opposite direction"]
+    first, second = result.attempts
+    assert first["held_point_moved_m"] < 0.01 <= second["held_point_moved_m"]
+    assert result.moved and np.dot(grasp.pull, front) > 0.99
+    (part,) = scene.part_joint
+    assert result.states_after[part] - result.states_before[part] > 0.1
 
 
 def test_object_without_joints_is_rejected(tmp_path):

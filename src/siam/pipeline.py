@@ -223,7 +223,8 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
         result, grasp = run_interaction(scene, grasp_fn, cfg.interaction, rng, recording)
         gt = _ground_truth(scene, result, T_world_object)
         meta = CaptureMeta(robot=ROBOT_NAME, object_name=obj.name, grasp_source=grasp.source, moved=result.moved,
-                           moved_reason=result.reason, seed=cfg.seed, depth_noise=cfg.depth_noise, sim=True)
+                           moved_reason=result.reason, seed=cfg.seed, depth_noise=cfg.depth_noise, sim=True,
+                           attempts=tuple(result.attempts))
         capture = Capture(pre=result.pre, post=result.post, views=result.views, trajectory=result.trajectory,
                           grasp=grasp, meta=meta)
 

@@ -37,10 +37,16 @@ def closed_rows(trajectory: EETrajectory | None) -> np.ndarray:
 
 
 def grasp_interval(trajectory: EETrajectory | None) -> tuple[int, int] | None:
-    """First and last trajectory rows with the gripper closed on the part (None when it closed
-    on fewer than three rows, or there is no trajectory)."""
+    """First and last trajectory rows of the last time the gripper closed (the attempt the post
+    frame shows; earlier attempts moved nothing); None when it closed on fewer than three rows,
+    or there is no trajectory."""
     idx = closed_rows(trajectory)
-    return (int(idx[0]), int(idx[-1])) if len(idx) >= 3 else None
+    if len(idx) == 0:
+        return None
+    breaks = np.nonzero(np.diff(idx) > 1)[0]
+    start = idx[breaks[-1] + 1] if len(breaks) else idx[0]
+    last = idx[idx >= start]
+    return (int(last[0]), int(last[-1])) if len(last) >= 3 else None
 
 
 def position_at(trajectory: EETrajectory, t: float) -> np.ndarray:

@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 from siam.camera import depth_window, observed_depth
 from siam.config_check import check_config
 from siam.geometry import apply
-from siam.registration import closed_rows, position_at
+from siam.registration import closed_rows, grasp_interval, position_at
 from siam.types import EETrajectory, RGBDFrame
 
 
@@ -122,9 +122,9 @@ def _held_frame_check(name: str, frame: RGBDFrame, point: np.ndarray, cfg: SelfC
 def held_point_checks(trajectory: EETrajectory, pre: RGBDFrame, post: RGBDFrame, views: list[RGBDFrame],
                       cfg: SelfCheckConfig) -> list[Check]:
     """Where the gripper closed lies on the pre surface, where it let go on the post surface, and
-    where it was meanwhile on (or behind) the surface of the views taken while it held the part."""
-    closed = closed_rows(trajectory)
-    first, last = closed[0], closed[-1]
+    where it was meanwhile on (or behind) the surface of the views taken while it held the part
+    (the last time it closed: earlier attempts moved nothing)."""
+    first, last = grasp_interval(trajectory) or (closed_rows(trajectory)[0], closed_rows(trajectory)[-1])
     checks = [_held_frame_check("held point, pre", pre, trajectory.positions[first], cfg, must_see=True),
               _held_frame_check("held point, post", post, trajectory.positions[last], cfg, must_see=False)]
     t0, t1 = trajectory.t[first], trajectory.t[last]

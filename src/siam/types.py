@@ -227,6 +227,9 @@ class CaptureMeta:
     depth_noise: bool = True
     sim: bool = True
     format_version: int = 1
+    attempts: tuple[dict, ...] = ()
+    """Every interaction attempt (grasp point, direction, why it stopped, how far the held point
+    travelled); the frames show the last. Empty for captures that record none."""
 
 
 @dataclass(frozen=True)

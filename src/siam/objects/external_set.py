@@ -158,6 +158,7 @@ def _mjcf_multi_body(rng: np.random.Generator, hinge: str) -> str:
     bodies = "".join(f'<body name="panel{i}" pos="{_f(c)}"><geom type="box" size="{_f(s)}" rgba="0.85 0.85 0.82 1"/>'
                      f'</body>' for i, (c, s) in enumerate(_cabinet_panels(w, d, h, t)))
     return f"""<mujoco model="microwave">
+  <compiler angle="radian"/>
   <worldbody>
     {bodies}
     <body name="oven_frame" pos="0 0 0">

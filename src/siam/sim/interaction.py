@@ -11,7 +11,7 @@ moving a part by at most 40% of its range, used only to stop the arm, never by m
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import ClassVar
 
@@ -52,8 +52,15 @@ class InteractionConfig:
     """The pull gives up after this long (s)."""
     control_hz: float = 100.0
     """Rate of the arm's position control loop (Hz)."""
+    max_attempts: int = 3
+    """Attempts before giving up: the proposed grasp and direction, the opposite direction, then
+    the next grasp candidate."""
+    min_held_motion_m: float = 0.01
+    """An attempt moved the part when the held point (the closed gripper) travelled this far (m):
+    the robot's own sensing decides, not the simulator's joint state."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"control_hz", "pull_speed", "pull_timeout"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"control_hz", "max_attempts", "min_held_motion_m", "pull_speed",
+                                                    "pull_timeout"})
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -74,6 +81,7 @@ class InteractionResult:
     states_before: dict[int, float]
     states_after: dict[int, float]
     qpos_pre: np.ndarray  # full simulation state at the pre frame, for ground truth
+    attempts: list[dict] = field(default_factory=list)  # every attempt, as capture.json records it
 
 
 def look_at_camera(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -311,23 +319,50 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     states_before = {p: scene.joint_state(p) for p in scene.part_joint}
     qpos_pre = d.qpos.copy()
     pre = renderer.render(0.0, rng, rec.noise)
-    grasp = grasp_fn(scene, pre)
     t_start = d.time
-    _reach_and_close(run, grasp, cfg)
-    grasped, reason = _engage(run, scene, cfg)
-    if grasped is not None:
-        reason = _pull_and_let_go(run, scene, grasped, grasp, cfg, rng)
-    _open_and_retreat(run, grasp)
+    attempts: list[dict] = []
+    grasp = None
+    for k in range(cfg.max_attempts):
+        grasp = grasp_fn(scene, pre) if k % 2 == 0 else replace(grasp, pull=-grasp.pull)
+        grasped, reason, held_m = _attempt(run, scene, grasp, cfg, rng)
+        attempts.append(_attempt_record(k, grasp, reason, held_m, run, t_start))
+        if held_m >= cfg.min_held_motion_m:
+            break
     _look_around(run, T_cam_obs, q_obs, ik_check)
     t_end = d.time
     states_after = {p: scene.joint_state(p) for p in scene.part_joint}
     post = renderer.render(t_end - t_start, rng, rec.noise)
     # The views restore earlier states, then leave the simulation at the final state.
     views = _render_views(run, renderer, rec, rng, t_start, t_end)
-    moved, reason = _outcome(scene, grasped, reason, states_before, states_after)
+    moved = attempts[-1]["held_point_moved_m"] >= cfg.min_held_motion_m
+    reason = _outcome(scene, grasped, reason, states_before, states_after, len(attempts))
     traj = _trajectory(run.log, t_start)
-    result = InteractionResult(pre, post, views, traj, grasped, moved, reason, states_before, states_after, qpos_pre)
+    result = InteractionResult(pre, post, views, traj, grasped, moved, reason, states_before, states_after, qpos_pre,
+                               attempts)
     return result, grasp
+
+
+def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionConfig,
+             rng) -> tuple[int | None, str, float]:
+    """Grasp, pull along ``grasp.pull``, let go and back away: the part held (None: nothing), why
+    the pull stopped, and how far the held point travelled while the gripper was closed (m)."""
+    _reach_and_close(run, grasp, cfg)
+    grasped, reason = _engage(run, scene, cfg)
+    held_m = 0.0
+    if grasped is not None:
+        first = len(run.log["pos"])
+        reason = _pull_and_let_go(run, scene, grasped, grasp, cfg, rng)
+        path = np.asarray(run.log["pos"][first:])
+        held_m = float(np.linalg.norm(path[-1] - path[0])) if len(path) else 0.0
+    _open_and_retreat(run, grasp)
+    return grasped, reason, held_m
+
+
+def _attempt_record(k: int, grasp: GraspProposal, reason: str, held_m: float, run: _Runner, t_start: float) -> dict:
+    """One attempt as capture.json records it (times from the pre frame, s)."""
+    return {"attempt": k + 1, "action": "opposite direction" if k % 2 else ("proposed" if k == 0 else "next candidate"),
+            "grasp_point": grasp.point.tolist(), "direction": unit(grasp.pull).tolist(), "part": grasp.part,
+            "stopped": reason, "held_point_moved_m": held_m, "t_end_s": float(run.d.time - t_start)}
 
 
 def _camera_ik(run: _Runner, T_cam_cv: np.ndarray) -> tuple[bool, np.ndarray | None]:
@@ -427,18 +462,19 @@ def _look_around(run: _Runner, T_cam_obs: np.ndarray, q_obs: np.ndarray, ik_chec
 
 
 def _outcome(scene: Scene, grasped: int | None, reason: str, states_before: dict[int, float],
-             states_after: dict[int, float]) -> tuple[bool, str]:
-    """Whether the grasped part moved (at least 1% of its range), and the reason with how far it moved."""
+             states_after: dict[int, float], n_attempts: int) -> str:
+    """Why the last attempt stopped, with how far the part moved (the simulator's report; whether
+    it moved is the robot's own judgement, from the held point)."""
+    if n_attempts > 1:
+        reason = f"attempt {n_attempts}: {reason}"
     if grasped is None:
-        return False, reason
+        return reason
     m = scene.model
     j = scene.part_joint[grasped]
     rng_j = m.jnt_range[j][1] - m.jnt_range[j][0] if m.jnt_limited[j] else 2 * np.pi
     moved_by = states_after[grasped] - states_before[grasped]
-    moved = abs(moved_by) >= 0.01 * rng_j
     unit_name = "rad" if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE else "m"
-    reason = f"{reason}; the part moved {moved_by:+.4f} {unit_name} ({abs(moved_by) / rng_j:.0%} of its range)"
-    return bool(moved), reason
+    return f"{reason}; the part moved {moved_by:+.4f} {unit_name} ({abs(moved_by) / rng_j:.0%} of its range)"
 
 
 def _trajectory(log: dict[str, list], t_start: float) -> EETrajectory:
@@ -466,15 +502,20 @@ def _pull(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: Inte
     anchor = run.tcp_pose()[:3, 3]  # where the last direction estimate started
     best_progress, last_gain_t = 0.0, scene.data.time
     t_begin = scene.data.time
+    held0, best_held = run.tcp_pose()[:3, 3], 0.0
     lead = 0.0
     while True:
+        # The simulator's joint state only stops the pull at the drawn share of the range (the
+        # protocol's cap); whether the part still follows is the robot's judgement: the held point.
         progress = abs(scene.joint_state(part) - q0)
         if progress >= goal:
             return f"pulled until the part had moved {fraction:.0%} of its range (protocol cap {PROTOCOL_MAX_FRACTION:.0%})"
-        if progress > best_progress + 1e-4:
-            best_progress, last_gain_t = progress, scene.data.time
+        best_progress = max(best_progress, progress)
+        held = float(np.linalg.norm(run.tcp_pose()[:3, 3] - held0))
+        if held > best_held + 1e-3:
+            best_held, last_gain_t = held, scene.data.time
         if scene.data.time - last_gain_t > 1.5:
-            return f"the part stopped moving after {best_progress / span:.0%} of its range"
+            return f"the held point stopped moving after {best_held * 100:.1f} cm"
         if scene.data.time - t_begin > cfg.pull_timeout:
             return f"the pull timed out after {cfg.pull_timeout:.0f} s at {best_progress / span:.0%} of its range"
         tcp = run.tcp_pose()[:3, 3]
