@@ -241,7 +241,8 @@ def _partnet(rng: np.random.Generator, folder: Path, kind: str) -> tuple[str, fl
         _obj_box(objs / "original-door.obj", (-w / 2 + 0.003, -d / 2 - t, t), (w / 2 - 0.003, -d / 2, h - t))
         child = (f'<link name="link_0"><visual name="door"><origin xyz="{_f(-pivot)}"/><geometry><mesh '
                  f'filename="textured_objs/original-door.obj"/></geometry><material name="wood"/></visual></link>')
-        joint = (f'<joint name="joint_0" type="revolute"><origin xyz="{_f(pivot)}"/><axis xyz="0 0 1"/>'
+        # The door lies along +x from its hinge; opening swings it out of the front (-y).
+        joint = (f'<joint name="joint_0" type="revolute"><origin xyz="{_f(pivot)}"/><axis xyz="0 0 -1"/>'
                  f'<child link="link_0"/><parent link="link_1"/><limit lower="0" upper="1.745"/></joint>')
     elif kind == "drawer":
         _obj_box(objs / "original-drawer.obj", (-w / 2 + t, -d / 2 - t, t + 0.005), (w / 2 - t, -d / 2, h / 3))
@@ -257,7 +258,8 @@ def _partnet(rng: np.random.Generator, folder: Path, kind: str) -> tuple[str, fl
         _obj_box(objs / "original-lid.obj", (-w / 2, -d / 2, h), (w / 2, d / 2, h + t))
         child = (f'<link name="link_0"><visual name="lid"><origin xyz="{_f(-pivot)}"/><geometry><mesh '
                  f'filename="textured_objs/original-lid.obj"/></geometry><material name="wood"/></visual></link>')
-        joint = (f'<joint name="joint_0" type="revolute"><origin xyz="{_f(pivot)}"/><axis xyz="1 0 0"/>'
+        # The lid lies along -y from its back hinge; opening lifts its front edge.
+        joint = (f'<joint name="joint_0" type="revolute"><origin xyz="{_f(pivot)}"/><axis xyz="-1 0 0"/>'
                  f'<child link="link_0"/><parent link="link_1"/><limit lower="0" upper="1.57"/></joint>')
     metres = rng.uniform(0.26, 0.34)  # about 0.42-0.55 m across
     urdf = f"""<?xml version="1.0" ?>

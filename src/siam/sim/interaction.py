@@ -248,7 +248,8 @@ def observation_camera(scene: Scene, ik_check) -> tuple[np.ndarray, np.ndarray]:
             tried.append(np.round(eye, 2).tolist())
     dist = fit_distance(scene.K, corners, center, toward, margin=0.9)
     raise UnreachableError(
-        f"no observation pose reachable for {scene.object_name}: the wrist camera must stand "
+        f"no observation pose reachable for {scene.object_name} ({' x '.join(f'{v:.2f}' for v in hi - lo)} m, "
+        f"diagonal {np.linalg.norm(hi - lo):.2f} m): the wrist camera of the floor-mounted arm must stand "
         f"about {dist:.2f} m from the object centre {np.round(center, 2).tolist()} to see it whole; "
         f"tried eye positions {tried[:4]}..."
     )
