@@ -269,3 +269,15 @@ def test_the_external_set_loads(tmp_path):
     for o in objects:
         scene = build_scene(np.eye(4), K, scale=o.scale, **{o.kind: tmp_path / o.path})
         assert scene.part_joint, o.name
+
+
+def test_a_link_without_inertial_gets_the_mass_of_its_shape(tmp_path):
+    """PartNet-Mobility URDFs give no <inertial>: such a part weighs what its hull of wood would
+    (a 1 g placeholder made the grasp so soft that the hand drifted centimetres off the part)."""
+    path = tmp_path / "obj" / "mobility.urdf"
+    path.parent.mkdir()
+    path.write_text(NESTED_URDF)
+    scene = build_scene(np.eye(4), CameraIntrinsics.realsense_like(160, 120), urdf=path)
+    slider = scene.model.body("object/slider").id
+    panel = 400.0 * 0.04 * 0.25 * 0.15  # 0.6 kg; the hull adds the handle bar sticking out of it
+    assert panel <= scene.model.body_mass[slider] < 1.5 * panel

@@ -146,7 +146,7 @@ def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | No
     spec = new_spec()
     if urdf is not None:
         add_urdf(spec, spec.worldbody, Path(urdf), OBJECT_PREFIX, T_world_object, joint_damping_min=OBJECT_DAMPING_MIN,
-                 triangle_inequality=True, scale=scale)
+                 triangle_inequality=True, scale=scale, estimate_inertia=True)
     else:
         _attach_mjcf(spec, Path(mjcf), T_world_object)
     fovy = float(np.degrees(2 * np.arctan(K.height / 2 / K.fy)))

@@ -66,6 +66,7 @@ def add_urdf(
     default_rgba=(0.7, 0.7, 0.7, 1.0),
     triangle_inequality: bool = False,
     scale: float = 1.0,
+    estimate_inertia: bool = False,
 ) -> LoadedTree:
     """Add every link of the URDF at ``urdf_path`` below ``parent`` (visual geoms only).
 
@@ -82,6 +83,8 @@ def add_urdf(
             the scene compiles with ``balanceinertia``, and the xArm's shipped inertias break it).
         scale: metres per URDF length unit (PartNet-Mobility objects come normalised): lengths,
             meshes and prismatic limits are scaled, masses kept, inertias scaled with the square.
+        estimate_inertia: give a link without ``<inertial>`` the mass and inertia of its visual
+            surfaces' convex hull (else a 1 g placeholder).
 
     Raises:
         ObjectFormatError: the file fails :func:`siam.urdf_io.validate_urdf` (every problem
@@ -94,16 +97,20 @@ def add_urdf(
     checked, urdf = load_urdf(urdf_path, meshes="resolve", filename_handler=handler,
                               triangle_inequality=triangle_inequality)
     builder = _TreeBuilder(spec, urdf.robot, urdf_path, prefix, handler, joint_damping_min, gravcomp, default_rgba,
-                           LoadedTree(root=checked.root), scale)
+                           LoadedTree(root=checked.root), scale, estimate_inertia)
     root_body = parent.add_body(name=f"{prefix}{checked.root}", pos=T_parent_root[:3, 3],
                                 quat=_quat_wxyz(T_parent_root[:3, :3]))
     builder.add_link(root_body, builder.links[checked.root])
     return builder.tree
 
 
+def _has_inertial(link) -> bool:
+    return link.inertial is not None and link.inertial.mass is not None and link.inertial.mass > 0
+
+
 def _set_inertial(body: mujoco.MjsBody, link, gravcomp: bool, scale: float = 1.0) -> None:
     """The link's mass and full inertia tensor (a tiny placeholder where it has none), and gravity compensation."""
-    if link.inertial is not None and link.inertial.mass is not None and link.inertial.mass > 0:
+    if _has_inertial(link):
         T = link.inertial.origin if link.inertial.origin is not None else np.eye(4)
         inertia = np.asarray(link.inertial.inertia if link.inertial.inertia is not None else np.eye(3) * 1e-4)
         inertia = inertia * scale**2
@@ -116,6 +123,30 @@ def _set_inertial(body: mujoco.MjsBody, link, gravcomp: bool, scale: float = 1.0
     else:
         body.mass, body.fullinertia, body.explicitinertial = 1e-3, [1e-6, 1e-6, 1e-6, 0, 0, 0], True
     body.gravcomp = 1.0 if gravcomp else 0.0
+
+
+ESTIMATED_DENSITY_KG_M3 = 400.0
+"""Density of a link without an ``<inertial>`` (wood and chipboard furniture, as the export assumes)."""
+
+
+def _estimate_inertial(body: mujoco.MjsBody, surfaces: list[trimesh.Trimesh]) -> None:
+    """Mass, centre and inertia of a link the URDF gives none (PartNet-Mobility gives none): its
+    visual surfaces' convex hull, solid at ``ESTIMATED_DENSITY_KG_M3``. A nearly massless part
+    makes the grasp constraint soft: the hand would drift centimetres off the part it holds."""
+    if not surfaces:
+        return
+    try:
+        hull = trimesh.util.concatenate(surfaces).convex_hull
+        volume = float(hull.volume)
+    except Exception:  # qhull fails on flat or degenerate point sets
+        return
+    if not np.isfinite(volume) or volume <= 1e-9:
+        return
+    mass = max(ESTIMATED_DENSITY_KG_M3 * volume, 0.05)
+    inertia = hull.moment_inertia * (mass / float(hull.mass)) + np.eye(3) * 1e-6
+    body.mass, body.ipos = mass, hull.center_mass
+    body.fullinertia = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]]
+    body.explicitinertial = True
 
 
 def _joint_kwargs(j, name: str, joint_damping_min: float, scale: float = 1.0) -> dict:
@@ -149,6 +180,7 @@ class _TreeBuilder:
     default_rgba: Any
     tree: LoadedTree
     scale: float = 1.0
+    estimate_inertia: bool = False
     mesh_count: int = 0
     links: dict = field(init=False)
     children: dict[str, list] = field(init=False)
@@ -165,8 +197,9 @@ class _TreeBuilder:
         """Fill ``body`` from ``link``, then add the links below it."""
         self.tree.bodies[link.name] = body.name
         _set_inertial(body, link, self.gravcomp, self.scale)
-        for k, visual in enumerate(link.visuals):
-            self.add_visual(body, link, k, visual)
+        surfaces = [self.add_visual(body, link, k, visual) for k, visual in enumerate(link.visuals)]
+        if self.estimate_inertia and not _has_inertial(link):
+            _estimate_inertial(body, [m for m in surfaces if m is not None])
         for j in self.children.get(link.name, []):
             self.add_child(body, link, j)
 
@@ -178,26 +211,35 @@ class _TreeBuilder:
             return tuple(float(c) for c in mat.color.rgba)
         return tuple(self.default_rgba)
 
-    def add_visual(self, body: mujoco.MjsBody, link, k: int, visual) -> None:
-        """One visual geom (mesh, box, cylinder or sphere); it does not collide."""
+    def add_visual(self, body: mujoco.MjsBody, link, k: int, visual) -> trimesh.Trimesh | None:
+        """One visual geom (mesh, box, cylinder or sphere), which does not collide; its surface in
+        the link frame (None for a geometry it does not know)."""
         T = visual.origin if visual.origin is not None else np.eye(4)
         s = self.scale
         geom_kw = dict(pos=T[:3, 3] * s, quat=_quat_wxyz(T[:3, :3]), rgba=self.rgba_of(visual), contype=0,
                        conaffinity=0, group=VISUAL_GROUP, name=f"{self.prefix}{link.name}_visual_{k}")
         g = visual.geometry
         if g.mesh is not None:
-            name = self.add_mesh(g.mesh)
+            name, surface = self.add_mesh(g.mesh)
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, **geom_kw)
         elif g.box is not None:
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(g.box.size) / 2 * s, **geom_kw)
+            surface = trimesh.creation.box(extents=np.asarray(g.box.size) * s)
         elif g.cylinder is not None:
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                           size=[g.cylinder.radius * s, g.cylinder.length / 2 * s, 0], **geom_kw)
+            surface = trimesh.creation.cylinder(radius=g.cylinder.radius * s, height=g.cylinder.length * s)
         elif g.sphere is not None:
             body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[g.sphere.radius * s, 0, 0], **geom_kw)
+            surface = trimesh.creation.icosphere(radius=g.sphere.radius * s, subdivisions=1)
+        else:
+            return None
+        placed = np.eye(4)
+        placed[:3, :3], placed[:3, 3] = T[:3, :3], T[:3, 3] * s
+        return surface.copy().apply_transform(placed)
 
-    def add_mesh(self, urdf_mesh) -> str:
-        """Read a URDF mesh into the spec (vertices as data); its MuJoCo name."""
+    def add_mesh(self, urdf_mesh) -> tuple[str, trimesh.Trimesh]:
+        """Read a URDF mesh into the spec (vertices as data); its MuJoCo name and the mesh."""
         mesh = _mesh_data(self.handler(urdf_mesh.filename), urdf_mesh.scale, self.urdf_path)
         if self.scale != 1.0:
             mesh.apply_scale(self.scale)
@@ -205,7 +247,7 @@ class _TreeBuilder:
         self.mesh_count += 1
         self.spec.add_mesh(name=name, uservert=mesh.vertices.astype(np.float32).ravel(),
                            userface=mesh.faces.astype(np.int32).ravel())
-        return name
+        return name, mesh
 
     def add_child(self, body: mujoco.MjsBody, link, j) -> None:
         """The child body of URDF joint ``j`` (with its MuJoCo joint unless fixed), and everything below it."""
