@@ -460,3 +460,20 @@ def test_fuzzed_mjcf_bytes_give_a_root_or_a_siam_error(tmp_path, edits):
     except SiamError:
         return
     assert root.tag == "mujoco"
+
+
+def test_package_paths_resolve_in_the_ros_layout(tmp_path):
+    """``package://pkg/meshes/x.obj`` from ``pkg/urdf/model.urdf``: the package is a folder above."""
+    from pathlib import Path
+
+    import trimesh
+
+    from siam.urdf_io import resolve_relative
+
+    (tmp_path / "pkg" / "urdf").mkdir(parents=True)
+    (tmp_path / "pkg" / "meshes").mkdir()
+    trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(tmp_path / "pkg" / "meshes" / "x.obj")
+    root = tmp_path / "pkg" / "urdf"
+    found = Path(resolve_relative("package://pkg/meshes/x.obj", root))
+    assert found.resolve() == (tmp_path / "pkg" / "meshes" / "x.obj").resolve()
+    assert not Path(resolve_relative("package://other/meshes/x.obj", root)).exists()

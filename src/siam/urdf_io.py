@@ -79,12 +79,21 @@ def parse_xml_strict(path: Path, what: str = "file") -> etree._Element:
     return _parse_bytes(data, path, what)
 
 
+PACKAGE_SEARCH_DEPTH = 4
+"""Folders above a model file searched for the package a ``package://`` path names."""
+
+
 def resolve_relative(fname: str, root: Path) -> str:
     """A mesh path of a model file in folder ``root`` (relative, file:// or package://) as a path."""
     if fname.startswith("package://"):
         fname = fname[len("package://"):]
-        # package://<pkg>/rest: try the model folder itself, then with the package name stripped.
-        for candidate in (root / fname, root / fname.split("/", 1)[-1]):
+        package, _, rest = fname.partition("/")
+        # package://<pkg>/rest: the model folder itself, with the package name stripped, then the
+        # ROS layout (<pkg>/urdf/model.urdf next to <pkg>/meshes/): a folder above named <pkg>.
+        candidates = [root / fname, root / rest]
+        for above in list(Path(root).resolve().parents)[:PACKAGE_SEARCH_DEPTH]:
+            candidates += [above / fname] + ([above / rest] if above.name == package else [])
+        for candidate in candidates:
             if candidate.exists():
                 return str(candidate)
         return str(root / fname)

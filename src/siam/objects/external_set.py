@@ -5,7 +5,8 @@ Each object is a file a user might bring: MJCF whose world is the base (static g
 worldbody, parts jointed to the world), MJCF with ``<include>`` and default classes, several
 top-level bodies, mesh assets in millimetres scaled by ``<mesh scale>``; URDF in the
 PartNet-Mobility layout (``mobility.urdf`` + ``textured_objs/*.obj``, normalised units that need
-``--scale``, parts named ``link_k``, the front not along +x), continuous and mimic joints. No
+``--scale``, parts named ``link_k``, the front not along +x), continuous and mimic joints, a ROS
+description package (``package://`` mesh paths to binary STL). No
 file carries a handle annotation. The set is deterministic: :func:`write_external_set` writes
 the same files for the same seed.
 """
@@ -38,7 +39,7 @@ class ExternalObject:
 
 
 CONVENTIONS = ("mjcf-world-base", "mjcf-include-defaults", "mjcf-multi-body", "mjcf-mesh-mm", "urdf-partnet",
-               "urdf-continuous-mimic")
+               "urdf-continuous-mimic", "urdf-ros-package")
 
 
 def _f(v) -> str:
@@ -327,6 +328,50 @@ def _urdf_continuous(rng: np.random.Generator) -> str:
 """
 
 
+# --- URDF in a ROS description package ------------------------------------------------------------
+
+
+def _ros_package(rng: np.random.Generator, folder: Path, drawer: bool) -> str:
+    """``cabinet_description/urdf/cabinet.urdf`` whose meshes are ``package://cabinet_description/
+    meshes/*.stl`` (binary STL, as ROS description packages ship them), with inertials."""
+    meshes = folder / "meshes"
+    meshes.mkdir(parents=True, exist_ok=True)
+    w, d, h, t = rng.uniform(0.34, 0.44), rng.uniform(0.28, 0.34), rng.uniform(0.3, 0.4), 0.018
+    carcass = trimesh.util.concatenate([trimesh.creation.box(extents=2 * s_, transform=trimesh.transformations
+                                                             .translation_matrix(c)) for c, s_ in _cabinet_panels(w, d, h, t)])
+    carcass.export(meshes / "carcass.stl")
+    if drawer:
+        part = trimesh.creation.box(extents=(t, w - 2 * t - 0.006, h - 2 * t - 0.006))
+        joint = (f'<joint name="drawer_joint" type="prismatic"><parent link="carcass"/><child link="front"/>'
+                 f'<origin xyz="{d / 2 + t / 2:.4f} 0 {h / 2:.4f}"/><axis xyz="1 0 0"/>'
+                 f'<limit lower="0" upper="{0.8 * d:.4f}" effort="20" velocity="0.5"/></joint>')
+        part_origin = "0 0 0"
+    else:
+        part = trimesh.creation.box(extents=(t, w - 0.004, h - 0.004))
+        joint = (f'<joint name="door_joint" type="revolute"><parent link="carcass"/><child link="front"/>'
+                 f'<origin xyz="{d / 2 + t / 2:.4f} {w / 2:.4f} {h / 2:.4f}"/><axis xyz="0 0 1"/>'
+                 f'<limit lower="0" upper="1.9" effort="5" velocity="1"/></joint>')
+        part_origin = f"0 {-w / 2:.4f} 0"
+    part.export(meshes / "front.stl")
+    knob = '<visual><origin xyz="0.03 0 0"/><geometry><sphere radius="0.016"/></geometry></visual>'
+    if not drawer:
+        knob = f'<visual><origin xyz="0.03 {-w + 0.05:.4f} 0"/><geometry><sphere radius="0.016"/></geometry></visual>'
+    return f"""<?xml version="1.0"?>
+<robot name="cabinet">
+  <link name="carcass">
+    <inertial><mass value="12.0"/><inertia ixx="0.3" iyy="0.3" izz="0.3" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><geometry><mesh filename="package://cabinet_description/meshes/carcass.stl"/></geometry></visual>
+  </link>
+  <link name="front">
+    <inertial><mass value="1.5"/><inertia ixx="0.02" iyy="0.02" izz="0.02" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><origin xyz="{part_origin}"/><geometry><mesh filename="package://cabinet_description/meshes/front.stl"/></geometry></visual>
+    {knob}
+  </link>
+  {joint}
+</robot>
+"""
+
+
 # --- the set ------------------------------------------------------------------------------------
 
 
@@ -370,5 +415,9 @@ def write_external_set(folder: Path, seed: int = 0) -> list[ExternalObject]:
     objects.append(ExternalObject("mimic_double_door", "urdf-continuous-mimic", rel, "urdf"))
     rel = _write(folder, "urdf_continuous/cabinet.urdf", _urdf_continuous(rng))
     objects.append(ExternalObject("continuous_door", "urdf-continuous-mimic", rel, "urdf"))
+    for i, drawer in enumerate([False, True]):
+        pkg = folder / f"ros_{i}" / "cabinet_description"
+        rel = _write(folder, f"ros_{i}/cabinet_description/urdf/cabinet.urdf", _ros_package(rng, pkg, drawer))
+        objects.append(ExternalObject(f"ros_{'drawer' if drawer else 'door'}_{i}", "urdf-ros-package", rel, "urdf"))
     (folder / "manifest.json").write_text(json.dumps([asdict(o) for o in objects], indent=2))
     return objects
