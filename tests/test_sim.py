@@ -252,7 +252,20 @@ def test_urdf_scale_gives_lengths_and_prismatic_limits_in_metres(tmp_path):
     assert np.isclose(slide.upper, 0.1)
 
 
-def test_scale_only_for_urdf_objects(tmp_path, capsys):
+def test_mjcf_scale_scales_every_length(tmp_path):
+    path = tmp_path / "cabinet.xml"
+    path.write_text(WORLD_BASE_MJCF)
+    K = CameraIntrinsics.realsense_like(160, 120)
+    full, half = build_scene(np.eye(4), K, mjcf=path), build_scene(np.eye(4), K, mjcf=path, scale=0.5)
+    for part, mesh in full.part_meshes().items():
+        np.testing.assert_allclose(np.ptp(half.part_meshes()[part].vertices, axis=0), 0.5 * np.ptp(mesh.vertices, axis=0),
+                                   atol=1e-6)
+    (a,), (b,) = full.gt_joints({1: 0.0}, {1: 0.0}), half.gt_joints({1: 0.0}, {1: 0.0})
+    np.testing.assert_allclose(b.origin, 0.5 * a.origin, atol=1e-9)
+    assert b.upper == pytest.approx(a.upper)  # angles do not scale
+
+
+def test_scale_only_for_external_objects(tmp_path, capsys):
     from siam.cli import main
 
     assert main(["simulate", "--category", "box", "--scale", "0.5", "--out", str(tmp_path / "c")]) == 2

@@ -99,8 +99,9 @@ class SimulateConfig:
     yaw_deg: float = 0.0
     """Extra rotation of the object about z (external objects whose front is not +x)."""
     scale: float = 1.0
-    """Metres per length unit of an external URDF (PartNet-Mobility objects are normalised to
-    about 1-2 units across; e.g. 0.4 gives a 0.8 m object), applied before it is placed."""
+    """Metres per length unit of an external URDF or MJCF (PartNet-Mobility objects are normalised
+    to about 1-2 units across; e.g. 0.4 gives a 0.8 m object; 0.01 for a file in centimetres),
+    applied before it is placed."""
     overwrite: bool = False
     """Replace an existing output folder (only once the new capture is complete)."""
     storage_layout: list[list[str]] | None = field(default=None, repr=False)
@@ -200,9 +201,9 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
     t0 = time.perf_counter()
     if cfg.sources() != 1:
         raise InvalidInputError("simulate: give exactly one of --category, --urdf, --mjcf")
-    if cfg.scale != 1.0 and cfg.urdf is None:
-        raise InvalidInputError(f"--scale: applies to --urdf objects only (procedural objects come at their generated size; "
-                                f"scale an MJCF with its own <mesh scale> and body positions), got {cfg.scale}")
+    if cfg.scale != 1.0 and cfg.category is not None:
+        raise InvalidInputError(f"--scale: applies to --urdf and --mjcf objects (procedural objects come at their "
+                                f"generated size), got {cfg.scale} with --category {cfg.category}")
     inputs = [p for p in (cfg.urdf, cfg.mjcf) if p is not None]
     check_output_folder(cfg.out, cfg.overwrite, inputs, kind="capture")
     K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)

@@ -134,8 +134,8 @@ def new_spec() -> mujoco.MjSpec:
 
 def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | None = None,
                 mjcf: Path | None = None, object_name: str = "object", scale: float = 1.0) -> Scene:
-    """Compile the world with the object (from ``urdf`` or ``mjcf``) at ``T_world_object``, a URDF
-    scaled by ``scale`` metres per unit.
+    """Compile the world with the object (from ``urdf`` or ``mjcf``) at ``T_world_object``, scaled
+    by ``scale`` metres per unit.
 
     Raises:
         ObjectFormatError: the object file fails :mod:`siam.urdf_io`'s validation (every problem
@@ -148,7 +148,7 @@ def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | No
         add_urdf(spec, spec.worldbody, Path(urdf), OBJECT_PREFIX, T_world_object, joint_damping_min=OBJECT_DAMPING_MIN,
                  triangle_inequality=True, scale=scale, estimate_inertia=True)
     else:
-        _attach_mjcf(spec, Path(mjcf), T_world_object)
+        _attach_mjcf(spec, Path(mjcf), T_world_object, scale)
     fovy = float(np.degrees(2 * np.arctan(K.height / 2 / K.fy)))
     add_xarm(spec, fovy)
     try:
@@ -183,13 +183,39 @@ def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | No
                  np.asarray(T_world_object, float), object_name)
 
 
-def _attach_mjcf(spec: mujoco.MjSpec, path: Path, T_world_object: np.ndarray) -> None:
+def _scale_lengths(child: mujoco.MjSpec, scale: float) -> None:
+    """Every length of an MJCF scaled (metres per unit): positions, geom and site sizes, mesh
+    scales, slide ranges. The elements carry their default classes' values already."""
+
+    def scaled(v):
+        v = np.asarray(v, float)
+        return np.where(np.isnan(v), v, v * scale)
+
+    for element in [*child.bodies, *child.geoms, *child.sites, *child.joints, *child.cameras, *child.lights,
+                    *child.frames]:
+        element.pos = scaled(element.pos)
+    for body in child.bodies:
+        body.ipos = scaled(body.ipos)
+    for element in [*child.geoms, *child.sites]:
+        element.size = scaled(element.size)
+        element.fromto = scaled(element.fromto)
+    for joint in child.joints:
+        if joint.type == mujoco.mjtJoint.mjJNT_SLIDE:
+            joint.range = scaled(joint.range)
+    for mesh in child.meshes:
+        mesh.scale = scaled(mesh.scale)
+
+
+def _attach_mjcf(spec: mujoco.MjSpec, path: Path, T_world_object: np.ndarray, scale: float = 1.0) -> None:
     validate_mjcf(path)  # strict XML and finite numbers before MuJoCo's parser sees it
     try:
         child = mujoco.MjSpec.from_file(str(path))
         child.compile()
         if child.worldbody.geoms or any(b.joints for b in child.worldbody.bodies):
             child = _world_as_base(child, path)
+        if scale != 1.0:
+            _scale_lengths(child, scale)
+            child.compile()
     except ValueError as exc:
         raise ObjectFormatError(f"{path}: MJCF does not load: {exc}") from exc
     pos, quat = _pose_quat(T_world_object)
