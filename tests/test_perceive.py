@@ -166,3 +166,18 @@ def test_a_part_moving_straight_at_the_camera_is_seen_moving():
     # camera, covers a band of it in the post view.
     near_front = (np.abs(y) < 0.18 + 0.015) & (z > 0.05 - 0.015) & (z < 0.35 + 0.015)
     assert not (est.moving & ~on_front & ~near_front).any()
+
+
+def test_a_small_object_keeps_enough_points_at_a_finer_voxel():
+    """A 4 cm knob on a wall keeps fewer than min_points at the 4 mm voxel: a finer one is used."""
+    from siam.perceive.cloud import CloudConfig, object_cloud, voxel_downsample
+    from test_reconstruct import box, frame, look_at
+
+    knob = box((0.5, -0.02, 0.28), (0.54, 0.02, 0.32))
+    T = look_at(np.array([0.95, 0.0, 0.45]), [0.52, 0.0, 0.3])
+    f = frame([knob], T)
+    cfg = CloudConfig(n_points=64)
+    cloud = object_cloud(f, cfg)
+    world = cloud.dense.points
+    assert len(world) >= cfg.min_points
+    assert len(voxel_downsample(world, cfg.voxel)) < cfg.min_points  # the default voxel would not do

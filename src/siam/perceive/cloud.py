@@ -122,6 +122,23 @@ class ObjectCloud:
     dense: PointCloud
 
 
+FINER_VOXELS = (1.0, 0.5, 0.25)
+"""Shares of ``CloudConfig.voxel`` tried in turn: a small object (a 5 cm knob or faucet handle)
+keeps too few points at the default voxel, and gets them at a finer one."""
+
+
+def _dense_object(world: np.ndarray, pix: np.ndarray, cfg: CloudConfig, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """The voxel-downsampled object blobs, at the coarsest voxel that leaves ``cfg.min_points``."""
+    for share in FINER_VOXELS:
+        keep = voxel_downsample(world, cfg.voxel * share)
+        dense, dense_pix = world[keep], pix[keep]
+        blob = _object_blobs(dense, cfg.blob_voxel, cfg.min_blob_share)
+        if blob.sum() >= cfg.min_points:
+            return dense[blob], dense_pix[blob]
+    raise InvalidInputError(f"{what}: the largest object blob has {int(blob.sum())} points at a "
+                            f"{1000 * cfg.voxel * FINER_VOXELS[-1]:.1f} mm voxel; expected at least {cfg.min_points}")
+
+
 def object_cloud(frame: RGBDFrame, cfg: CloudConfig = CloudConfig(), what: str = "frame") -> ObjectCloud:
     """Cut the object out of one RGB-D frame and farthest-point sample it.
 
@@ -141,12 +158,7 @@ def object_cloud(frame: RGBDFrame, cfg: CloudConfig = CloudConfig(), what: str =
             f"floor (z > {cfg.floor_z + cfg.floor_margin:.3f} m); expected at least {cfg.min_points}. "
             "Is the object in view, and is floor_z right?"
         )
-    dense_idx = voxel_downsample(world, cfg.voxel)
-    world, pix = world[dense_idx], pix[dense_idx]
-    blob = _object_blobs(world, cfg.blob_voxel, cfg.min_blob_share)
-    world, pix = world[blob], pix[blob]
-    if len(world) < cfg.min_points:
-        raise InvalidInputError(f"{what}: the largest object blob has {len(world)} points; expected at least {cfg.min_points}")
+    world, pix = _dense_object(world, pix, cfg, what)
     colors = frame.rgb.reshape(-1, 3)[pix].astype(np.float64) / 255.0
     labels = None if frame.labels is None else frame.labels.ravel()[pix].astype(np.int64)
     dense = PointCloud(points=world, colors=colors, labels=labels)
