@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-from dataclasses import fields, is_dataclass
 from pathlib import Path
 from typing import Annotated, Union
 
@@ -11,7 +10,7 @@ import numpy as np
 import tyro
 
 from siam.bench import BenchConfig, run_bench
-from siam.cli_help import group_help, prefixed, prefixes, short_help
+from siam.cli_help import group_help, prefixed, prefixes, setting_groups, short_help
 from siam.errors import ConfigError, SiamError, format_problems
 from siam.export.verify import VerifyConfig, verify
 from siam.generate import GenerateConfig, generate_pairs
@@ -163,15 +162,11 @@ def _help(argv: list[str]) -> tuple[list[str], int | None]:
         return argv, 0
     text = group_help(cls, argv[0], rest[0])
     if text is None:
-        groups = ", ".join(f.name for f in fields(cls) if f.name in _group_names(cls))
+        groups = ", ".join(setting_groups(cls))
         print(f"siam: error: --help {rest[0]}: expected one of {groups}", file=sys.stderr)
         return argv, 2
     print(text, end="")
     return argv, 0
-
-
-def _group_names(cls) -> set[str]:
-    return {f.name for f in fields(cls) if is_dataclass(f.default)}
 
 
 def _config_message(exc: ConfigError, argv: list[str]) -> str:

@@ -120,7 +120,7 @@ def short_help(cls: type, command: str, common: tuple[str, ...], positional: tup
         lines += [f"  {p.upper()}", *textwrap.wrap(field_docs(cls).get(p, ""), 94, initial_indent="      ",
                                                        subsequent_indent="      ")]
     lines += ["", "options people change:", _format([by_flag[c] for c in common]), ""]
-    groups = _groups(cls)
+    groups = setting_groups(cls)
     if groups:
         lines += [f"groups of settings (siam {command} --help GROUP lists one):"]
         lines += [f"  {name:<12} {doc}" for name, doc in groups.items()]
@@ -129,7 +129,8 @@ def short_help(cls: type, command: str, common: tuple[str, ...], positional: tup
     return "\n".join(lines) + "\n"
 
 
-def _groups(cls: type) -> dict[str, str]:
+def setting_groups(cls: type) -> dict[str, str]:
+    """The nested settings groups of ``cls`` (field name -> the group's description), in order."""
     hints = _hints(cls)
     return {f.name: " ".join((_nested(hints[f.name]).__doc__ or "").split()) for f in fields(cls)
             if _nested(hints[f.name]) is not None}

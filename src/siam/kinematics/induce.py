@@ -8,10 +8,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from siam.artifacts import KinematicModel
 from siam.errors import EstimationError
 from siam.kinematics.parts import part_labels
 from siam.kinematics.solver import KinematicsConfig, estimate_joint, refine_joint
-from siam.types import JointEstimate, JointType, PartProposals
+from siam.types import JointEstimate, PartProposals
 
 HELD_RADIUS_M = 0.05  # the gripper held the part whose sampled points lie this near where it closed
 MIN_DENSE_POINTS = 20  # fewer dense points than this: the part's joint is not refined
@@ -27,26 +28,8 @@ class GraspHint:
     pin_limit: float
 
 
-@dataclass(frozen=True)
-class InducedKinematics:
-    """The moving proposals and their joints."""
-
-    proposals: PartProposals
-    """The proposals, a moving one's semantic replaced by its joint's type."""
-    network_semantic: list[JointType]
-    """The segmentation network's semantic of each proposal."""
-    moving: np.ndarray
-    """K bool: the proposal follows the observed motion."""
-    joints: dict[int, JointEstimate]
-    """Moving proposal -> its joint (world frame)."""
-    failures: dict[int, str]
-    """Moving proposal -> why no joint was estimated."""
-    refinements: dict[int, dict]
-    """Moving proposal -> what the dense refinement did."""
-
-
 def induce_kinematics(points: np.ndarray, flow: np.ndarray, point_moving: np.ndarray, proposals: PartProposals,
-                      cfg: KinematicsConfig, dense: tuple[np.ndarray, np.ndarray] | None, grasp: GraspHint) -> InducedKinematics:
+                      cfg: KinematicsConfig, dense: tuple[np.ndarray, np.ndarray] | None, grasp: GraspHint) -> KinematicModel:
     """Decide which proposals moved, estimate their joints, and refine each part's joint.
 
     Args:
@@ -73,7 +56,8 @@ def induce_kinematics(points: np.ndarray, flow: np.ndarray, point_moving: np.nda
     network_semantic = list(proposals.semantic)
     typed = PartProposals(proposals.masks, [joints[k].type if k in joints else sem
                                             for k, sem in enumerate(network_semantic)], proposals.scores)
-    return InducedKinematics(typed, network_semantic, moving, joints, failures, refinements)
+    labels, part_joints, groups = part_labels(typed.masks, joints)
+    return KinematicModel(typed, network_semantic, moving, joints, failures, refinements, labels, part_joints, groups)
 
 
 def _refine_parts(points: np.ndarray, proposals: PartProposals, joints: dict[int, JointEstimate],

@@ -4,10 +4,11 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 from siam.artifacts import KinematicModel, Perception
 from siam.kinematics.induce import GraspHint, induce_kinematics
-from siam.kinematics.parts import merge_groups, part_labels
+from siam.kinematics.parts import merge_groups
 from siam.kinematics.solver import KinematicsConfig
 from siam.outputs import config_doc
 
@@ -21,16 +22,20 @@ def run(perception: Perception, grasp: GraspHint, cfg: KinematicsConfig) -> Kine
                                                                                perception.dense_post)
     kin = induce_kinematics(perception.points, perception.flow, perception.point_moving, perception.proposals, cfg,
                             dense, grasp)
-    labels, part_joints, groups = part_labels(kin.proposals.masks, kin.joints)
-    proposals, semantic, moving, joints = kin.proposals, kin.network_semantic, kin.moving, kin.joints
-    failures, refinements, merged = kin.failures, kin.refinements, {}
     if cfg.merge_parts:
-        proposals, semantic, moving, joints, new, merged = merge_groups(proposals, semantic, moving, joints, groups)
-        failures = {new[k]: v for k, v in failures.items() if k in new}
-        refinements = {new[k]: v for k, v in refinements.items() if k in new}
-        groups = {part: sorted({new[k] for k in members if k in new}) for part, members in groups.items()}
-    return KinematicModel(proposals, semantic, moving, joints, failures, refinements, labels, part_joints, groups,
-                          {"kinematics": time.perf_counter() - t}, config_of(grasp, cfg), merged)
+        kin = _one_proposal_per_part(kin)
+    return replace(kin, timing_s={"kinematics": time.perf_counter() - t}, config=config_of(grasp, cfg))
+
+
+def _one_proposal_per_part(kin: KinematicModel) -> KinematicModel:
+    """The proposals of each part merged into one, everything indexed by proposal renumbered."""
+    proposals, semantic, moving, joints, new, merged = merge_groups(kin.proposals, kin.network_semantic, kin.moving,
+                                                                    kin.joints, kin.groups)
+    return replace(kin, proposals=proposals, network_semantic=semantic, moving=moving, joints=joints,
+                   failures={new[k]: v for k, v in kin.failures.items() if k in new},
+                   refinements={new[k]: v for k, v in kin.refinements.items() if k in new},
+                   groups={part: sorted({new[k] for k in members if k in new}) for part, members in kin.groups.items()},
+                   merged_from=merged)
 
 
 def config_of(grasp: GraspHint, cfg: KinematicsConfig) -> dict:

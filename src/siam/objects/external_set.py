@@ -279,15 +279,21 @@ def _partnet(rng: np.random.Generator, folder: Path, kind: str) -> tuple[str, fl
 # --- URDF with continuous and mimic joints ------------------------------------------------------
 
 
+def _urdf_box(name: str, lo, hi, rgba: str | None = None) -> str:
+    """A URDF box visual spanning ``lo``-``hi`` (link frame), coloured by its own material when given."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    material = "" if rgba is None else f'<material name="m_{name}"><color rgba="{rgba}"/></material>'
+    return (f'<visual name="{name}"><origin xyz="{_f((lo + hi) / 2)}"/><geometry><box size="{_f(hi - lo)}"/>'
+            f'</geometry>{material}</visual>')
+
+
 def _urdf_double_door(rng: np.random.Generator) -> str:
     """Two doors, the right one mimicking the left (one handle opens both), primitives only."""
     w, d, h, t = rng.uniform(0.4, 0.5), rng.uniform(0.28, 0.34), rng.uniform(0.34, 0.44), 0.02
     half = w / 2
 
     def box(name, lo, hi, rgba="0.8 0.78 0.74 1"):
-        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-        return (f'<visual name="{name}"><origin xyz="{_f((lo + hi) / 2)}"/><geometry><box size="{_f(hi - lo)}"/>'
-                f'</geometry><material name="m_{name}"><color rgba="{rgba}"/></material></visual>')
+        return _urdf_box(name, lo, hi, rgba)
 
     carcass = "".join(box(f"p{i}", c - s, c + s) for i, (c, s) in enumerate(_cabinet_panels(w, d, h, t)))
     left = box("left_panel", (0, 0.002, -h / 2 + 0.002), (t, half - 0.002, h / 2 - 0.002)) + \
@@ -310,13 +316,8 @@ def _urdf_double_door(rng: np.random.Generator) -> str:
 def _urdf_continuous(rng: np.random.Generator) -> str:
     """A cabinet whose door hangs on a continuous joint (no limits), as some exporters write hinges."""
     w, d, h, t = rng.uniform(0.3, 0.4), rng.uniform(0.26, 0.32), rng.uniform(0.32, 0.42), 0.02
-
-    def box(name, lo, hi):
-        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-        return f'<visual name="{name}"><origin xyz="{_f((lo + hi) / 2)}"/><geometry><box size="{_f(hi - lo)}"/></geometry></visual>'
-
-    carcass = "".join(box(f"p{i}", c - s, c + s) for i, (c, s) in enumerate(_cabinet_panels(w, d, h, t)))
-    door = box("panel", (0, 0.002, -h / 2 + 0.002), (t, w - 0.002, h / 2 - 0.002)) + \
+    carcass = "".join(_urdf_box(f"p{i}", c - s, c + s) for i, (c, s) in enumerate(_cabinet_panels(w, d, h, t)))
+    door = _urdf_box("panel", (0, 0.002, -h / 2 + 0.002), (t, w - 0.002, h / 2 - 0.002)) + \
         f'<visual name="knob"><origin xyz="{t + 0.016:.4f} {w - 0.05:.4f} 0"/><geometry><sphere radius="0.016"/></geometry></visual>'
     return f"""<?xml version="1.0"?>
 <robot name="continuous_hinge_cabinet">
