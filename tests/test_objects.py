@@ -12,10 +12,11 @@ from siam.types import JointType
 SEEDS = (0, 1, 2)
 
 
+@pytest.mark.parametrize("size", ["real", "tabletop"])
 @pytest.mark.parametrize("category", sorted(CATEGORIES))
-def test_category_meshes_are_watertight_and_urdf_loads(category, tmp_path):
+def test_category_meshes_are_watertight_and_urdf_loads(category, size, tmp_path):
     for seed in SEEDS:
-        asset = generate(category, seed)
+        asset = generate(category, seed, size=size)
         assert asset.joints, f"{category} {seed} has no joint"
         for link in asset.links:
             for mesh, _ in link_meshes(link):
@@ -34,7 +35,47 @@ def test_category_meshes_are_watertight_and_urdf_loads(category, tmp_path):
         model = mujoco.MjModel.from_xml_path(str(urdf_path))
         assert model.njnt == len(asset.joints)
         lo, hi = asset.extent
-        assert np.linalg.norm(hi - lo) <= MAX_DIAGONAL_M + 1e-9
+        if size == "tabletop":
+            assert np.linalg.norm(hi - lo) <= MAX_DIAGONAL_M + 1e-9
+
+
+REAL_HEIGHTS = {"refrigerator": (1.5, 2.25), "dishwasher": (0.82, 1.15), "oven": (0.82, 1.2), "door": (1.9, 2.5),
+                "table": (0.7, 0.78), "storage": (0.7, 2.25)}
+
+
+@pytest.mark.parametrize("category", sorted(REAL_HEIGHTS))
+def test_real_size_objects_have_real_dimensions(category):
+    """Full-size furniture and appliances stand as tall as real ones (a wall behind adds 0.2 m)."""
+    lo_h, hi_h = REAL_HEIGHTS[category]
+    for seed in range(8):
+        lo, hi = generate(category, seed).extent
+        assert lo_h - 1e-9 <= hi[2] - lo[2] <= hi_h, (category, seed, hi - lo)
+        assert lo[2] >= -1e-9
+
+
+def test_real_storage_spans_widths_fronts_and_mountings():
+    assets = [generate("storage", s) for s in range(40)]
+    widths = [a.extent[1, 1] - a.extent[0, 1] for a in assets]
+    fronts = [len(a.joints) for a in assets]
+    lowest_front = [min(np.asarray(j.origin)[2] for j in a.joints) for a in assets]
+    assert min(widths) < 0.8 and max(widths) > 1.5
+    assert max(fronts) <= 8 and max(fronts) >= 6
+    assert any(z > 1.3 for z in lowest_front), "some cabinets hang on a wall"
+    handles = [link.pieces[-1].cut for a in assets for link in a.links[1:]]
+    assert any(handles), "some fronts have a recessed grip"
+
+
+def test_real_fronts_without_handles_still_say_where_to_grip():
+    """Edge grips add no piece but still annotate the graspable spot, near the front's free edge."""
+    seen = 0
+    for seed in range(40):
+        asset = generate("storage", seed)
+        for j in asset.joints:
+            link = asset.link(j.child)
+            assert link.handles, (seed, link.name)
+            if len(link.pieces) in (1, 5):  # a door panel or a drawer (front and tray) with nothing added
+                seen += 1
+    assert seen > 0
 
 
 @pytest.mark.parametrize("category", sorted(CATEGORIES))
@@ -79,8 +120,8 @@ def test_storage_layout_is_honoured_and_checked():
         generate("storage", 0, layout=[["shelf"]])
 
 
-def test_storage_part_counts_span_one_to_six():
-    counts = {len(generate("storage", s).joints) for s in range(40)}
+def test_tabletop_storage_part_counts_span_one_to_six():
+    counts = {len(generate("storage", s, size="tabletop").joints) for s in range(40)}
     assert min(counts) >= 1 and max(counts) <= 6 and len(counts) >= 4
 
 

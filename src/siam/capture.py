@@ -111,6 +111,7 @@ def write_capture(capture: Capture, folder: Path, ground_truth: GroundTruth | No
         "moved": meta.moved,
         "moved_reason": meta.moved_reason,
         "attempts": list(meta.attempts),
+        "placements": list(meta.placements),
         "seed": meta.seed,
         "depth_noise": meta.depth_noise,
         "sim": meta.sim,
@@ -354,16 +355,23 @@ def _read_meta(doc: dict, grasp: GraspProposal | None, problems: list[str]) -> C
     obj = doc["object"].get("name") if isinstance(doc.get("object"), dict) else None
     if robot is None:
         problems.append("robot.name: field is missing")
-    attempts = doc.get("attempts", [])
-    if not isinstance(attempts, list) or not all(isinstance(a, dict) for a in attempts):
-        problems.append(f"attempts: expected a list of objects (one per interaction attempt), got {attempts!r:.80}")
-        attempts = []
+    attempts = _records(doc, "attempts", "one per interaction attempt", problems)
+    placements = _records(doc, "placements", "one per base pose", problems)
     if moved is None or reason is None or robot is None or grasp is None:
         return None
     return CaptureMeta(robot=str(robot), object_name=str(obj), grasp_source=grasp.source, moved=moved,
                        moved_reason=reason, seed=doc.get("seed"), depth_noise=bool(doc.get("depth_noise", True)),
                        sim=bool(doc.get("sim", False)), format_version=FORMAT_VERSION,  # checked by the caller
-                       attempts=tuple(attempts))
+                       attempts=tuple(attempts), placements=tuple(placements))
+
+
+def _records(doc: dict, key: str, what: str, problems: list[str]) -> list[dict]:
+    """An optional list of JSON objects (older captures have none)."""
+    value = doc.get(key, [])
+    if not isinstance(value, list) or not all(isinstance(a, dict) for a in value):
+        problems.append(f"{key}: expected a list of objects ({what}), got {value!r:.80}")
+        return []
+    return value
 
 
 def validate_capture(folder: Path) -> list[str]:

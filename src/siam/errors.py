@@ -45,6 +45,10 @@ class UnreachableError(SiamError):
     """The robot cannot reach a pose the interaction needs."""
 
 
+class NotVisibleError(UnreachableError):
+    """No movable part shows in the view the robot took; another viewpoint may show one."""
+
+
 class NoMotionError(SiamError):
     """Nothing moved between the pre- and post-interaction observations."""
 

@@ -61,10 +61,11 @@ from siam.selfcheck import Check, SelfCheckConfig, held_point_checks, replay_che
 from siam.sim.interaction import InteractionConfig, Recording, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
-from siam.sim.scene import Scene, build_scene, random_object_pose
+from siam.sim.scene import Scene, build_scene, free_object_pose, random_object_pose
 from siam.types import CameraIntrinsics, Capture, CaptureMeta, GroundTruth, JointEstimate
 
-ROBOT_NAME = "xarm6 (pybullet_data xarm6_with_gripper)"
+ROBOT_NAMES = {"fixed": "xarm6 (pybullet_data xarm6_with_gripper)",
+               "mobile": "xarm6 (pybullet_data xarm6_with_gripper) on a mobile base with a torso lift"}
 DEFAULT_DEMO_LAYOUT = [["door"], ["drawer"]]  # rows from the bottom: a door below a drawer
 DEFAULT_DEMO_PART = "drawer_1_0"
 
@@ -106,6 +107,13 @@ class SimulateConfig:
     """Replace an existing output folder (only once the new capture is complete)."""
     storage_layout: list[list[str]] | None = field(default=None, repr=False)
     """Storage only: rows of cells from the bottom, each 'drawer' or 'door'."""
+    size: Literal["real", "tabletop"] = "real"
+    """Procedural objects at their real dimensions (full-size furniture and appliances, some
+    against a wall, small objects on a counter), or scaled to tabletop size as in earlier versions."""
+    robot: Literal["mobile", "fixed"] = "mobile"
+    """The xArm6 on a mobile base (planar base and torso lift) that drives to the object, which
+    stands anywhere at any yaw; or fixed on the floor with the object placed facing it within
+    reach, the tabletop world of earlier versions."""
     interaction: InteractionConfig = InteractionConfig()
     noise: DepthNoiseConfig = DepthNoiseConfig()
 
@@ -170,7 +178,7 @@ def _object_source(cfg: SimulateConfig, K: CameraIntrinsics, workdir: Path) -> _
         options = {"layout": cfg.storage_layout} if cfg.storage_layout is not None else {}
         if options and cfg.category != "storage":
             raise InvalidInputError("storage_layout: only the storage category takes a layout")
-        asset = generate(cfg.category, cfg.seed, **options)
+        asset = generate(cfg.category, cfg.seed, size=cfg.size, **options)
         return _ObjectSource(asset, write_urdf(asset, workdir), None, asset.name, asset.extent,
                              f"generated:{cfg.category}")
     path = Path(cfg.urdf or cfg.mjcf)
@@ -211,8 +219,10 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
     workdir = Path(tempfile.mkdtemp(prefix="siam-object-"))
     try:
         obj = _object_source(cfg, K, workdir)
-        T_world_object = random_object_pose(obj.extent, rng) @ (_yaw(cfg.yaw_deg) if obj.asset is None else np.eye(4))
-        scene = build_scene(T_world_object, K, urdf=obj.urdf, mjcf=obj.mjcf, object_name=obj.name, scale=cfg.scale)
+        place = free_object_pose if cfg.robot == "mobile" else random_object_pose
+        T_world_object = place(obj.extent, rng) @ (_yaw(cfg.yaw_deg) if obj.asset is None else np.eye(4))
+        scene = build_scene(T_world_object, K, urdf=obj.urdf, mjcf=obj.mjcf, object_name=obj.name, scale=cfg.scale,
+                            robot=cfg.robot)
         _set_initial_state(scene, obj.asset)
 
         def grasp_fn(s: Scene, pre):
@@ -223,9 +233,9 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
         recording = Recording(cfg.views, cfg.noise if cfg.depth_noise else None)
         result, grasp = run_interaction(scene, grasp_fn, cfg.interaction, rng, recording)
         gt = _ground_truth(scene, result, T_world_object)
-        meta = CaptureMeta(robot=ROBOT_NAME, object_name=obj.name, grasp_source=grasp.source, moved=result.moved,
-                           moved_reason=result.reason, seed=cfg.seed, depth_noise=cfg.depth_noise, sim=True,
-                           attempts=tuple(result.attempts))
+        meta = CaptureMeta(robot=ROBOT_NAMES[cfg.robot], object_name=obj.name, grasp_source=grasp.source,
+                           moved=result.moved, moved_reason=result.reason, seed=cfg.seed, depth_noise=cfg.depth_noise,
+                           sim=True, attempts=tuple(result.attempts), placements=tuple(result.placements))
         capture = Capture(pre=result.pre, post=result.post, views=result.views, trajectory=result.trajectory,
                           grasp=grasp, meta=meta)
 

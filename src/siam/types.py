@@ -230,6 +230,9 @@ class CaptureMeta:
     attempts: tuple[dict, ...] = ()
     """Every interaction attempt (grasp point, direction, why it stopped, how far the held point
     travelled); the frames show the last. Empty for captures that record none."""
+    placements: tuple[dict, ...] = ()
+    """Where a mobile base stood, in the world (odometry) frame: each observation viewpoint tried
+    (and why it was left) and the base pose of each attempt. Empty for a fixed arm."""
 
 
 @dataclass(frozen=True)

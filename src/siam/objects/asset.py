@@ -110,6 +110,21 @@ class Asset:
                   for j in self.joints]
         return Asset(self.name, self.category, links, joints, dict(self.initial_state))
 
+    def translated(self, offset) -> Asset:
+        """The same object moved by ``offset`` (object frame, m): pieces, handles and joints."""
+        offset = np.asarray(offset, float)
+
+        def piece(p: Piece) -> Piece:
+            T = p.T_object_piece.copy()
+            T[:3, 3] += offset
+            return Piece(p.kind, p.size, T, p.rgba, p.cut, p.collide)
+
+        links = [Link(l.name, [piece(p) for p in l.pieces],
+                      [Handle(np.asarray(h.point) + offset, np.asarray(h.normal)) for h in l.handles]) for l in self.links]
+        joints = [JointSpec(j.name, j.type, j.parent, j.child, np.asarray(j.origin) + offset, j.axis, j.lower, j.upper,
+                            j.damping, j.friction) for j in self.joints]
+        return Asset(self.name, self.category, links, joints, dict(self.initial_state))
+
     @property
     def extent(self) -> np.ndarray:
         """Axis-aligned bounds (2 x 3) of every piece, object frame, rest state."""
@@ -170,15 +185,30 @@ def knob_handle(center, outward, rgba, radius=0.014, length=0.03) -> tuple[list[
     return pieces, Handle(tip - outward * 0.006, outward)
 
 
+def recessed_grip(center, along: str, length: float, outward, rgba, height=0.025, depth=0.012) -> tuple[list[Piece], Handle]:
+    """A groove cut into a front (no handle stands out): the fingers hook into it."""
+    center, outward = np.asarray(center, float), unit(outward)
+    size = np.full(3, height)
+    size["xyz".index(along)] = length
+    size[int(np.argmax(np.abs(outward)))] = 2 * depth
+    return [box(center, size, rgba, cut=True, collide=False)], Handle(center - outward * depth / 2, outward)
+
+
 def make_handle(style: str, center, along: str, length: float, outward, rgba):
-    """A handle of ``style`` ("bar", "knob" or "flat" — a thin edge pull)."""
+    """A handle of ``style``: "bar", "knob", "flat" (a thin edge pull), "recessed" (a groove cut
+    into the front) or "edge" (nothing: the fingers pinch the front where ``center`` is, near
+    its free edge)."""
+    if style == "recessed":
+        return recessed_grip(center, along, length, outward, rgba)
+    if style == "edge":
+        return [], Handle(np.asarray(center, float), unit(outward))
     if style == "bar":
         return bar_handle(center, along, length, outward, rgba)
     if style == "knob":
         return knob_handle(center, outward, rgba)
     if style == "flat":
         return bar_handle(center, along, length, outward, rgba, radius=0.005, standoff=0.015)
-    raise InvalidInputError(f"handle style: expected one of bar, knob, flat; got {style!r}")
+    raise InvalidInputError(f"handle style: expected one of bar, knob, flat, recessed, edge; got {style!r}")
 
 
 # --- meshing --------------------------------------------------------------------------------

@@ -5,10 +5,14 @@ import numpy as np
 from siam.objects.asset import Asset, Link, box_between
 from siam.objects.furniture import BODY_COLOURS, HANDLE_COLOURS, carcass, pick, top_lid
 
+SIZES = {"tabletop": {"w": (0.25, 0.45), "d": (0.2, 0.35), "h": (0.12, 0.25), "t": (0.008, 0.015)},
+         "real": {"w": (0.35, 0.8), "d": (0.28, 0.5), "h": (0.2, 0.45), "t": (0.01, 0.02)}}
 
-def generate(rng: np.random.Generator) -> Asset:
-    w, d, h = rng.uniform(0.25, 0.45), rng.uniform(0.2, 0.35), rng.uniform(0.12, 0.25)
-    t = rng.uniform(0.008, 0.015)
+
+def generate(rng: np.random.Generator, size: str = "tabletop") -> Asset:
+    r = SIZES[size]
+    w, d, h = rng.uniform(*r["w"]), rng.uniform(*r["d"]), rng.uniform(*r["h"])
+    t = rng.uniform(*r["t"])
     body, handle = pick(rng, BODY_COLOURS), pick(rng, HANDLE_COLOURS)
     base = Link("base")
     carcass(base, w, d, h, t, body, top=False)

@@ -22,6 +22,10 @@ BODY_COLOURS = [
 ]
 HANDLE_COLOURS = [(0.10, 0.10, 0.10, 1.0), (0.78, 0.78, 0.80, 1.0), (0.70, 0.55, 0.25, 1.0)]
 HANDLE_STYLES = ("bar", "knob", "flat")
+REAL_HANDLE_STYLES = ("bar", "knob", "flat", "recessed", "edge", "edge")
+"""Real fronts: a third have no handle (recessed grips, or none: the free edge is gripped)."""
+WALL_COLOURS = [(0.93, 0.92, 0.88, 1.0), (0.85, 0.82, 0.75, 1.0), (0.75, 0.78, 0.80, 1.0)]
+EDGE_INSET = 0.012  # an edge grip pinches the front this far in from its free edge (m)
 GLASS = (0.08, 0.10, 0.12, 1.0)
 
 
@@ -60,7 +64,7 @@ def hinged_door(name: str, parent: str, x_front: float, y0: float, y1: float, z0
         iy, iz = (y1 - y0) * 0.18, (z1 - z0) * 0.2
         door.pieces.append(box_between((face, y0 + iy, z0 + iz), (face + 0.002, y1 - iy, z1 - iz * 1.6), GLASS))
         face += 0.002
-    inset = 0.035
+    inset = EDGE_INSET if style == "edge" else 0.035
     if hinge == "left":  # hinge at y1, handle near y0
         origin, axis = np.array([x_front, y1, (z0 + z1) / 2]), np.array([0.0, 0.0, 1.0])
         pieces, handle = make_handle(style, (face, y0 + inset, (z0 + z1) / 2), "z", min(0.12, (z1 - z0) * 0.5), (1, 0, 0), handle_rgba)
@@ -94,7 +98,8 @@ def drawer(name: str, parent: str, x_front: float, depth: float, y0: float, y1: 
         box_between((xb, y1 - gap - tw, z0), (x_front, y1 - gap, z1 - 0.02), inner),
         box_between((xb, y0 + gap, z0), (xb + tw, y1 - gap, z1 - 0.02), inner),  # tray back
     ])
-    pieces, handle = make_handle(style, (x_front + t, (y0 + y1) / 2, (z0 + z1) / 2), "y",
+    z_grip = z1 - EDGE_INSET if style == "edge" else (z1 - 0.03 if style == "recessed" else (z0 + z1) / 2)
+    pieces, handle = make_handle(style, (x_front + t, (y0 + y1) / 2, z_grip), "y",
                                  min(0.5 * (y1 - y0), 0.16), (1, 0, 0), handle_rgba)
     link.pieces += pieces
     link.handles.append(handle)
@@ -117,11 +122,16 @@ def top_lid(name: str, parent: str, d: float, w: float, z: float, t: float, rgba
     return lid, joint
 
 
+def back_wall(link: Link, x_back: float, y0: float, y1: float, top: float, rgba, t: float = 0.05) -> None:
+    """A stretch of wall behind the object, from the floor to ``top`` (part of its static base)."""
+    link.pieces.append(box_between((x_back - t, y0, 0.0), (x_back, y1, top), rgba))
+
+
 def knobs(link: Link, x_face: float, ys, z: float, rgba, radius: float = 0.012) -> None:
     """Decorative knobs (fixed to the body) on a front face."""
     for y in ys:
         link.pieces.append(cylinder((x_face + 0.008, y, z), radius, 0.016, "x", rgba))
 
 
-__all__ = ["BODY_COLOURS", "HANDLE_COLOURS", "HANDLE_STYLES", "Piece", "carcass", "drawer", "hinged_door",
-           "knobs", "pick", "shade", "top_lid"]
+__all__ = ["BODY_COLOURS", "HANDLE_COLOURS", "HANDLE_STYLES", "REAL_HANDLE_STYLES", "WALL_COLOURS", "Piece",
+           "back_wall", "carcass", "drawer", "hinged_door", "knobs", "pick", "shade", "top_lid"]

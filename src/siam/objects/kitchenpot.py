@@ -9,7 +9,8 @@ from siam.types import JointType
 POT_COLOURS = [(0.70, 0.70, 0.72, 1.0), (0.20, 0.20, 0.22, 1.0), (0.75, 0.25, 0.15, 1.0), (0.20, 0.35, 0.60, 1.0)]
 
 
-def generate(rng: np.random.Generator) -> Asset:
+def generate(rng: np.random.Generator, size: str = "tabletop") -> Asset:
+    """Pots are tabletop-sized at either ``size``."""
     r, h = rng.uniform(0.09, 0.15), rng.uniform(0.09, 0.16)
     wall = 0.006
     body, handle_rgba = pick(rng, POT_COLOURS), pick(rng, HANDLE_COLOURS)

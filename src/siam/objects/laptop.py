@@ -6,7 +6,8 @@ from siam.objects.asset import Asset, Link, box_between
 from siam.objects.furniture import BODY_COLOURS, GLASS, pick, top_lid
 
 
-def generate(rng: np.random.Generator) -> Asset:
+def generate(rng: np.random.Generator, size: str = "tabletop") -> Asset:
+    """Laptops are tabletop-sized at either ``size``."""
     w, d = rng.uniform(0.28, 0.38), rng.uniform(0.2, 0.26)
     hb, hl = rng.uniform(0.012, 0.02), rng.uniform(0.006, 0.01)
     body = pick(rng, [BODY_COLOURS[2], BODY_COLOURS[3], BODY_COLOURS[4], (0.15, 0.15, 0.16, 1.0)])

@@ -5,10 +5,14 @@ import numpy as np
 from siam.objects.asset import Asset, Link, cylinder
 from siam.objects.furniture import BODY_COLOURS, HANDLE_COLOURS, carcass, hinged_door, pick
 
+SIZES = {"tabletop": {"w": (0.28, 0.42), "d": (0.26, 0.36), "h": (0.26, 0.42), "t": (0.025, 0.04)},
+         "real": {"w": (0.35, 0.5), "d": (0.33, 0.45), "h": (0.3, 0.55), "t": (0.03, 0.05)}}
 
-def generate(rng: np.random.Generator) -> Asset:
-    w, d, h = rng.uniform(0.28, 0.42), rng.uniform(0.26, 0.36), rng.uniform(0.26, 0.42)
-    t = rng.uniform(0.025, 0.04)
+
+def generate(rng: np.random.Generator, size: str = "tabletop") -> Asset:
+    r = SIZES[size]
+    w, d, h = rng.uniform(*r["w"]), rng.uniform(*r["d"]), rng.uniform(*r["h"])
+    t = rng.uniform(*r["t"])
     body, handle = pick(rng, BODY_COLOURS[2:5]), pick(rng, HANDLE_COLOURS)
     base = Link("base")
     carcass(base, w, d, h, t, body)

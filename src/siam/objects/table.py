@@ -5,10 +5,16 @@ import numpy as np
 from siam.objects.asset import Asset, Link, box_between
 from siam.objects.furniture import BODY_COLOURS, HANDLE_COLOURS, drawer, pick
 
+SIZES = {"tabletop": {"w": (0.42, 0.6), "d": (0.32, 0.42), "h": (0.3, 0.42), "top": (0.02, 0.03), "leg": (0.025, 0.04),
+                      "apron": (0.08, 0.11), "styles": ("bar", "knob", "flat")},
+         "real": {"w": (0.8, 1.6), "d": (0.6, 0.9), "h": (0.7, 0.78), "top": (0.025, 0.04), "leg": (0.04, 0.07),
+                  "apron": (0.1, 0.14), "styles": ("bar", "knob", "flat", "recessed", "edge")}}
 
-def generate(rng: np.random.Generator) -> Asset:
-    w, d, h = rng.uniform(0.42, 0.6), rng.uniform(0.32, 0.42), rng.uniform(0.3, 0.42)
-    top_t, leg, apron_h, t = rng.uniform(0.02, 0.03), rng.uniform(0.025, 0.04), rng.uniform(0.08, 0.11), 0.012
+
+def generate(rng: np.random.Generator, size: str = "tabletop") -> Asset:
+    r = SIZES[size]
+    w, d, h = rng.uniform(*r["w"]), rng.uniform(*r["d"]), rng.uniform(*r["h"])
+    top_t, leg, apron_h, t = rng.uniform(*r["top"]), rng.uniform(*r["leg"]), rng.uniform(*r["apron"]), 0.012
     body, handle_rgba = pick(rng, BODY_COLOURS[:2] + BODY_COLOURS[2:4]), pick(rng, HANDLE_COLOURS)
     base = Link("base", [box_between((-d / 2, -w / 2, h - top_t), (d / 2, w / 2, h), body)])
     for sx in (-1, 1):
@@ -33,7 +39,7 @@ def generate(rng: np.random.Generator) -> Asset:
         if k > 0:
             base.pieces.append(box_between((xa0, y0 - t, za0), (xa1, y0, h - top_t), body))
         link, joint = drawer(f"drawer_{k}", "base", xa1, xa1 - xa0 - 0.03, y0, y0 + cell, za0 + t, h - top_t,
-                             body, handle_rgba, pick(rng, ("bar", "knob", "flat")), t=0.012)
+                             body, handle_rgba, pick(rng, r["styles"]), t=0.012 if size == "tabletop" else 0.018)
         links.append(link)
         joints.append(joint)
     return Asset("table", "table", links, joints)

@@ -21,14 +21,20 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
 from siam.config_check import check_config
-from siam.errors import InvalidInputError, UnreachableError
+from siam.errors import InvalidInputError, NotVisibleError, UnreachableError
+from siam.sim import placement
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
-from siam.sim.robot import HOME_Q, IKSolver
+from siam.sim.robot import HOME_Q, IKSolver, shoulder_position
 from siam.sim.scene import Scene
 from siam.types import EETrajectory, GraspProposal, RGBDFrame, unit
 
 GRIPPER_CLOSED = 0.85  # drive joint angle with the fingers closed
 PROTOCOL_MAX_FRACTION = 0.4
+STILL_DEPTH_M = 0.005  # a pixel whose depth changed more than this between two looks moved
+STILL_SHARE = 0.002  # the scene is still when fewer pixels than this share moved
+BASE_SPEED = 0.5  # m/s, planar
+BASE_TURN = 0.8  # rad/s
+LIFT_SPEED = 0.25  # m/s
 # Arm postures IK starts from when the current one fails: reaching forward, low, high, over.
 IK_SEEDS = (HOME_Q, np.array([0.0, -0.9, -0.6, 0.0, 1.2, 0.0]), np.array([0.0, 0.3, -1.2, 0.0, 0.9, 0.0]),
             np.array([0.0, -0.2, -1.8, 0.0, 2.0, 0.0]), np.array([0.0, 0.6, -0.6, 0.0, 1.5, 0.0]))
@@ -82,15 +88,20 @@ class InteractionResult:
     states_after: dict[int, float]
     qpos_pre: np.ndarray  # full simulation state at the pre frame, for ground truth
     attempts: list[dict] = field(default_factory=list)  # every attempt, as capture.json records it
+    placements: list[dict] = field(default_factory=list)  # every base pose, as capture.json records it
 
 
-def look_at_camera(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """``T_world_cam`` (OpenCV axes) at ``eye`` looking at ``target`` with image-up = world-up."""
+def look_at_camera(eye: np.ndarray, target: np.ndarray, portrait: bool = False) -> np.ndarray:
+    """``T_world_cam`` (OpenCV axes) at ``eye`` looking at ``target`` with image-up = world-up
+    (``portrait``: image-left = world-up, the camera rolled a quarter turn for tall objects)."""
     z = unit(target - eye)
     x = np.cross(z, [0.0, 0.0, 1.0])
     x = unit(x if np.linalg.norm(x) > 1e-6 else np.array([0.0, -1.0, 0.0]))
+    y = np.cross(z, x)
+    if portrait:
+        x, y = y, -x
     T = np.eye(4)
-    T[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    T[:3, :3] = np.stack([x, y, z], axis=1)
     T[:3, 3] = eye
     return T
 
@@ -114,6 +125,8 @@ class _Runner:
         self.ik = IKSolver(self.m, scene.arm)
         self.n_sub = max(1, int(round(1.0 / cfg.control_hz / self.m.opt.timestep)))
         self.q_cmd = self.d.qpos[scene.arm.qpos].copy()
+        self.base_cmd = self.d.qpos[scene.arm.base_qpos].copy()
+        self.ik.base_q = self.base_cmd.copy()
         self.grip_cmd = 0.0
         self.active_eq: int | None = None
         self.log: dict[str, list] = {k: [] for k in ("t", "pos", "quat", "gripper", "force")}
@@ -136,6 +149,7 @@ class _Runner:
     def tick(self) -> None:
         arm = self.s.arm
         self.d.ctrl[arm.actuators] = self.q_cmd
+        self.d.ctrl[arm.base_actuators] = self.base_cmd
         self.d.ctrl[arm.gripper_actuator] = self.grip_cmd
         for _ in range(self.n_sub):
             mujoco.mj_step(self.m, self.d)
@@ -148,21 +162,44 @@ class _Runner:
         self.snapshots.append((self.d.time, self.d.qpos.copy()))
 
     # --- motions --------------------------------------------------------------------------
-    def solve(self, T: np.ndarray, what: str, tol: float = 0.01, camera: bool = False) -> np.ndarray:
-        best_err = np.inf
+    def try_solve(self, T: np.ndarray, tol: float = 0.01, camera: bool = False) -> tuple[np.ndarray | None, float, float]:
+        """Arm joints reaching ``T`` from where the base stands, or None; and the best errors."""
+        best_err, best = np.inf, (np.inf, np.inf)
         for seed in (self.q_cmd, *IK_SEEDS):
             q, ep, er = self.ik.solve(T, seed, camera=camera)
             if ep + 0.05 * er < best_err:
                 best_err, best = ep + 0.05 * er, (ep, er)
             if ep < tol and er < np.radians(5):
-                return q
-        ep, er = best
-        radius = np.linalg.norm(T[:3, 3] - np.array([0.0, 0.0, 0.267]))
+                return q, ep, er
+        return None, *best
+
+    def solve(self, T: np.ndarray, what: str, tol: float = 0.01, camera: bool = False) -> np.ndarray:
+        q, ep, er = self.try_solve(T, tol, camera)
+        if q is not None:
+            return q
+        radius = np.linalg.norm(T[:3, 3] - shoulder_position(self.ik.base_q))
         raise UnreachableError(
             f"the xArm6 cannot reach the {what} at {np.round(T[:3, 3], 3).tolist()} m "
             f"({radius:.2f} m from its shoulder; it reaches about 0.70 m): best IK leaves "
             f"{ep * 1000:.0f} mm and {np.degrees(er):.0f} deg of error"
         )
+
+    def drive_base(self, goal: np.ndarray, footprint: placement.Footprint) -> None:
+        """Drive the mobile base to ``goal`` (x, y, yaw, lift) around the object, the arm holding
+        its joints; then the IK plans from where the base's odometry says it stands."""
+        for waypoint in placement.drive_waypoints(self.base_cmd, goal, footprint):
+            start = self.base_cmd.copy()
+            delta = np.asarray(waypoint, float) - start
+            delta[2] = (delta[2] + np.pi) % (2 * np.pi) - np.pi
+            duration = max(np.linalg.norm(delta[:2]) / BASE_SPEED, abs(delta[2]) / BASE_TURN,
+                           abs(delta[3]) / LIFT_SPEED, 0.3)
+            n = max(1, int(duration * self.cfg.control_hz))
+            for i in range(1, n + 1):
+                tau = i / n
+                self.base_cmd = start + (10 * tau**3 - 15 * tau**4 + 6 * tau**5) * delta
+                self.tick()
+        self.hold(0.4)
+        self.ik.base_q = self.d.qpos[self.s.arm.base_qpos].copy()
 
     def move_joints(self, q_goal: np.ndarray, duration: float) -> None:
         q_start = self.q_cmd.copy()
@@ -255,12 +292,13 @@ def observation_camera(scene: Scene, ik_check) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
-def fit_distance(K, corners: np.ndarray, center: np.ndarray, direction: np.ndarray, margin: float) -> float:
+def fit_distance(K, corners: np.ndarray, center: np.ndarray, direction: np.ndarray, margin: float,
+                 portrait: bool = False) -> float:
     """Smallest distance along ``direction`` from which every corner projects inside ``margin``
     of the image (bisection; the visible fraction only grows with distance)."""
 
     def fits(dist: float) -> bool:
-        T = look_at_camera(center + dist * direction, center)
+        T = look_at_camera(center + dist * direction, center, portrait)
         cam = (corners - T[:3, 3]) @ T[:3, :3]
         if np.any(cam[:, 2] <= 0.05):
             return False
@@ -310,26 +348,43 @@ def run_interaction(scene: Scene, grasp_fn, cfg: InteractionConfig, rng: np.rand
 
 
 def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg, rng, rec: Recording):
-    """The phases in order: observe, pre frame, grasp, pull, release, look around, post frame, views.
+    """The phases in order: observe (pre frame and grasp proposal), attempts (each: place the
+    base, grasp, pull, release), back to the observation pose, look around, wait until still,
+    post frame, views.
 
     The order of the simulation steps and of the draws from ``rng`` is part of the result.
     """
     d = scene.data
     ik_check = partial(_camera_ik, run)
-    T_cam_obs, q_obs = _go_to_observation(run, scene, ik_check)
+    placements: list[dict] = []
+    footprint = _footprint(scene)
+    if scene.arm.mobile:
+        T_cam_obs, q_obs, pre, grasp = _observe_mobile(run, renderer, scene, grasp_fn, ik_check, rng, rec,
+                                                       footprint, placements)
+    else:
+        T_cam_obs, q_obs = _go_to_observation(run, scene, ik_check)
+        pre = renderer.render(0.0, rng, rec.noise)
+        grasp = grasp_fn(scene, pre)
+    base_obs = run.base_cmd.copy()
     states_before = {p: scene.joint_state(p) for p in scene.part_joint}
     qpos_pre = d.qpos.copy()
-    pre = renderer.render(0.0, rng, rec.noise)
     t_start = d.time
     attempts: list[dict] = []
-    grasp = None
     for k in range(cfg.max_attempts):
-        grasp = grasp_fn(scene, pre) if k % 2 == 0 else replace(grasp, pull=-grasp.pull)
+        if k > 0:
+            grasp = grasp_fn(scene, pre) if k % 2 == 0 else replace(grasp, pull=-grasp.pull)
+        if scene.arm.mobile:
+            _place_for_grasp(run, grasp, cfg, footprint)
+            placements.append(_placement_record("attempt", run.ik.base_q, attempt=k + 1))
         grasped, reason, held_m = _attempt(run, scene, grasp, cfg, rng)
         attempts.append(_attempt_record(k, grasp, reason, held_m, run, t_start))
         if held_m >= cfg.min_held_motion_m:
             break
+    if scene.arm.mobile:
+        run.drive_base(base_obs, footprint)
     _look_around(run, T_cam_obs, q_obs, ik_check)
+    if scene.arm.mobile:
+        placements.append(_placement_record("post", run.ik.base_q, waited_still_s=_wait_until_still(run, renderer)))
     t_end = d.time
     states_after = {p: scene.joint_state(p) for p in scene.part_joint}
     post = renderer.render(t_end - t_start, rng, rec.noise)
@@ -339,8 +394,188 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     reason = _outcome(scene, grasped, reason, states_before, states_after, len(attempts))
     traj = _trajectory(run.log, t_start)
     result = InteractionResult(pre, post, views, traj, grasped, moved, reason, states_before, states_after, qpos_pre,
-                               attempts)
+                               attempts, placements)
     return result, grasp
+
+
+def _footprint(scene: Scene) -> placement.Footprint:
+    return placement.Footprint(np.vstack([m.vertices for m in scene.part_meshes().values()]))
+
+
+def _placement_record(phase: str, base_q: np.ndarray, **extra) -> dict:
+    """One base pose as capture.json records it (world frame: x, y in m, yaw in rad, lift in m)."""
+    x, y, yaw, lift = (float(v) for v in base_q)
+    return {"phase": phase, "base": {"x": x, "y": y, "yaw": yaw, "lift": lift}, **extra}
+
+
+def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
+                    footprint: placement.Footprint, placements: list[dict]):
+    """Drive to viewpoints around the object, nearest side first, until the grasp proposer finds
+    a movable part to act on in the view; the recording starts at that view's pre frame.
+
+    Returns:
+        (camera pose, arm joints, pre frame, grasp proposal).
+    """
+    box = _object_box(scene)
+    run.q_cmd = HOME_Q.copy()  # the robot starts in its home posture, before any recording
+    scene.data.qpos[scene.arm.qpos] = HOME_Q
+    mujoco.mj_forward(scene.model, scene.data)
+    start_xy = run.base_cmd[:2].copy()
+    left = []
+    for azimuth in placement.VIEW_AZIMUTHS_DEG:
+        view = _reachable_view(run, scene, box, start_xy, azimuth, footprint, ik_check)
+        if view is None:
+            left.append(f"side {azimuth:+.0f} deg: no viewpoint the arm reaches that sees the object whole")
+            continue
+        T_cam, q, base = view
+        run.drive_base(base, footprint)
+        run.move_joints(q, 1.5)
+        run.hold(0.3)
+        for key in run.log:  # the recording starts at the pre frame
+            run.log[key].clear()
+        run.snapshots.clear()
+        pre = renderer.render(0.0, rng, rec.noise)
+        try:
+            grasp = grasp_fn(scene, pre)
+        except NotVisibleError as exc:
+            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, left=str(exc)))
+            left.append(f"side {azimuth:+.0f} deg: {exc}")
+            continue
+        placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth,
+                                            eye=np.round(T_cam[:3, 3], 4).tolist()))
+        return T_cam, q, pre, grasp
+    raise NotVisibleError(
+        f"{scene.object_name} ({' x '.join(f'{v:.2f}' for v in box.size)} m): no viewpoint around it shows a movable "
+        f"part to act on; tried {len(left)} sides: " + "; ".join(left))
+
+
+@dataclass(frozen=True)
+class _ObjectBox:
+    """The object's bounding box in its own frame (yaw-aligned), in the world: centre, axes
+    (columns), half sizes, and the eight corners."""
+
+    center: np.ndarray
+    axes: np.ndarray
+    half: np.ndarray
+
+    @property
+    def corners(self) -> np.ndarray:
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        return self.center + (signs * self.half) @ self.axes.T
+
+    @property
+    def size(self) -> np.ndarray:
+        return 2 * self.half
+
+    def farthest_visible(self, eye: np.ndarray) -> float:
+        """Distance from ``eye`` to the farthest corner of the faces it sees (m)."""
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        far = 0.0
+        for k in range(3):
+            for s in (-1.0, 1.0):
+                normal = s * self.axes[:, k]
+                if normal @ (eye - (self.center + normal * self.half[k])) > 0:
+                    face = signs[signs[:, k] == s]
+                    corners = self.center + (face * self.half) @ self.axes.T
+                    far = max(far, float(np.max(np.linalg.norm(corners - eye, axis=1))))
+        return far
+
+
+def _object_box(scene: Scene) -> _ObjectBox:
+    R = scene.T_world_object[:3, :3]
+    pts = (np.vstack([m.vertices for m in scene.part_meshes().values()]) - scene.T_world_object[:3, 3]) @ R
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return _ObjectBox(scene.T_world_object[:3, 3] + R @ ((lo + hi) / 2), R.copy(), (hi - lo) / 2)
+
+
+def _reachable_view(run: _Runner, scene: Scene, box: _ObjectBox, start_xy, azimuth: float, footprint, ik_check):
+    """A camera pose from the side at ``azimuth`` that sees the whole object with the faces it
+    sees within the sensor's range, the base pose it is taken from, and the arm joints; None when
+    no candidate is reachable."""
+    center, corners = box.center, box.corners
+    saved = run.ik.base_q.copy()
+    try:
+        for elevation in placement.VIEW_ELEVATIONS_DEG:
+            direction = placement.view_directions(center, start_xy, azimuth, elevation)
+            for portrait in (False, True):
+                dist = fit_distance(scene.K, corners, center, direction, margin=0.9, portrait=portrait)
+                for scale in (1.0, 1.1, 1.25):
+                    eye = center + dist * scale * direction
+                    if box.farthest_visible(eye) > placement.MAX_VIEW_RANGE_M:
+                        continue
+                    base = placement.base_for_eye(eye, direction)
+                    if footprint.clearance(base[:2])[0] < placement.MIN_CLEARANCE_M:
+                        continue
+                    run.ik.base_q = base
+                    T_cam = look_at_camera(eye, center, portrait)
+                    ok, q = ik_check(T_cam)
+                    if ok:
+                        return T_cam, q, base
+        return None
+    finally:
+        run.ik.base_q = saved
+
+
+def _grasp_poses(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The pre-grasp stand-off and the grasp pose of the TCP, wrist camera above the fingers."""
+    shoulder = shoulder_position(run.ik.base_q)
+    toward_robot = unit(np.array([shoulder[0] - grasp.point[0], shoulder[1] - grasp.point[1], 0.0]))
+    T_pre = np.eye(4)
+    T_pre[:3, :3] = grasp_orientation(grasp.approach, toward_robot)
+    T_pre[:3, 3] = grasp.point - grasp.approach * cfg.pregrasp_distance
+    T_grasp = T_pre.copy()
+    T_grasp[:3, 3] = grasp.point + grasp.approach * 0.004
+    return T_pre, T_grasp
+
+
+def _place_for_grasp(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig, footprint) -> None:
+    """Drive the base to where the arm reaches the pre-grasp, the grasp and the first stretch of
+    the pull (where it stands now, when that does)."""
+    saved = run.ik.base_q.copy()
+    candidates = [saved, *placement.grasp_bases(grasp.point, grasp.approach, grasp.pull, saved[:2])]
+    chosen, fallback = None, None
+    try:
+        for base in candidates:
+            if base is not saved and footprint.clearance(base[:2])[0] < 0.05:
+                continue  # the base would stand over the object
+            run.ik.base_q = base
+            T_pre, T_grasp = _grasp_poses(run, grasp, cfg)
+            if run.try_solve(T_pre)[0] is None or run.try_solve(T_grasp)[0] is None:
+                continue
+            T_pull = T_grasp.copy()
+            T_pull[:3, 3] += unit(grasp.pull) * 0.12
+            if run.try_solve(T_pull)[0] is None:
+                fallback = base if fallback is None else fallback
+                continue
+            chosen = base
+            break
+    finally:
+        run.ik.base_q = saved
+    chosen = chosen if chosen is not None else fallback
+    if chosen is None:
+        raise UnreachableError(
+            f"no base pose lets the xArm6 reach the grasp at {np.round(grasp.point, 3).tolist()} m "
+            f"(approach {np.round(grasp.approach, 2).tolist()}): tried {len(candidates)} base poses "
+            f"{placement.GRASP_STANDOFFS_M[0]:.2f}-{max(placement.GRASP_STANDOFFS_M):.2f} m from it, "
+            f"the lift from {placement.LIFT_TRAVEL[0]:.2f} to {placement.LIFT_TRAVEL[1]:.2f} m")
+    if chosen is not saved:
+        run.drive_base(chosen, footprint)
+
+
+def _wait_until_still(run: _Runner, renderer: FrameRenderer, period: float = 0.3, max_s: float = 6.0) -> float:
+    """Hold the observation pose until the wrist camera's depth stops changing (a part swinging
+    on after release), at most ``max_s``; returns how long it waited (s)."""
+    previous, waited = renderer.depth(), 0.0
+    while waited < max_s:
+        run.hold(period)
+        waited += period
+        current = renderer.depth()
+        valid = (previous > 0) & (current > 0)
+        changed = float(np.mean(np.abs(current - previous)[valid] > STILL_DEPTH_M)) if valid.any() else 0.0
+        previous = current
+        if changed < STILL_SHARE:
+            break
+    return round(waited, 3)
 
 
 def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionConfig,
@@ -392,13 +627,7 @@ def _go_to_observation(run: _Runner, scene: Scene, ik_check) -> tuple[np.ndarray
 
 def _reach_and_close(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig) -> None:
     """Move to the pre-grasp stand-off, approach the grasp point in a straight line, close the gripper."""
-    toward_robot = unit(np.array([-grasp.point[0], -grasp.point[1], 0.0]))
-    R_grasp = grasp_orientation(grasp.approach, toward_robot)
-    T_pre = np.eye(4)
-    T_pre[:3, :3] = R_grasp
-    T_pre[:3, 3] = grasp.point - grasp.approach * cfg.pregrasp_distance
-    T_grasp = T_pre.copy()
-    T_grasp[:3, 3] = grasp.point + grasp.approach * 0.004
+    T_pre, T_grasp = _grasp_poses(run, grasp, cfg)
     q_pre = run.solve(T_pre, "pre-grasp pose")
     run.solve(T_grasp, "grasp pose")
     run.move_joints(q_pre, 1.5)

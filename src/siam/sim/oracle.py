@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from siam.errors import UnknownNameError, UnreachableError
+from siam.errors import NotVisibleError, UnknownNameError, UnreachableError
 from siam.objects.asset import Asset, Handle
 from siam.sim.scene import Scene
 from siam.types import GraspProposal, GraspSource, RGBDFrame, unit
@@ -55,7 +55,7 @@ def _choose_part(scene: Scene, pre: RGBDFrame, candidates: list[int], part_name:
     visible = [p for p in candidates if int(((pre.labels == p) & (pre.depth > 0)).sum()) >= MIN_VISIBLE_PIXELS]
     if not visible:
         counts = {scene.parts[p].name: int((pre.labels == p).sum()) for p in scene.part_joint}
-        raise UnreachableError(f"no movable part is visible from the observation pose (pixels per part: {counts})")
+        raise NotVisibleError(f"no movable part is visible from the observation pose (pixels per part: {counts})")
     return int(visible[int(rng.integers(len(visible)))])
 
 

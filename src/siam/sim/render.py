@@ -107,6 +107,16 @@ class FrameRenderer:
         T[:3, 3] = d.cam_xpos[cam]
         return opengl_to_opencv(T)
 
+    def depth(self) -> np.ndarray:
+        """The exact depth image now (m, 0 beyond the sensor's range): what the robot compares
+        between two looks to see whether anything still moves."""
+        self._renderer.enable_depth_rendering()
+        self._update()
+        depth = self._renderer.render().astype(np.float32)
+        self._renderer.disable_depth_rendering()
+        depth[(depth > MAX_DEPTH_M) | ~np.isfinite(depth)] = 0.0
+        return depth
+
     def render(self, t: float, rng: np.random.Generator | None, noise: DepthNoiseConfig | None) -> RGBDFrame:
         """RGB, depth (with ``noise``; exact when None) and ground-truth labels (robot and floor -1)
         at the current state."""

@@ -133,9 +133,11 @@ def new_spec() -> mujoco.MjSpec:
 
 
 def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | None = None,
-                mjcf: Path | None = None, object_name: str = "object", scale: float = 1.0) -> Scene:
+                mjcf: Path | None = None, object_name: str = "object", scale: float = 1.0,
+                robot: str = "mobile") -> Scene:
     """Compile the world with the object (from ``urdf`` or ``mjcf``) at ``T_world_object``, scaled
-    by ``scale`` metres per unit.
+    by ``scale`` metres per unit, and the robot (``mobile``: the arm on a mobile base standing at
+    the world origin facing +x; ``fixed``: the arm on the floor at the origin).
 
     Raises:
         ObjectFormatError: the object file fails :mod:`siam.urdf_io`'s validation (every problem
@@ -150,7 +152,7 @@ def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | No
     else:
         _attach_mjcf(spec, Path(mjcf), T_world_object, scale)
     fovy = float(np.degrees(2 * np.arctan(K.height / 2 / K.fy)))
-    add_xarm(spec, fovy)
+    add_xarm(spec, fovy, robot)
     try:
         model = spec.compile()
     except ValueError as exc:
@@ -320,4 +322,23 @@ def random_object_pose(extent: np.ndarray, rng: np.random.Generator) -> np.ndarr
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = target - R @ front_local
+    return T
+
+
+def free_object_pose(extent: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A pose for an object the mobile robot must go to: 0.8-1.5 m beyond its outline ahead of
+    where the robot starts (within 30 degrees of its heading), at any yaw, so any side may face it.
+
+    Args:
+        extent: 2 x 3 object-frame bounds (rest state).
+    """
+    radius = float(np.linalg.norm(extent[1, :2] - extent[0, :2]) / 2)
+    distance = radius + rng.uniform(0.8, 1.5)
+    bearing = rng.uniform(-np.pi / 6, np.pi / 6)
+    yaw = rng.uniform(-np.pi, np.pi)
+    R = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    centre_local = np.array([(extent[0, 0] + extent[1, 0]) / 2, (extent[0, 1] + extent[1, 1]) / 2, 0.0])
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = distance * np.array([np.cos(bearing), np.sin(bearing), 0.0]) - R @ centre_local
     return T
