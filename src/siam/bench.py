@@ -13,7 +13,7 @@ import shutil
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 from tqdm import tqdm
@@ -65,6 +65,10 @@ class BenchConfig(StageConfigs):
     """Also run the energy ablation (paper Table 3): the full pipeline with one term switched off."""
     verify: bool = True
     """Check every exported URDF with ``siam verify`` (MuJoCo and PyBullet)."""
+    size: Literal["real", "tabletop"] = "real"
+    """Procedural objects at real dimensions, or at the tabletop size of earlier versions."""
+    robot: Literal["mobile", "fixed"] = "mobile"
+    """The xArm6 on a mobile base, or fixed on the floor (with tabletop objects: the earlier world)."""
     reuse_captures: bool = False
     """Model the captures already in out/captures (an earlier run with the same seeds) instead of
     simulating them again; their simulation times are then not re-measured."""
@@ -148,14 +152,17 @@ def _simulation_row(cfg: BenchConfig, dst: Path, job: _Job) -> dict:
         if cfg.reuse_captures and (dst / "capture.json").is_file():
             row = _reused_row(dst, cat, seed)
         else:
-            r = simulate(SimulateConfig(out=dst, seed=seed, depth_noise=cfg.depth_noise, overwrite=True, **job.source))
+            r = simulate(SimulateConfig(out=dst, seed=seed, depth_noise=cfg.depth_noise, overwrite=True, size=cfg.size,
+                                        robot=cfg.robot, **job.source))
             row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
                    "reason": r.reason, "error": None}
+        row["attempts"] = len(json.loads((dst / "capture.json").read_text()).get("attempts", [])) or 1
     except SiamError as exc:
         row = {"category": cat, "seed": seed, "wall_s": time.perf_counter() - t0, "moved": False, "fraction": None,
                "reason": "", "error": f"{type(exc).__name__}: {exc}"}
     row["name"] = job.name
     row["success"] = bool(row["fraction"] is not None and row["fraction"] >= SUCCESS_FRACTION)
+    row["first_attempt_success"] = row["success"] and row.get("attempts") == 1
     return row
 
 
@@ -181,7 +188,12 @@ def _model_variants(cfg: BenchConfig, capture: Path, out: Path, name: str, cat: 
 
 
 def _simulation_stats(rows: list[dict]) -> dict:
+    modelled = [x for x in rows if "model" in x]
     return {"success_rate": float(np.mean([x["success"] for x in rows])) if rows else None,
+            "first_attempt_rate": float(np.mean([x.get("first_attempt_success", False) for x in rows])) if rows else None,
+            "attempts": _stats([x["attempts"] for x in rows if x.get("attempts")]),
+            "model_rate": (float(np.mean(["error" not in x["model"].get("siam", {"error": ""}) for x in modelled]))
+                           if modelled else None),
             "errors": sum(x["error"] is not None for x in rows),
             "wall_s": _stats([x["wall_s"] for x in rows if x["wall_s"] is not None]),
             "moved_fraction": _stats([x["fraction"] for x in rows if x["fraction"] is not None])}
@@ -413,10 +425,13 @@ def _object_name(row: dict) -> str:
 
 def _simulation_table(summary: dict) -> list[str]:
     """Per category: how often the interaction moved the part, and how long simulation took."""
-    lines = ["| category | n | success (moved >= 5% of range) | moved fraction, mean | simulate s, median | simulate s, max | errors |",
-              "|---|---|---|---|---|---|---|"]
+    lines = ["| category | n | success (moved >= 5% of range within the attempts) | first attempt | attempts, mean | "
+             "model produced | moved fraction, mean | simulate s, median | simulate s, max | errors |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for cat, s in [*summary["per_category"].items(), ("**all**", {**summary["overall"], "n": summary["n_objects"]})]:
-        lines.append(f"| {cat} | {s['n']} | {_fmt(s['success_rate'], '.0%')} | {_fmt(s['moved_fraction']['mean'], '.2f')} | "
+        lines.append(f"| {cat} | {s['n']} | {_fmt(s['success_rate'], '.0%')} | {_fmt(s.get('first_attempt_rate'), '.0%')} | "
+                     f"{_fmt(s.get('attempts', {}).get('mean'), '.2f')} | {_fmt(s.get('model_rate'), '.0%')} | "
+                     f"{_fmt(s['moved_fraction']['mean'], '.2f')} | "
                      f"{_fmt(s['wall_s']['median'], '.1f')} | {_fmt(s['wall_s']['max'], '.1f')} | {s['errors']} |")
     failures = [x for x in summary["objects"] if not x["success"]]
     model_errors = [(x, v, m["error"]) for x in summary["objects"] for v, m in x.get("model", {}).items() if "error" in m]

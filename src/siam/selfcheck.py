@@ -51,7 +51,11 @@ class SelfCheckConfig:
     max_contradicting_views: float = 0.5
     """Share of the views taken while grasping that may see past the held point."""
     replay_surface_m: float = 0.02
-    """A moved pre point is contradicted when the post frame sees more than this (m) past it."""
+    """A moved pre point is contradicted when the post frame sees more than this (m, plus the
+    depth term) past it."""
+    replay_surface_z2: float = 0.006
+    """The replay's surface tolerance grows by this times depth squared (m per m^2), as two
+    readings of one surface by a depth sensor differ more far away."""
     max_replay_contradicted: float = 0.2
     """Largest share of the moved pre points the post frame may see past (31 simulated captures
     of the ten categories: at most 0.126; drop-down doors modelled without a trajectory, right
@@ -141,13 +145,13 @@ def held_point_checks(trajectory: EETrajectory, pre: RGBDFrame, post: RGBDFrame,
     return checks
 
 
-def _seen_past_share(points: np.ndarray, frame: RGBDFrame, surface_m: float, excused: np.ndarray | None = None
-                     ) -> tuple[float, int, int]:
-    """Share of ``points`` with a depth reading in ``frame`` that it sees more than ``surface_m``
-    past (``excused`` points never count against), with the two counts."""
+def _seen_past_share(points: np.ndarray, frame: RGBDFrame, surface_m: float, surface_z2: float,
+                     excused: np.ndarray | None = None) -> tuple[float, int, int]:
+    """Share of ``points`` with a depth reading in ``frame`` that it sees more than ``surface_m
+    + surface_z2 * depth**2`` past (``excused`` points never count against), with the two counts."""
     seen, z = observed_depth(frame, points)
     read = seen > 0
-    past = read & (seen > z + surface_m)
+    past = read & (seen > z + surface_m + surface_z2 * z**2)
     if excused is not None:
         past &= ~excused
     return float(past.sum() / max(1, read.sum())), int(past.sum()), int(read.sum())
@@ -174,9 +178,10 @@ def replay_checks(pre_points: np.ndarray, part_of: np.ndarray, motions: dict[int
             arrived |= cKDTree(pre_points[mine]).query(back, distance_upper_bound=cfg.replay_surface_m)[0] < np.inf
     checks = []
     for name, share, n_past, n_read, frame, tolerance in (
-            ("replay, pre to post", *_seen_past_share(predicted, post, cfg.replay_surface_m), "post",
+            ("replay, pre to post", *_seen_past_share(predicted, post, cfg.replay_surface_m, cfg.replay_surface_z2), "post",
              cfg.max_replay_contradicted),
-            ("replay, post to pre", *_seen_past_share(post_points, pre, cfg.replay_surface_m, arrived), "pre",
+            ("replay, post to pre", *_seen_past_share(post_points, pre, cfg.replay_surface_m, cfg.replay_surface_z2,
+                                                      arrived), "pre",
              cfg.max_arrival_contradicted)):
         checks.append(Check(name, share <= tolerance, share, tolerance, "share",
                             f"the {frame} frame sees more than {1000 * cfg.replay_surface_m:.0f} mm past {n_past} of "

@@ -259,16 +259,23 @@ class Capture:
 @dataclass(frozen=True)
 class DepthCut:
     """Which depth readings are the object: those between ``min_depth`` and ``max_depth`` (m,
-    along the camera axis) and above ``floor_z + floor_margin`` (m, world z)."""
+    along the camera axis) and above ``floor_z + floor_margin + floor_margin_z2 * depth**2`` (m,
+    world z: the floor's noise grows with the square of depth, as a depth sensor's does)."""
 
     min_depth: float
     max_depth: float
     floor_z: float
     floor_margin: float
+    floor_margin_z2: float = 0.0
+
+    def keep(self, depth: np.ndarray, world_z: np.ndarray) -> np.ndarray:
+        """Mask of the readings (depth along the axis, world height) that may be the object."""
+        floor = self.floor_z + self.floor_margin + self.floor_margin_z2 * depth**2
+        return (depth >= self.min_depth) & (depth <= self.max_depth) & (world_z > floor)
 
     def __post_init__(self) -> None:
         c = _Checker("DepthCut")
-        c.require(all(np.isfinite([self.min_depth, self.max_depth, self.floor_z, self.floor_margin])),
+        c.require(all(np.isfinite([self.min_depth, self.max_depth, self.floor_z, self.floor_margin, self.floor_margin_z2])),
                   f"expected finite values, got {self}")
         c.require(0 <= self.min_depth < self.max_depth,
                   f"min_depth, max_depth: expected 0 <= min < max, got {self.min_depth}, {self.max_depth}")

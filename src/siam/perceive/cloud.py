@@ -33,11 +33,14 @@ class CloudConfig:
     floor_z: float = 0.0
     """Height of the floor (or table top) in the world frame, metres."""
     floor_margin: float = 0.012
-    """Points lower than floor_z + floor_margin are floor."""
+    """Points lower than floor_z + floor_margin (+ the depth term) are floor, metres."""
+    floor_margin_z2: float = 0.003
+    """The floor margin grows by this times depth squared (m per m^2): a depth sensor's noise
+    does, so the far floor reads higher."""
     min_depth: float = 0.15
     """Nearer points are the gripper, not the object, metres."""
-    max_depth: float = 2.0
-    """Farther points are background, metres."""
+    max_depth: float = 3.0
+    """Farther points are background, metres (a full-size object is seen from up to 3 m)."""
     voxel: float = 0.004
     """Voxel size of the dense cloud that sampling starts from, metres."""
     blob_voxel: float = 0.03
@@ -53,7 +56,7 @@ class CloudConfig:
     @property
     def cut(self) -> DepthCut:
         """The depth range and floor that decide which readings are object, for other stages."""
-        return DepthCut(self.min_depth, self.max_depth, self.floor_z, self.floor_margin)
+        return DepthCut(self.min_depth, self.max_depth, self.floor_z, self.floor_margin, self.floor_margin_z2)
 
 
 def _object_blobs(points: np.ndarray, voxel: float, min_share: float) -> np.ndarray:
@@ -150,7 +153,7 @@ def object_cloud(frame: RGBDFrame, cfg: CloudConfig = CloudConfig(), what: str =
     except InvalidInputError as exc:
         raise InvalidInputError(f"{what}: {exc}") from exc
     depth = frame.depth.ravel()[pix]
-    keep = (depth >= cfg.min_depth) & (depth <= cfg.max_depth) & (world[:, 2] > cfg.floor_z + cfg.floor_margin)
+    keep = cfg.cut.keep(depth, world[:, 2])
     world, pix = world[keep], pix[keep]
     if len(world) < cfg.min_points:
         raise InvalidInputError(

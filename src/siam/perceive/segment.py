@@ -43,10 +43,15 @@ class ProposalConfig:
     """How the network's per-point output is grouped into part proposals (not learned; chosen on
     the validation split, docs/benchmarks.md)."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"ball_radius", "max_flow_angle_deg", "min_proposal_points"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"ball_radius", "ball_spacing", "max_flow_angle_deg",
+                                                    "min_proposal_points"})
 
     ball_radius: float = 0.02
     """Ball-query radius on offset-shifted points, metres (best of 1.25-3 cm on data/val)."""
+    ball_spacing: float = 1.5
+    """The ball radius is at least this many times the cloud's median point spacing: a full-size
+    object's 2,048 points lie 3-4 cm apart, a tabletop one's about 1 cm (the flow-length
+    threshold grows with it)."""
     max_flow_angle_deg: float = 40.0
     """Neighbours whose flow turns more than this (degrees) are not grouped (paper: 40)."""
     max_flow_length_diff: float = 0.02
@@ -210,23 +215,27 @@ def offset_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -
 
 def cluster_proposals(points: np.ndarray, flow: np.ndarray, semantic: np.ndarray, offsets: np.ndarray,
                       cfg: ProposalConfig) -> list[tuple[np.ndarray, int]]:
-    """Ball query on offset-shifted points within each movable class, filtered by flow agreement.
+    """Ball query on offset-shifted points within each movable class, filtered by flow agreement;
+    the ball grows with the cloud's point spacing (``cfg.ball_spacing``).
 
     Returns:
         ``(mask, class index)`` of every connected group of at least ``cfg.min_proposal_points``.
     """
     out = []
     shifted = points + offsets
+    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1])) if len(points) > 1 else 0.0
+    radius = max(cfg.ball_radius, cfg.ball_spacing * spacing)
+    length_diff = cfg.max_flow_length_diff * radius / cfg.ball_radius
     f_len = np.linalg.norm(flow, axis=1)
     cos_max = np.cos(np.radians(cfg.max_flow_angle_deg))
     for c in CLASS_TYPES:
         idx = np.nonzero(semantic == c)[0]
         if len(idx) < cfg.min_proposal_points:
             continue
-        pairs = cKDTree(shifted[idx]).query_pairs(cfg.ball_radius, output_type="ndarray")
+        pairs = cKDTree(shifted[idx]).query_pairs(radius, output_type="ndarray")
         if len(pairs):
             a, b = idx[pairs[:, 0]], idx[pairs[:, 1]]
-            keep = np.abs(f_len[a] - f_len[b]) <= cfg.max_flow_length_diff
+            keep = np.abs(f_len[a] - f_len[b]) <= length_diff
             both = (f_len[a] > cfg.min_flow_for_angle) & (f_len[b] > cfg.min_flow_for_angle)
             cos = np.einsum("ij,ij->i", flow[a], flow[b]) / np.maximum(f_len[a] * f_len[b], 1e-12)
             keep &= ~both | (cos >= cos_max)

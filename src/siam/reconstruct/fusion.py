@@ -196,7 +196,7 @@ def _object_points(f: _Frame, box: _Box, pad: float, cut: DepthCut, gripper: np.
                    radius: float) -> tuple[np.ndarray, np.ndarray]:
     world, pix = backproject(f.frame)
     depth = f.frame.depth.ravel()[pix]
-    keep = (depth >= cut.min_depth) & (depth <= cut.max_depth) & (world[:, 2] > cut.floor_z + cut.floor_margin)
+    keep = cut.keep(depth, world[:, 2])
     keep &= box.contains(world, pad)
     if gripper is not None:
         keep &= np.linalg.norm(world - gripper, axis=1) > radius

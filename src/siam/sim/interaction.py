@@ -30,6 +30,7 @@ from siam.types import EETrajectory, GraspProposal, RGBDFrame, unit
 
 GRIPPER_CLOSED = 0.85  # drive joint angle with the fingers closed
 PROTOCOL_MAX_FRACTION = 0.4
+FACE_GRASP_DEG = 30.0  # look again, facing the grasp, when the first view is further off it
 STILL_DEPTH_M = 0.005  # a pixel whose depth changed more than this between two looks moved
 STILL_SHARE = 0.002  # the scene is still when fewer pixels than this share moved
 BASE_SPEED = 0.5  # m/s, planar
@@ -411,7 +412,9 @@ def _placement_record(phase: str, base_q: np.ndarray, **extra) -> dict:
 def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
                     footprint: placement.Footprint, placements: list[dict]):
     """Drive to viewpoints around the object, nearest side first, until the grasp proposer finds
-    a movable part to act on in the view; the recording starts at that view's pre frame.
+    a movable part to act on in the view; then, when the proposed grasp faces away from that
+    view by more than ``FACE_GRASP_DEG``, look again from the side it faces. The recording starts
+    at the last view's pre frame, which the grasp is proposed from.
 
     Returns:
         (camera pose, arm joints, pre frame, grasp proposal).
@@ -423,30 +426,48 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
     start_xy = run.base_cmd[:2].copy()
     left = []
     for azimuth in placement.VIEW_AZIMUTHS_DEG:
-        view = _reachable_view(run, scene, box, start_xy, azimuth, footprint, ik_check)
-        if view is None:
-            left.append(f"side {azimuth:+.0f} deg: no viewpoint the arm reaches that sees the object whole")
-            continue
-        T_cam, q, base = view
-        run.drive_base(base, footprint)
-        run.move_joints(q, 1.5)
-        run.hold(0.3)
-        for key in run.log:  # the recording starts at the pre frame
-            run.log[key].clear()
-        run.snapshots.clear()
-        pre = renderer.render(0.0, rng, rec.noise)
-        try:
-            grasp = grasp_fn(scene, pre)
-        except NotVisibleError as exc:
-            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, left=str(exc)))
-            left.append(f"side {azimuth:+.0f} deg: {exc}")
+        side = placement.side_toward(box.center, start_xy, azimuth)
+        seen = _look_from(run, renderer, scene, box, side, footprint, ik_check, grasp_fn, rng, rec)
+        if isinstance(seen, str):
+            left.append(f"side {azimuth:+.0f} deg: {seen}")
+            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, left=seen))
             continue
         placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth,
-                                            eye=np.round(T_cam[:3, 3], 4).tolist()))
-        return T_cam, q, pre, grasp
+                                            eye=np.round(seen[0][:3, 3], 4).tolist()))
+        facing = -np.array([seen[3].approach[0], seen[3].approach[1], 0.0])
+        if np.linalg.norm(facing) > 0.5 and np.degrees(np.arccos(np.clip(unit(facing) @ side, -1, 1))) > FACE_GRASP_DEG:
+            again = _look_from(run, renderer, scene, box, unit(facing), footprint, ik_check, grasp_fn, rng, rec)
+            if not isinstance(again, str):
+                placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp",
+                                                    eye=np.round(again[0][:3, 3], 4).tolist()))
+                return again
+            placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp", left=again))
+            seen = _look_from(run, renderer, scene, box, side, footprint, ik_check, grasp_fn, rng, rec)
+        return seen
     raise NotVisibleError(
         f"{scene.object_name} ({' x '.join(f'{v:.2f}' for v in box.size)} m): no viewpoint around it shows a movable "
         f"part to act on; tried {len(left)} sides: " + "; ".join(left))
+
+
+def _look_from(run: _Runner, renderer: FrameRenderer, scene: Scene, box, side: np.ndarray, footprint, ik_check,
+               grasp_fn, rng, rec: Recording):
+    """Drive to a viewpoint on ``side``, take the pre frame there and ask for a grasp: (camera
+    pose, arm joints, pre frame, grasp), or why not (a sentence)."""
+    view = _reachable_view(run, scene, box, side, footprint, ik_check)
+    if view is None:
+        return "no viewpoint the arm reaches that sees the object whole"
+    T_cam, q, base = view
+    run.drive_base(base, footprint)
+    run.move_joints(q, 1.5)
+    run.hold(0.3)
+    for key in run.log:  # the recording starts at the pre frame
+        run.log[key].clear()
+    run.snapshots.clear()
+    pre = renderer.render(0.0, rng, rec.noise)
+    try:
+        return T_cam, q, pre, grasp_fn(scene, pre)
+    except NotVisibleError as exc:
+        return str(exc)
 
 
 @dataclass(frozen=True)
@@ -488,15 +509,15 @@ def _object_box(scene: Scene) -> _ObjectBox:
     return _ObjectBox(scene.T_world_object[:3, 3] + R @ ((lo + hi) / 2), R.copy(), (hi - lo) / 2)
 
 
-def _reachable_view(run: _Runner, scene: Scene, box: _ObjectBox, start_xy, azimuth: float, footprint, ik_check):
-    """A camera pose from the side at ``azimuth`` that sees the whole object with the faces it
+def _reachable_view(run: _Runner, scene: Scene, box: _ObjectBox, side: np.ndarray, footprint, ik_check):
+    """A camera pose from the horizontal direction ``side`` (from the object's centre) that sees the whole object with the faces it
     sees within the sensor's range, the base pose it is taken from, and the arm joints; None when
     no candidate is reachable."""
     center, corners = box.center, box.corners
     saved = run.ik.base_q.copy()
     try:
         for elevation in placement.VIEW_ELEVATIONS_DEG:
-            direction = placement.view_directions(center, start_xy, azimuth, elevation)
+            direction = placement.view_direction(side, elevation)
             for portrait in (False, True):
                 dist = fit_distance(scene.K, corners, center, direction, margin=0.9, portrait=portrait)
                 for scale in (1.0, 1.1, 1.25):

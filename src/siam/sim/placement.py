@@ -25,15 +25,20 @@ CLEARANCE_M = 0.6  # radius beyond the object's outline of the circle the base d
 MIN_CLEARANCE_M = 0.2  # a straight drive keeps the arm's base this far outside the outline
 
 
-def view_directions(center: np.ndarray, start_xy: np.ndarray, azimuth_deg: float, elevation_deg: float) -> np.ndarray:
-    """Unit direction from the object's centre to the camera: ``azimuth_deg`` around z from the
-    side facing the robot's start, ``elevation_deg`` above the horizontal."""
+def side_toward(center: np.ndarray, start_xy: np.ndarray, azimuth_deg: float) -> np.ndarray:
+    """Unit horizontal direction from the object's centre, ``azimuth_deg`` around z from the side
+    facing the robot's start."""
     toward = np.array([start_xy[0] - center[0], start_xy[1] - center[1], 0.0])
     toward = unit(toward) if np.linalg.norm(toward) > 1e-6 else np.array([-1.0, 0.0, 0.0])
-    a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
-    c, s = np.cos(a), np.sin(a)
-    horizontal = np.array([c * toward[0] - s * toward[1], s * toward[0] + c * toward[1], 0.0])
-    return np.cos(e) * horizontal + np.sin(e) * np.array([0.0, 0.0, 1.0])
+    c, s = np.cos(np.radians(azimuth_deg)), np.sin(np.radians(azimuth_deg))
+    return np.array([c * toward[0] - s * toward[1], s * toward[0] + c * toward[1], 0.0])
+
+
+def view_direction(horizontal: np.ndarray, elevation_deg: float) -> np.ndarray:
+    """Unit direction from the object's centre to the camera: the horizontal ``horizontal``
+    raised ``elevation_deg`` above it."""
+    e = np.radians(elevation_deg)
+    return np.cos(e) * unit(np.array([horizontal[0], horizontal[1], 0.0])) + np.sin(e) * np.array([0.0, 0.0, 1.0])
 
 
 def base_for_eye(eye: np.ndarray, direction: np.ndarray) -> np.ndarray:
