@@ -37,7 +37,7 @@ def test_missing_mesh_is_named(tmp_path, capsys):
 
 
 def test_unreachable_object(tmp_path, capsys):
-    # A 3 m wardrobe: no wrist-camera pose of a floor-mounted xArm6 sees it whole.
+    # A 3 m wardrobe: no wrist-camera pose of the mobile xArm6 sees it whole within the sensor's range.
     urdf = tmp_path / "big.urdf"
     urdf.write_text("<robot name='big'><link name='a'><visual><geometry><box size='1.5 3 3'/></geometry>"
                     "<origin xyz='0 0 1.5'/></visual></link><link name='b'><visual><geometry><box size='0.02 1.4 2.8'/>"
@@ -45,7 +45,8 @@ def test_unreachable_object(tmp_path, capsys):
                     "<child link='b'/><origin xyz='0.76 1.5 1.5'/><axis xyz='0 0 1'/>"
                     "<limit lower='0' upper='1.5' effort='1' velocity='1'/></joint></robot>")
     code, err = run(["simulate", "--urdf", str(urdf), "--out", str(tmp_path / "o"), "--width", "160", "--height", "120"], capsys)
-    assert code == 2 and "cannot reach" in err or "no observation pose reachable" in err, err
+    assert code == 2 and "no observation pose reachable" in err and "1.52 x 3.00 x 3.00 m" in err, err
+    assert "sides" in err and "lift" in err and not (tmp_path / "o").exists()
     assert code == 2
     assert not (tmp_path / "o").exists()
 

@@ -30,6 +30,8 @@ from siam.types import EETrajectory, GraspProposal, RGBDFrame, unit
 
 GRIPPER_CLOSED = 0.85  # drive joint angle with the fingers closed
 PROTOCOL_MAX_FRACTION = 0.4
+PULL_REACH_STEPS_M = (0.06, 0.12, 0.18, 0.24, 0.30, 0.36)  # the stretch of a pull a base pose is judged by
+NO_VIEW = "no viewpoint the arm reaches sees the object whole"
 FACE_GRASP_DEG = 30.0  # look again, facing the grasp, when the first view is further off it
 STILL_DEPTH_M = 0.005  # a pixel whose depth changed more than this between two looks moved
 STILL_SHARE = 0.002  # the scene is still when fewer pixels than this share moved
@@ -164,15 +166,30 @@ class _Runner:
 
     # --- motions --------------------------------------------------------------------------
     def try_solve(self, T: np.ndarray, tol: float = 0.01, camera: bool = False) -> tuple[np.ndarray | None, float, float]:
-        """Arm joints reaching ``T`` from where the base stands, or None; and the best errors."""
+        """Arm joints reaching ``T`` from where the base stands, or None; and the best errors.
+
+        The fixed arm takes the first seed that reaches; the mobile one, which goes on to pull
+        from there, the solution farthest from its joint limits."""
         best_err, best = np.inf, (np.inf, np.inf)
+        found = []
         for seed in (self.q_cmd, *IK_SEEDS):
             q, ep, er = self.ik.solve(T, seed, camera=camera)
             if ep + 0.05 * er < best_err:
                 best_err, best = ep + 0.05 * er, (ep, er)
             if ep < tol and er < np.radians(5):
-                return q, ep, er
+                if not self.s.arm.mobile:
+                    return q, ep, er
+                found.append((self._limit_margin(q), q, ep, er))
+        if found:
+            _, q, ep, er = max(found, key=lambda f: f[0])
+            return q, ep, er
         return None, *best
+
+    def _limit_margin(self, q: np.ndarray) -> float:
+        """The smallest distance of a limited arm joint from its limits (rad)."""
+        lo, hi = self.s.arm.limits[:, 0], self.s.arm.limits[:, 1]
+        limited = (hi - lo) < 2 * np.pi - 1e-6
+        return float(np.min(np.minimum(q - lo, hi - q)[limited])) if limited.any() else np.inf
 
     def solve(self, T: np.ndarray, what: str, tol: float = 0.01, camera: bool = False) -> np.ndarray:
         q, ep, er = self.try_solve(T, tol, camera)
@@ -444,9 +461,15 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
             placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp", left=again))
             seen = _look_from(run, renderer, scene, box, side, footprint, ik_check, grasp_fn, rng, rec)
         return seen
-    raise NotVisibleError(
-        f"{scene.object_name} ({' x '.join(f'{v:.2f}' for v in box.size)} m): no viewpoint around it shows a movable "
-        f"part to act on; tried {len(left)} sides: " + "; ".join(left))
+    size = f"{scene.object_name} ({' x '.join(f'{v:.2f}' for v in box.size)} m)"
+    if all(why.endswith(NO_VIEW) for why in left):
+        raise UnreachableError(
+            f"no observation pose reachable for {size}: from none of {len(left)} sides around it (elevations "
+            f"{', '.join(f'{e:.0f}' for e in placement.VIEW_ELEVATIONS_DEG)} deg, landscape and portrait, the lift "
+            f"from {placement.LIFT_TRAVEL[0]:.2f} to {placement.LIFT_TRAVEL[1]:.2f} m) does the wrist camera see it "
+            f"whole with every face it sees nearer than {placement.MAX_VIEW_RANGE_M} m")
+    raise NotVisibleError(f"{size}: no viewpoint around it shows a movable part to act on; tried {len(left)} sides: "
+                          + "; ".join(left))
 
 
 def _look_from(run: _Runner, renderer: FrameRenderer, scene: Scene, box, side: np.ndarray, footprint, ik_check,
@@ -455,7 +478,7 @@ def _look_from(run: _Runner, renderer: FrameRenderer, scene: Scene, box, side: n
     pose, arm joints, pre frame, grasp), or why not (a sentence)."""
     view = _reachable_view(run, scene, box, side, footprint, ik_check)
     if view is None:
-        return "no viewpoint the arm reaches that sees the object whole"
+        return NO_VIEW
     T_cam, q, base = view
     run.drive_base(base, footprint)
     run.move_joints(q, 1.5)
@@ -550,29 +573,29 @@ def _grasp_poses(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig) -> 
 
 
 def _place_for_grasp(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig, footprint) -> None:
-    """Drive the base to where the arm reaches the pre-grasp, the grasp and the first stretch of
-    the pull (where it stands now, when that does)."""
+    """Drive the base to where the arm reaches the pre-grasp and the grasp and then the longest
+    stretches of a pull that starts along the proposed direction and may turn (``_pull_fan``);
+    where it stands now, when nowhere reaches further."""
     saved = run.ik.base_q.copy()
     candidates = [saved, *placement.grasp_bases(grasp.point, grasp.approach, grasp.pull, saved[:2])]
-    chosen, fallback = None, None
+    chosen, best = None, -1
     try:
         for base in candidates:
             if base is not saved and footprint.clearance(base[:2])[0] < 0.05:
                 continue  # the base would stand over the object
             run.ik.base_q = base
             T_pre, T_grasp = _grasp_poses(run, grasp, cfg)
-            if run.try_solve(T_pre)[0] is None or run.try_solve(T_grasp)[0] is None:
+            q_pre = run.try_solve(T_pre)[0]  # as the approach will: pre-grasp first, then straight in
+            q_grasp, ep, er = run.ik.solve(T_grasp, q_pre, iters=100) if q_pre is not None else (None, 1.0, 1.0)
+            if q_grasp is None or ep > 0.01 or er > np.radians(5):
                 continue
-            T_pull = T_grasp.copy()
-            T_pull[:3, 3] += unit(grasp.pull) * 0.12
-            if run.try_solve(T_pull)[0] is None:
-                fallback = base if fallback is None else fallback
-                continue
-            chosen = base
-            break
+            reach = sum(_pull_reach(run, T_grasp, q_grasp, d) for d in _pull_fan(unit(grasp.pull)))
+            if reach > best:
+                chosen, best = base, reach
+            if reach == 5 * len(PULL_REACH_STEPS_M):
+                break
     finally:
         run.ik.base_q = saved
-    chosen = chosen if chosen is not None else fallback
     if chosen is None:
         raise UnreachableError(
             f"no base pose lets the xArm6 reach the grasp at {np.round(grasp.point, 3).tolist()} m "
@@ -581,6 +604,28 @@ def _place_for_grasp(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig,
             f"the lift from {placement.LIFT_TRAVEL[0]:.2f} to {placement.LIFT_TRAVEL[1]:.2f} m")
     if chosen is not saved:
         run.drive_base(chosen, footprint)
+
+
+def _pull_fan(pull: np.ndarray, bend_deg: float = 40.0) -> list[np.ndarray]:
+    """The pull direction and four bent ``bend_deg`` away from it (up, down and to either side):
+    a pull that turns, as a hinged part's path does, stays within them."""
+    up = np.array([0.0, 0.0, 1.0]) if abs(pull[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = unit(up - (up @ pull) * pull)
+    e2 = np.cross(pull, e1)
+    c, s = np.cos(np.radians(bend_deg)), np.sin(np.radians(bend_deg))
+    return [pull, *(c * pull + s * e for e in (e1, -e1, e2, -e2))]
+
+
+def _pull_reach(run: _Runner, T_grasp: np.ndarray, q: np.ndarray, direction: np.ndarray) -> int:
+    """How many of ``PULL_REACH_STEPS_M`` along ``direction`` the TCP reaches from the grasp,
+    following the arm's joints from one to the next as a pull does."""
+    for k, dist in enumerate(PULL_REACH_STEPS_M):
+        T = T_grasp.copy()
+        T[:3, 3] += direction * dist
+        q, ep, er = run.ik.solve(T, q, iters=60)
+        if ep > 0.01 or er > np.radians(5):
+            return k
+    return len(PULL_REACH_STEPS_M)
 
 
 def _wait_until_still(run: _Runner, renderer: FrameRenderer, period: float = 0.3, max_s: float = 6.0) -> float:

@@ -1,0 +1,130 @@
+"""The mobile base: placement geometry, driving around the object, real-size objects, the fixed arm."""
+
+import json
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from siam.capture import read_capture
+from siam.objects import generate
+from siam.objects.asset import write_urdf
+from siam.pipeline import SimulateConfig, simulate
+from siam.sim import placement
+from siam.sim.interaction import (
+    InteractionConfig,
+    Recording,
+    _Runner,
+    _wait_until_still,
+    look_at_camera,
+    run_interaction,
+)
+from siam.sim.oracle import handle_grasp
+from siam.sim.render import FrameRenderer
+from siam.sim.robot import SHOULDER_Z, base_pose_facing, shoulder_position
+from siam.sim.scene import build_scene
+from siam.types import CameraIntrinsics
+
+K_SMALL = CameraIntrinsics.realsense_like(160, 120)
+SQUARE = np.array([[1.5, -0.5], [2.5, -0.5], [2.5, 0.5], [1.5, 0.5]])
+
+
+def test_a_drive_past_the_object_goes_round_it():
+    footprint = placement.Footprint(SQUARE)
+    start, goal = np.array([0.5, 0.0, 0.0, 0.0]), np.array([3.5, 0.0, np.pi, 0.4])
+    waypoints = placement.drive_waypoints(start, goal, footprint)
+    assert len(waypoints) > 2 and np.allclose(waypoints[-1], goal)
+    path = np.vstack([start, *waypoints])
+    for a, b in zip(path[:-1], path[1:]):
+        line = a[None, :2] + np.linspace(0, 1, 30)[:, None] * (b[:2] - a[:2])[None]
+        assert np.all(footprint.clearance(line) > 0.3), (a, b)
+    # A drive that clears the object is one straight segment.
+    assert len(placement.drive_waypoints(start, np.array([0.8, 0.6, 1.0, 0.2]), footprint)) == 1
+
+
+def test_a_grasp_base_faces_the_approach_and_the_lift_follows_the_height():
+    point = np.array([2.0, 1.0, 1.2])
+    approach = np.array([0.0, 1.0, 0.0])
+    base = next(placement.grasp_bases(point, approach, -approach, np.zeros(2)))
+    assert np.isclose(base[2], np.pi / 2)  # facing +y, where the approach goes
+    shoulder = shoulder_position(base)
+    assert 0.3 < point[1] - shoulder[1] < 0.7 and abs(shoulder[2] - point[2]) < 0.1
+    low = base_pose_facing(np.array([0.0, 0.0, -5.0]), np.array([1.0, 0.0, 0.0]), 0.5, 0.0)
+    assert low[3] == 0.0 and shoulder_position(low)[2] > SHOULDER_Z  # the lift stops at its travel
+
+
+def test_portrait_view_rolls_the_camera_a_quarter_turn():
+    eye, target = np.array([0.0, 0.0, 1.5]), np.array([2.0, 0.0, 1.0])
+    T, P = look_at_camera(eye, target), look_at_camera(eye, target, portrait=True)
+    np.testing.assert_allclose(T[:3, 2], P[:3, 2])
+    assert np.isclose(np.linalg.det(P[:3, :3]), 1.0) and abs(P[:3, 0] @ [0, 0, 1]) > 0.9
+
+
+def test_a_refrigerator_facing_away_is_reached_from_its_front(tmp_path):
+    """A full-size refrigerator 2 m ahead with its doors facing away: the robot drives round it
+    (never over it), looks at the doors, pulls one open and comes back to where it looked from."""
+    asset = generate("refrigerator", 4)
+    urdf = write_urdf(asset, Path(tempfile.mkdtemp(dir=tmp_path)))
+    T = np.eye(4)
+    T[:3, 3] = [2.2, 0.0, 0.0]  # object +x (its front) points away from the robot at the origin
+    scene = build_scene(T, K_SMALL, urdf=urdf, object_name=asset.name)
+    rng = np.random.default_rng(0)
+    result, grasp = run_interaction(scene, lambda s, pre: handle_grasp(s, asset, pre, rng), InteractionConfig(), rng,
+                                    Recording(views=0))
+    assert result.moved, result.reason
+    observe = [p for p in result.placements if p["phase"] == "observe" and "left" not in p]
+    assert observe[-1]["base"]["x"] > 2.2 + 0.3  # it looked from the front, beyond the refrigerator
+    front = [p for p in result.placements if p["phase"] == "attempt"]
+    assert front and all(p["base"]["x"] > 2.5 for p in front)
+    np.testing.assert_allclose(result.pre.T_world_cam, result.post.T_world_cam, atol=5e-3)
+    (part,) = [p for p in scene.part_joint if scene.parts[p].name == grasp.part]
+    moved = abs(result.states_after[part] - result.states_before[part])
+    assert moved >= 0.05 * 1.5
+
+
+def test_a_real_size_capture_records_where_the_base_stood(tmp_path):
+    r = simulate(SimulateConfig(out=tmp_path / "cap", category="dishwasher", seed=2, views=1, width=160, height=120))
+    assert r.moved and r.moved_fraction >= 0.05
+    doc = json.loads((r.capture_dir / "capture.json").read_text())
+    phases = [p["phase"] for p in doc["placements"]]
+    assert phases[0] == "observe" and "attempt" in phases and phases[-1] == "post"
+    assert set(doc["placements"][0]["base"]) == {"x", "y", "yaw", "lift"}
+    assert read_capture(r.capture_dir).meta.placements == tuple(doc["placements"])
+    assert "mobile base" in doc["robot"]["name"]
+
+
+def test_the_fixed_arm_and_tabletop_size_keep_the_earlier_world(tmp_path):
+    r = simulate(SimulateConfig(out=tmp_path / "cap", category="safe", seed=1, views=0, width=160, height=120,
+                                size="tabletop", robot="fixed"))
+    cap = read_capture(r.capture_dir)
+    assert cap.meta.placements == () and "mobile" not in cap.meta.robot
+    assert np.linalg.norm(cap.pre.T_world_cam[:2, 3]) < 0.9  # the arm stands at the origin
+
+
+def test_the_robot_waits_until_a_swinging_part_is_still(tmp_path):
+    asset = generate("safe", 0, size="tabletop")
+    urdf = write_urdf(asset, tmp_path / "safe")
+    T = np.eye(4)
+    T[:3, :3] = np.diag([-1.0, -1.0, 1.0])
+    T[:3, 3] = [0.7, 0.0, 0.0]
+    scene = build_scene(T, K_SMALL, urdf=urdf)
+    run = _Runner(scene, InteractionConfig())
+    renderer = FrameRenderer(scene)
+    try:
+        eye = np.array([0.25, 0.0, 0.55])
+        q = run.try_solve(_gl(look_at_camera(eye, np.array([0.7, 0.0, 0.2]))), camera=True)[0]
+        scene.data.qpos[scene.arm.qpos] = q
+        run.q_cmd = q
+        (part,) = scene.part_joint
+        scene.data.qvel[scene.model.jnt_dofadr[scene.part_joint[part]]] = 1.5  # the door swings on
+        waited = _wait_until_still(run, renderer)
+    finally:
+        renderer.close()
+    assert waited > 0.3
+    assert abs(scene.data.qvel[scene.model.jnt_dofadr[scene.part_joint[part]]]) < 0.05
+
+
+def _gl(T_cv: np.ndarray) -> np.ndarray:
+    from siam.sim.render import opengl_to_opencv
+
+    return opengl_to_opencv(T_cv)
