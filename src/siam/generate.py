@@ -54,6 +54,9 @@ class GenerateConfig:
     """Image height (pixels)."""
     depth_noise: bool = True
     """Structured-light depth noise (off gives exact depth)."""
+    size: Literal["tabletop", "real", "mixed"] = "tabletop"
+    """Object size: tabletop (what the shipped segmenter was trained on), real dimensions, or
+    mixed (every other object real)."""
     overwrite: bool = False
     """Replace an existing dataset folder (only once the new one is complete)."""
 
@@ -94,10 +97,11 @@ def _random_camera(scene, rng: np.random.Generator) -> np.ndarray:
 
 
 def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics, noise: DepthNoiseConfig | None,
-                     rng: np.random.Generator, workdir: Path) -> list[dict]:
-    asset = generate(category, seed)
+                     rng: np.random.Generator, workdir: Path, size: str = "tabletop") -> list[dict]:
+    asset = generate(category, seed, size=size)
     urdf = write_urdf(asset, workdir / f"{category}_{seed}")
-    scene = build_scene(random_object_pose(asset.extent, rng), K, urdf=urdf, object_name=asset.name)
+    # The arm is hidden and the camera placed directly: the fixed arm keeps the scene small.
+    scene = build_scene(random_object_pose(asset.extent, rng), K, urdf=urdf, object_name=asset.name, robot="fixed")
     m, d = scene.model, scene.data
     robot_geoms = np.isin(m.geom_bodyid, list(scene.arm.bodies))
     m.geom_rgba[robot_geoms, 3] = 0.0  # the arm is not part of a training pair
@@ -168,7 +172,9 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
         k = 0
         while len(pairs) < cfg.n:
             category = SEEN[k % len(SEEN)]
-            new = _pairs_of_object(category, seed0 + k, min(cfg.pairs_per_object, cfg.n - len(pairs)), K, noise, rng, Path(tmp))
+            size = cfg.size if cfg.size != "mixed" else ("real" if k % 2 else "tabletop")
+            new = _pairs_of_object(category, seed0 + k, min(cfg.pairs_per_object, cfg.n - len(pairs)), K, noise, rng,
+                                   Path(tmp), size)
             pairs.extend(new)
             bar.update(len(new))
             k += 1

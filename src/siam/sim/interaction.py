@@ -539,10 +539,10 @@ def _reachable_view(run: _Runner, scene: Scene, box: _ObjectBox, side: np.ndarra
     center, corners = box.center, box.corners
     saved = run.ik.base_q.copy()
     try:
-        for elevation in placement.VIEW_ELEVATIONS_DEG:
+        for margin, elevation in ((m, e) for m in placement.VIEW_MARGINS for e in placement.VIEW_ELEVATIONS_DEG):
             direction = placement.view_direction(side, elevation)
             for portrait in (False, True):
-                dist = fit_distance(scene.K, corners, center, direction, margin=0.9, portrait=portrait)
+                dist = fit_distance(scene.K, corners, center, direction, margin=margin, portrait=portrait)
                 for scale in (1.0, 1.1, 1.25):
                     eye = center + dist * scale * direction
                     if box.farthest_visible(eye) > placement.MAX_VIEW_RANGE_M:

@@ -14,6 +14,9 @@ from siam.types import unit
 
 VIEW_AZIMUTHS_DEG = (0.0, 45.0, -45.0, 90.0, -90.0, 135.0, -135.0, 180.0)
 """Sides the robot looks from, relative to the side facing where it starts."""
+VIEW_MARGINS = (0.65, 0.9)
+"""Share of the image the object's box may fill: a lid or a drop-down door opens out of its box,
+so a view with room around the object comes first."""
 VIEW_ELEVATIONS_DEG = (30.0, 20.0, 40.0, 10.0, 50.0, 0.0)
 MAX_VIEW_RANGE_M = 2.9  # every corner of the object nearer than this (the sensor reads to 3 m)
 LIFT_TRAVEL = (MOUNT_Z + LIFT_RANGE[0], MOUNT_Z + LIFT_RANGE[1])  # height of the arm's base link (m)
