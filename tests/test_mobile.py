@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from siam.capture import read_capture
+from siam.capture import read_capture, read_ground_truth
 from siam.objects import generate
 from siam.objects.asset import write_urdf
 from siam.pipeline import SimulateConfig, simulate
@@ -128,3 +128,15 @@ def _gl(T_cv: np.ndarray) -> np.ndarray:
     from siam.sim.render import opengl_to_opencv
 
     return opengl_to_opencv(T_cv)
+
+
+def test_a_lid_and_a_drop_down_door_stay_in_view_as_they_open(tmp_path):
+    """The viewpoint leaves room around the object: a box lid swinging up and a dishwasher door
+    dropping down are still seen after the interaction (with the object's box filling 90% of the
+    image they left it, and both were modelled as drawers)."""
+    for category, seed in (("box", 1000004), ("dishwasher", 1000001)):
+        r = simulate(SimulateConfig(out=tmp_path / category, category=category, seed=seed, views=0, width=160,
+                                    height=120))
+        cap = read_capture(r.capture_dir, with_labels=True)
+        part = read_ground_truth(r.capture_dir, load_meshes=False).moved_part
+        assert r.moved and (cap.post.labels == part).sum() >= 0.5 * (cap.pre.labels == part).sum(), category

@@ -168,6 +168,7 @@ def test_a_wrong_direction_is_retried_the_other_way(tmp_path):
 
     result, grasp = run_interaction(scene, push_in, InteractionConfig(), np.random.default_rng(0), Recording(views=0))
     assert [a["action"] for a in result.attempts] == ["proposed", "opposite direction"]
+    assert [a["primitive"] for a in result.attempts] == ["push", "pull"]
     first, second = result.attempts
     assert first["held_point_moved_m"] < 0.01 <= second["held_point_moved_m"]
     assert result.moved and np.dot(grasp.pull, front) > 0.99

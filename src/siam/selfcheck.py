@@ -51,11 +51,11 @@ class SelfCheckConfig:
     max_contradicting_views: float = 0.5
     """Share of the views taken while grasping that may see past the held point."""
     replay_surface_m: float = 0.02
-    """A moved pre point is contradicted when the post frame sees more than this (m, plus the
-    depth term) past it."""
-    replay_surface_z2: float = 0.006
-    """The replay's surface tolerance grows by this times depth squared (m per m^2), as two
-    readings of one surface by a depth sensor differ more far away."""
+    """A moved pre point is contradicted when the post frame sees more than this (m, or the
+    depth term where larger) past it."""
+    replay_surface_z2: float = 0.008
+    """Far away the replay's surface tolerance is this times depth squared (m per m^2; from 1.6 m
+    on, 50 mm at 2.5 m): two readings of one surface by a depth sensor differ more there."""
     max_replay_contradicted: float = 0.2
     """Largest share of the moved pre points the post frame may see past (31 simulated captures
     of the ten categories: at most 0.126; drop-down doors modelled without a trajectory, right
@@ -147,11 +147,12 @@ def held_point_checks(trajectory: EETrajectory, pre: RGBDFrame, post: RGBDFrame,
 
 def _seen_past_share(points: np.ndarray, frame: RGBDFrame, surface_m: float, surface_z2: float,
                      excused: np.ndarray | None = None) -> tuple[float, int, int]:
-    """Share of ``points`` with a depth reading in ``frame`` that it sees more than ``surface_m
-    + surface_z2 * depth**2`` past (``excused`` points never count against), with the two counts."""
+    """Share of ``points`` with a depth reading in ``frame`` that it sees more than ``surface_m``
+    (or ``surface_z2 * depth**2``, where larger) past (``excused`` points never count against),
+    with the two counts."""
     seen, z = observed_depth(frame, points)
     read = seen > 0
-    past = read & (seen > z + surface_m + surface_z2 * z**2)
+    past = read & (seen > z + np.maximum(surface_m, surface_z2 * z**2))
     if excused is not None:
         past &= ~excused
     return float(past.sum() / max(1, read.sum())), int(past.sum()), int(read.sum())
@@ -184,6 +185,7 @@ def replay_checks(pre_points: np.ndarray, part_of: np.ndarray, motions: dict[int
                                                       arrived), "pre",
              cfg.max_arrival_contradicted)):
         checks.append(Check(name, share <= tolerance, share, tolerance, "share",
-                            f"the {frame} frame sees more than {1000 * cfg.replay_surface_m:.0f} mm past {n_past} of "
+                            f"the {frame} frame sees more than {1000 * cfg.replay_surface_m:.0f} mm (or {1000 * cfg.replay_surface_z2:.0f} "
+                            f"mm x depth^2 in m, where larger) past {n_past} of "
                             f"the {n_read} {'moved pre' if frame == 'post' else 'post'} points in its view"))
     return checks

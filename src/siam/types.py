@@ -259,8 +259,9 @@ class Capture:
 @dataclass(frozen=True)
 class DepthCut:
     """Which depth readings are the object: those between ``min_depth`` and ``max_depth`` (m,
-    along the camera axis) and above ``floor_z + floor_margin + floor_margin_z2 * depth**2`` (m,
-    world z: the floor's noise grows with the square of depth, as a depth sensor's does)."""
+    along the camera axis) and higher than ``floor_z`` by more than ``floor_margin`` or, where that
+    is larger, ``floor_margin_z2 * depth**2`` (m, world z: the floor's noise grows with the square
+    of depth, as a depth sensor's does)."""
 
     min_depth: float
     max_depth: float
@@ -270,7 +271,7 @@ class DepthCut:
 
     def keep(self, depth: np.ndarray, world_z: np.ndarray) -> np.ndarray:
         """Mask of the readings (depth along the axis, world height) that may be the object."""
-        floor = self.floor_z + self.floor_margin + self.floor_margin_z2 * depth**2
+        floor = self.floor_z + np.maximum(self.floor_margin, self.floor_margin_z2 * depth**2)
         return (depth >= self.min_depth) & (depth <= self.max_depth) & (world_z > floor)
 
     def __post_init__(self) -> None:

@@ -33,10 +33,10 @@ class CloudConfig:
     floor_z: float = 0.0
     """Height of the floor (or table top) in the world frame, metres."""
     floor_margin: float = 0.012
-    """Points lower than floor_z + floor_margin (+ the depth term) are floor, metres."""
-    floor_margin_z2: float = 0.003
-    """The floor margin grows by this times depth squared (m per m^2): a depth sensor's noise
-    does, so the far floor reads higher."""
+    """Points lower than floor_z + floor_margin (or the depth term, where larger) are floor, metres."""
+    floor_margin_z2: float = 0.005
+    """Far away the floor margin is this times depth squared (m per m^2; from 1.55 m on, 31 mm at
+    2.5 m): a depth sensor's noise grows so, and the far floor reads higher."""
     min_depth: float = 0.15
     """Nearer points are the gripper, not the object, metres."""
     max_depth: float = 3.0

@@ -542,7 +542,8 @@ def _reachable_view(run: _Runner, scene: Scene, box: _ObjectBox, side: np.ndarra
         for margin, elevation in ((m, e) for m in placement.VIEW_MARGINS for e in placement.VIEW_ELEVATIONS_DEG):
             direction = placement.view_direction(side, elevation)
             for portrait in (False, True):
-                dist = fit_distance(scene.K, corners, center, direction, margin=margin, portrait=portrait)
+                dist = max(fit_distance(scene.K, corners, center, direction, margin=margin, portrait=portrait),
+                           placement.MIN_VIEW_DISTANCE_M)
                 for scale in (1.0, 1.1, 1.25):
                     eye = center + dist * scale * direction
                     if box.farthest_visible(eye) > placement.MAX_VIEW_RANGE_M:
@@ -660,9 +661,19 @@ def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionC
     return grasped, reason, held_m
 
 
+def motion_primitive(grasp: GraspProposal) -> str:
+    """What the motion is, from its direction: ``push`` (into the surface the gripper approached),
+    ``lift`` (mostly up), else ``pull``."""
+    direction = unit(grasp.pull)
+    if direction @ unit(grasp.approach) > 0.5:
+        return "push"
+    return "lift" if direction[2] > 0.7 else "pull"
+
+
 def _attempt_record(k: int, grasp: GraspProposal, reason: str, held_m: float, run: _Runner, t_start: float) -> dict:
     """One attempt as capture.json records it (times from the pre frame, s)."""
     return {"attempt": k + 1, "action": "opposite direction" if k % 2 else ("proposed" if k == 0 else "next candidate"),
+            "primitive": motion_primitive(grasp),
             "grasp_point": grasp.point.tolist(), "direction": unit(grasp.pull).tolist(), "part": grasp.part,
             "stopped": reason, "held_point_moved_m": held_m, "t_end_s": float(run.d.time - t_start)}
 
