@@ -104,6 +104,10 @@ def test_generate_and_train_tiny(tmp_path):
     weights = train_segmenter(TrainConfig(data=data, out=tmp_path / "w.pt", iterations=3, batch=2, score_start=0.0))
     proposals, semantic = Segmenter.load(weights).predict(SceneFlow(points=points, flow=flow))
     assert semantic.shape == (2048,) and proposals.masks.shape[1] == 2048
+    # Fine-tuning starts from those weights, and its recipe chains the command that made them.
+    tuned = train_segmenter(TrainConfig(data=data, out=tmp_path / "tuned.pt", iterations=1, batch=2, init=weights))
+    recipe = json.loads(tuned.with_suffix(".json").read_text())
+    assert recipe["command"].count("siam train segmenter") == 2 and f"--init {weights}" in recipe["command"]
 
 
 def test_bench_summary_counts_failures(small_gt_segmentation):

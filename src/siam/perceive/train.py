@@ -61,6 +61,9 @@ class TrainConfig:
     """CPU threads torch may use."""
     seed: int = 0
     """Seeds the initial weights, the batches and the augmentation."""
+    init: Path | None = None
+    """Start from these weights (fine-tuning) instead of random ones; the recipe then chains the
+    command that made them."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -112,6 +115,8 @@ def train_segmenter(cfg: TrainConfig) -> Path:
     rng = np.random.default_rng(cfg.seed)
     seg_cfg = SegmenterConfig()
     net = PointUNet(seg_cfg)
+    if cfg.init is not None:
+        net = Segmenter.load(Path(cfg.init)).net_.train()
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.iterations, pct_start=0.1)
     instances, offsets = _targets(data)
@@ -235,14 +240,24 @@ def _save(net: PointUNet, seg_cfg: SegmenterConfig, cfg: TrainConfig, out: Path,
 
 
 def _write_recipe(cfg: TrainConfig, out: Path, n: int, seconds: float, log: list[dict]) -> None:
-    """``<out>.json``: the command that reproduces the weights, the data's config and the loss log."""
-    command = (f"siam generate --split train --n {n} --out {cfg.data} && siam train segmenter --data {cfg.data} "
-               f"--out {cfg.out} --iterations {cfg.iterations} --batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}"
-               + (" --overwrite" if cfg.overwrite else ""))
+    """``<out>.json``: the command that reproduces the weights (from the data's own config, and
+    the recipe of ``--init`` weights before it), the data's config and the loss log."""
     data_config = Path(cfg.data) / "config.json"
+    data_doc = json.loads(data_config.read_text()) if data_config.is_file() else None
+    data_cfg = (data_doc or {}).get("config", {})
+    generate = (f"siam generate --split {data_cfg.get('split', 'train')} --n {n}"
+                + (f" --size {data_cfg['size']}" if data_cfg.get("size", "tabletop") != "tabletop" else "")
+                + f" --out {cfg.data}")
+    command = (f"{generate} && siam train segmenter --data {cfg.data} --out {cfg.out} --iterations {cfg.iterations} "
+               f"--batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}" + (f" --init {cfg.init}" if cfg.init else "")
+               + (" --overwrite" if cfg.overwrite else ""))
+    init_recipe = Path(cfg.init).with_suffix(".json") if cfg.init is not None else None
+    if init_recipe is not None and init_recipe.is_file():
+        command = f"{json.loads(init_recipe.read_text())['command']} && {command}"
     write_json(out.with_suffix(".json"), {
         "command": command, "pairs": n,
-        "data_config": json.loads(data_config.read_text()) if data_config.is_file() else None,
+        "data_config": data_doc,
+        "init": str(cfg.init) if cfg.init else None,
         "iterations": cfg.iterations, "train_seconds": round(seconds, 1),
         "threads": cfg.threads, "log": log,
     })
