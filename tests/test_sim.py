@@ -99,7 +99,7 @@ def test_revolute_interaction(tmp_path):
 
 def test_same_seed_same_capture(tmp_path, small_capture):
     again = simulate(SimulateConfig(out=tmp_path / "again", category="storage", seed=3, part="drawer_1_0",
-                                    storage_layout=[["door"], ["drawer"]], **SMALL))
+                                    storage_layout=[["door"], ["drawer"]], size="tabletop", **SMALL))
     a, b = read_capture(small_capture.capture_dir), read_capture(again.capture_dir)
     np.testing.assert_array_equal(a.post.depth, b.post.depth)
     np.testing.assert_array_equal(a.views[1].rgb, b.views[1].rgb)

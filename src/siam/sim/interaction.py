@@ -375,7 +375,7 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     d = scene.data
     ik_check = partial(_camera_ik, run)
     placements: list[dict] = []
-    footprint = _footprint(scene)
+    footprint = _footprint(scene) if scene.arm.mobile else None
     if scene.arm.mobile:
         T_cam_obs, q_obs, pre, grasp = _observe_mobile(run, renderer, scene, grasp_fn, ik_check, rng, rec,
                                                        footprint, placements)
@@ -460,6 +460,9 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
                 return again
             placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp", left=again))
             seen = _look_from(run, renderer, scene, box, side, footprint, ik_check, grasp_fn, rng, rec)
+            if isinstance(seen, str):  # the first view, taken again, no longer offers the grasp
+                left.append(f"side {azimuth:+.0f} deg, again: {seen}")
+                continue
         return seen
     size = f"{scene.object_name} ({' x '.join(f'{v:.2f}' for v in box.size)} m)"
     if all(why.endswith(NO_VIEW) for why in left):
@@ -533,9 +536,10 @@ def _object_box(scene: Scene) -> _ObjectBox:
 
 
 def _reachable_view(run: _Runner, scene: Scene, box: _ObjectBox, side: np.ndarray, footprint, ik_check):
-    """A camera pose from the horizontal direction ``side`` (from the object's centre) that sees the whole object with the faces it
-    sees within the sensor's range, the base pose it is taken from, and the arm joints; None when
-    no candidate is reachable."""
+    """A camera pose from the horizontal direction ``side`` (from the object's centre) that sees
+    the whole object with room around it for a part's motion (``placement.VIEW_MARGINS``) and
+    every face it sees within the sensor's range; the base pose it is taken from, and the arm
+    joints. None when no candidate is reachable."""
     center, corners = box.center, box.corners
     saved = run.ik.base_q.copy()
     try:
@@ -601,7 +605,7 @@ def _place_for_grasp(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig,
         raise UnreachableError(
             f"no base pose lets the xArm6 reach the grasp at {np.round(grasp.point, 3).tolist()} m "
             f"(approach {np.round(grasp.approach, 2).tolist()}): tried {len(candidates)} base poses "
-            f"{placement.GRASP_STANDOFFS_M[0]:.2f}-{max(placement.GRASP_STANDOFFS_M):.2f} m from it, "
+            f"{min(placement.GRASP_STANDOFFS_M):.2f}-{max(placement.GRASP_STANDOFFS_M):.2f} m from it, "
             f"the lift from {placement.LIFT_TRAVEL[0]:.2f} to {placement.LIFT_TRAVEL[1]:.2f} m")
     if chosen is not saved:
         run.drive_base(chosen, footprint)

@@ -1,8 +1,8 @@
 """The oracle grasp: reads ground truth to choose where to grasp and which way to pull.
 
 For generated objects it grasps a handle; for external objects (no handle annotations) it picks a
-visible point of a movable part: far from a revolute axis, or on the front face of a prismatic
-part. A later learned prior replaces it; captures say ``"grasp_source": "oracle"``.
+visible point of a movable part on a face that opens towards the camera: far from a revolute
+axis, or on the front face of a prismatic part. A later learned prior replaces it; captures say ``"grasp_source": "oracle"``.
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ from siam.sim.scene import Scene
 from siam.types import GraspProposal, GraspSource, RGBDFrame, unit
 
 MIN_VISIBLE_PIXELS = 150
+MIN_LEVER_M = 0.05
+"""A grasp on a hinged part at least this far from its axis."""
 
 
 def opening_direction(scene: Scene, part: int, point: np.ndarray) -> tuple[np.ndarray, float]:
@@ -99,18 +101,25 @@ def surface_grasp(scene: Scene, pre: RGBDFrame, rng: np.random.Generator, part_n
     m, d = scene.model, scene.data
     j = scene.part_joint[part]
     facing = normals @ to_cam > 0.5
+    # A face the part opens towards the camera from (pulled, it comes into view; one pushed from
+    # behind swings out of it): another side of the object may show one when this view does not.
+    opens = np.array([opening_direction(scene, part, p)[0] @ n for p, n in zip(closest, normals)]) > 0.2
+    if not (facing & opens).any():
+        raise NotVisibleError(f"part {scene.parts[part].name!r}: no visible face of it opens towards the camera")
     if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
         axis, anchor = unit(d.xaxis[j]), d.xanchor[j]
         rel = closest - anchor
         dist = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
-        score = np.where(facing, dist, -np.inf)
-        i = int(np.argmax(score))
+        i = int(np.argmax(np.where(facing & opens, dist, -np.inf)))
+        if dist[i] < MIN_LEVER_M:  # a grasp at the hinge cannot turn the part, nor hold it still
+            raise NotVisibleError(f"part {scene.parts[part].name!r}: the faces in view that open towards the camera lie "
+                                  f"within {dist[i] * 100:.1f} cm of its hinge (at least {MIN_LEVER_M * 100:.0f} cm needed)")
     else:
         _, sign = opening_direction(scene, part, closest[0])
         front = (normals @ (sign * unit(d.xaxis[j]))) > 0.8
         cand = np.nonzero(front & facing)[0]
         if len(cand) == 0:
-            cand = np.nonzero(facing)[0] if facing.any() else np.arange(len(closest))
+            cand = np.nonzero(facing & opens)[0]
         centre = closest[cand].mean(axis=0)
         i = int(cand[np.argmin(np.linalg.norm(closest[cand] - centre, axis=1))])
     pull, _ = opening_direction(scene, part, closest[i])

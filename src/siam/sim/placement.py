@@ -19,7 +19,7 @@ VIEW_MARGINS = (0.65, 0.9)
 so a view with room around the object comes first."""
 VIEW_ELEVATIONS_DEG = (30.0, 20.0, 40.0, 10.0, 50.0, 0.0)
 MIN_VIEW_DISTANCE_M = 0.4  # a small object is seen from at least this far (the cloud starts at 0.15 m)
-MAX_VIEW_RANGE_M = 2.9  # every corner of the object nearer than this (the sensor reads to 3 m)
+MAX_VIEW_RANGE_M = 2.9  # every corner of the faces a view sees nearer than this (the sensor reads to 3 m)
 LIFT_TRAVEL = (MOUNT_Z + LIFT_RANGE[0], MOUNT_Z + LIFT_RANGE[1])  # height of the arm's base link (m)
 EYE_STANDOFF_M = 0.30  # the wrist camera this far ahead of the shoulder, horizontally
 EYE_ABOVE_SHOULDER_M = 0.15
