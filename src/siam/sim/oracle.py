@@ -16,6 +16,9 @@ from siam.sim.scene import Scene
 from siam.types import GraspProposal, GraspSource, RGBDFrame, unit
 
 MIN_VISIBLE_PIXELS = 150
+FACING_COS = 0.3
+"""A surface point faces the camera when its normal is within 72 degrees of the view ray (a lid's
+top seen from 30 degrees above is at 60)."""
 MIN_LEVER_M = 0.05
 """A grasp on a hinged part at least this far from its axis."""
 
@@ -100,7 +103,7 @@ def surface_grasp(scene: Scene, pre: RGBDFrame, rng: np.random.Generator, part_n
     normals = normals * np.sign(normals @ to_cam + 1e-9)[:, None]  # face the camera
     m, d = scene.model, scene.data
     j = scene.part_joint[part]
-    facing = normals @ to_cam > 0.5
+    facing = normals @ to_cam > FACING_COS
     # A face the part opens towards the camera from (pulled, it comes into view; one pushed from
     # behind swings out of it): another side of the object may show one when this view does not.
     opens = np.array([opening_direction(scene, part, p)[0] @ n for p, n in zip(closest, normals)]) > 0.2
