@@ -214,7 +214,7 @@ class _Runner:
             n = max(1, int(duration * self.cfg.control_hz))
             for i in range(1, n + 1):
                 tau = i / n
-                self.base_cmd = start + (10 * tau**3 - 15 * tau**4 + 6 * tau**5) * delta
+                self.base_cmd = start + _smoothstep(tau) * delta
                 self.tick()
         self.hold(0.4)
         self.ik.base_q = self.d.qpos[self.s.arm.base_qpos].copy()
@@ -224,7 +224,7 @@ class _Runner:
         n = max(1, int(duration * self.cfg.control_hz))
         for i in range(1, n + 1):
             tau = i / n
-            s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+            s = _smoothstep(tau)
             self.q_cmd = q_start + s * (q_goal - q_start)
             self.tick()
 
@@ -235,7 +235,7 @@ class _Runner:
         self.solve(T_goal, what)  # fail early with a clear message
         for i in range(1, n + 1):
             tau = i / n
-            s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+            s = _smoothstep(tau)
             T = np.eye(4)
             T[:3, :3] = slerp(s).as_matrix()
             T[:3, 3] = T_start[:3, 3] + s * (T_goal[:3, 3] - T_start[:3, 3])
@@ -250,6 +250,11 @@ class _Runner:
     def set_gripper(self, closed: bool, duration: float = 0.4) -> None:
         self.grip_cmd = GRIPPER_CLOSED if closed else 0.0
         self.hold(duration)
+
+
+def _smoothstep(tau: float) -> float:
+    """The quintic ease 0 -> 1 over ``tau`` in [0, 1], zero speed and acceleration at both ends."""
+    return 10 * tau**3 - 15 * tau**4 + 6 * tau**5
 
 
 def _surface_index(scene: Scene) -> dict[int, tuple[int, cKDTree]]:
@@ -375,10 +380,12 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     d = scene.data
     ik_check = partial(_camera_ik, run)
     placements: list[dict] = []
-    footprint = _footprint(scene) if scene.arm.mobile else None
+    footprint = None
     if scene.arm.mobile:
+        vertices = np.vstack([m.vertices for m in scene.part_meshes().values()])
+        footprint = placement.Footprint(vertices)
         T_cam_obs, q_obs, pre, grasp = _observe_mobile(run, renderer, scene, grasp_fn, ik_check, rng, rec,
-                                                       footprint, placements)
+                                                       footprint, _object_box(scene, vertices), placements)
     else:
         T_cam_obs, q_obs = _go_to_observation(run, scene, ik_check)
         pre = renderer.render(0.0, rng, rec.noise)
@@ -416,10 +423,6 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     return result, grasp
 
 
-def _footprint(scene: Scene) -> placement.Footprint:
-    return placement.Footprint(np.vstack([m.vertices for m in scene.part_meshes().values()]))
-
-
 def _placement_record(phase: str, base_q: np.ndarray, **extra) -> dict:
     """One base pose as capture.json records it (world frame: x, y in m, yaw in rad, lift in m)."""
     x, y, yaw, lift = (float(v) for v in base_q)
@@ -427,7 +430,7 @@ def _placement_record(phase: str, base_q: np.ndarray, **extra) -> dict:
 
 
 def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
-                    footprint: placement.Footprint, placements: list[dict]):
+                    footprint: placement.Footprint, box: _ObjectBox, placements: list[dict]):
     """Drive to viewpoints around the object, nearest side first, until the grasp proposer finds
     a movable part to act on in the view; then, when the proposed grasp faces away from that
     view by more than ``FACE_GRASP_DEG``, look again from the side it faces. The recording starts
@@ -436,7 +439,6 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
     Returns:
         (camera pose, arm joints, pre frame, grasp proposal).
     """
-    box = _object_box(scene)
     run.q_cmd = HOME_Q.copy()  # the robot starts in its home posture, before any recording
     scene.data.qpos[scene.arm.qpos] = HOME_Q
     mujoco.mj_forward(scene.model, scene.data)
@@ -496,6 +498,9 @@ def _look_from(run: _Runner, renderer: FrameRenderer, scene: Scene, box, side: n
         return str(exc)
 
 
+_CORNER_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+
+
 @dataclass(frozen=True)
 class _ObjectBox:
     """The object's bounding box in its own frame (yaw-aligned), in the world: centre, axes
@@ -507,8 +512,7 @@ class _ObjectBox:
 
     @property
     def corners(self) -> np.ndarray:
-        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
-        return self.center + (signs * self.half) @ self.axes.T
+        return self.center + (_CORNER_SIGNS * self.half) @ self.axes.T
 
     @property
     def size(self) -> np.ndarray:
@@ -516,21 +520,21 @@ class _ObjectBox:
 
     def farthest_visible(self, eye: np.ndarray) -> float:
         """Distance from ``eye`` to the farthest corner of the faces it sees (m)."""
-        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
         far = 0.0
         for k in range(3):
             for s in (-1.0, 1.0):
                 normal = s * self.axes[:, k]
                 if normal @ (eye - (self.center + normal * self.half[k])) > 0:
-                    face = signs[signs[:, k] == s]
+                    face = _CORNER_SIGNS[_CORNER_SIGNS[:, k] == s]
                     corners = self.center + (face * self.half) @ self.axes.T
                     far = max(far, float(np.max(np.linalg.norm(corners - eye, axis=1))))
         return far
 
 
-def _object_box(scene: Scene) -> _ObjectBox:
+def _object_box(scene: Scene, vertices: np.ndarray) -> _ObjectBox:
+    """The box of the object's surface ``vertices`` (world frame) in the object's own frame."""
     R = scene.T_world_object[:3, :3]
-    pts = (np.vstack([m.vertices for m in scene.part_meshes().values()]) - scene.T_world_object[:3, 3]) @ R
+    pts = (vertices - scene.T_world_object[:3, 3]) @ R
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     return _ObjectBox(scene.T_world_object[:3, 3] + R @ ((lo + hi) / 2), R.copy(), (hi - lo) / 2)
 

@@ -122,7 +122,6 @@ class ArmIndex:
     ee_body: int
     bodies: set[int]
     limits: np.ndarray  # 6 x 2
-    arm_base_body: int  # the arm's base link
     base_qpos: np.ndarray  # x, y, yaw, lift of the mobile base (empty: the arm is fixed)
     base_actuators: np.ndarray
 
@@ -149,7 +148,6 @@ class ArmIndex:
             ee_body=model.body(PREFIX + EE_LINK).id,
             bodies=bodies,
             limits=np.array([model.jnt_range[j] for j in jids]),
-            arm_base_body=arm_base,
             base_qpos=np.array([model.jnt_qposadr[j] for j in base_j], dtype=np.int64),
             base_actuators=np.array([model.actuator(PREFIX + n).id for n in BASE_JOINTS] if base_j else [],
                                     dtype=np.int64),
