@@ -29,11 +29,11 @@ from torch.nn import functional as F
 
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
+from siam.pointnet import UNetTrunk
 from siam.types import JointType, PartProposals, SceneFlow
 
 CLASSES = ("static", "revolute", "prismatic")
 CLASS_TYPES = {1: JointType.REVOLUTE, 2: JointType.PRISMATIC}
-LEVELS = (2048, 512, 128, 32)
 ARCHITECTURE = ("width", "k")  # SegmenterConfig fields the trained weights depend on
 FLOW_SCALE = 10.0  # flow enters the network in decimetres: O(1) for motions of centimetres
 
@@ -79,50 +79,16 @@ class SegmenterConfig:
     """How per-point predictions are grouped into proposals."""
 
 
-def _knn(query: torch.Tensor, ref: torch.Tensor, k: int) -> torch.Tensor:
-    """B x Nq x k indices of the nearest ``ref`` points of each ``query`` point."""
-    d = torch.cdist(query, ref)
-    return d.topk(min(k, ref.shape[1]), dim=2, largest=False).indices
-
-
-def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """x: B x N x C, idx: B x M x k → B x M x k x C."""
-    B, M, k = idx.shape
-    flat = idx.reshape(B, M * k, 1).expand(-1, -1, x.shape[2])
-    return torch.gather(x, 1, flat).reshape(B, M, k, x.shape[2])
-
-
-class EdgeConv(nn.Module):
-    """Max over neighbours of MLP([f_j - f_i, x_j - x_i]) plus a point-wise term."""
-
-    def __init__(self, c_in: int, c_out: int) -> None:
-        super().__init__()
-        self.edge = nn.Sequential(nn.Linear(c_in + 3, c_out), nn.LayerNorm(c_out), nn.GELU(), nn.Linear(c_out, c_out))
-        self.point = nn.Linear(c_in, c_out)
-        self.norm = nn.LayerNorm(c_out)
-
-    def forward(self, xyz_q, f_q, xyz_r, f_r, idx):
-        nb_f = _gather(f_r, idx) - f_q[:, :, None]
-        nb_x = _gather(xyz_r, idx) - xyz_q[:, :, None]
-        e = self.edge(torch.cat([nb_f, nb_x], dim=3)).max(dim=2).values
-        return F.gelu(self.norm(e + self.point(f_q)))
-
-
-class PointUNet(nn.Module):
+class PointUNet(UNetTrunk):
     """xyz + flow → per-point features, semantic logits and offsets; proposal scores."""
 
     def __init__(self, cfg: SegmenterConfig = SegmenterConfig()) -> None:
-        super().__init__()
+        super().__init__(7, cfg.width, cfg.k)
         self.cfg = cfg
-        w = [cfg.width * 2**i for i in range(len(LEVELS))]
-        self.stem = nn.Linear(7, w[0])
-        self.enc = nn.ModuleList([EdgeConv(w[0], w[0])] + [EdgeConv(w[i - 1], w[i]) for i in range(1, len(LEVELS))])
-        self.dec = nn.ModuleList([nn.Sequential(nn.Linear(w[i + 1] + w[i], w[i]), nn.LayerNorm(w[i]), nn.GELU())
-                                  for i in range(len(LEVELS) - 1)])
-        self.refine = EdgeConv(w[0], w[0])
-        self.semantic = nn.Sequential(nn.Linear(w[0], w[0]), nn.GELU(), nn.Linear(w[0], len(CLASSES)))
-        self.offset = nn.Sequential(nn.Linear(w[0], w[0]), nn.GELU(), nn.Linear(w[0], 3))
-        self.score = nn.Sequential(nn.Linear(2 * w[0] + 1, w[0]), nn.GELU(), nn.Linear(w[0], 1))
+        w0 = cfg.width
+        self.semantic = nn.Sequential(nn.Linear(w0, w0), nn.GELU(), nn.Linear(w0, len(CLASSES)))
+        self.offset = nn.Sequential(nn.Linear(w0, w0), nn.GELU(), nn.Linear(w0, 3))
+        self.score = nn.Sequential(nn.Linear(2 * w0 + 1, w0), nn.GELU(), nn.Linear(w0, 1))
         self.log_sigma = nn.Parameter(torch.zeros(3))  # Eq. 4: semantic, offset, score
 
     @staticmethod
@@ -137,24 +103,7 @@ class PointUNet(nn.Module):
     def forward(self, xyz: torch.Tensor, flow: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """xyz, flow: B x N x 3 (N = 2048, FPS order). Returns features, logits, offsets (m)."""
         x, f, scale = self.features(xyz, flow)
-        n = [min(lv, x.shape[1]) for lv in LEVELS]
-        feats = [self.stem(f)]
-        idx0 = _knn(x, x, self.cfg.k)
-        feats[0] = self.enc[0](x, feats[0], x, feats[0], idx0)
-        for i in range(1, len(n)):
-            q = x[:, : n[i]]
-            idx = _knn(q, x[:, : n[i - 1]], self.cfg.k)
-            feats.append(self.enc[i](q, feats[i - 1][:, : n[i]], x[:, : n[i - 1]], feats[i - 1], idx))
-        up = feats[-1]
-        for i in range(len(n) - 2, -1, -1):
-            q, r = x[:, : n[i]], x[:, : n[i + 1]]
-            d = torch.cdist(q, r)
-            dist, idx = d.topk(min(3, r.shape[1]), dim=2, largest=False)
-            wgt = 1.0 / (dist + 1e-4)
-            wgt = wgt / wgt.sum(dim=2, keepdim=True)
-            interp = (_gather(up, idx) * wgt[..., None]).sum(dim=2)
-            up = self.dec[i](torch.cat([interp, feats[i]], dim=2))
-        up = self.refine(x, up, x, up, idx0)
+        up = self.trunk(x, f)
         return up, self.semantic(up), self.offset(up) * scale
 
     def score_proposals(self, feats: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
