@@ -11,7 +11,7 @@ def small_capture(tmp_path_factory):
     """One reduced simulated interaction (drawer of the demo cabinet, tabletop size: at 160x120 a
     full-size cabinet seen whole has too few pixels for the self-check), shared by several tests."""
     out = tmp_path_factory.mktemp("sim") / "capture"
-    result = simulate(SimulateConfig(out=out, category="storage", seed=3, part="drawer_1_0", views=2,
+    result = simulate(SimulateConfig(out=out, category="storage", seed=3, part="drawer_1_0", grasp="oracle", views=2,
                                      width=160, height=120, storage_layout=[["door"], ["drawer"]],
                                      size="tabletop"))
     return result

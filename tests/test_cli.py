@@ -61,7 +61,7 @@ def test_existing_output_is_kept(tmp_path, capsys):
 
 
 def test_unknown_part_lists_movable_parts(tmp_path, capsys):
-    code, err = run(["simulate", "--category", "box", "--part", "handle", "--out", str(tmp_path / "o"),
+    code, err = run(["simulate", "--category", "box", "--grasp", "oracle", "--part", "handle", "--out", str(tmp_path / "o"),
                      "--width", "160", "--height", "120", "--views", "0"], capsys)
     assert code == 2 and "'handle'" in err and "lid" in err
     assert not (tmp_path / "o").exists()

@@ -83,7 +83,8 @@ def test_a_refrigerator_facing_away_is_reached_from_its_front(tmp_path):
 
 
 def test_a_real_size_capture_records_where_the_base_stood(tmp_path):
-    r = simulate(SimulateConfig(out=tmp_path / "cap", category="dishwasher", seed=2, views=1, width=160, height=120))
+    r = simulate(SimulateConfig(out=tmp_path / "cap", category="dishwasher", seed=2, views=1, width=160, height=120,
+                                grasp="oracle"))
     assert r.moved and r.moved_fraction >= 0.05
     doc = json.loads((r.capture_dir / "capture.json").read_text())
     phases = [p["phase"] for p in doc["placements"]]
@@ -95,7 +96,7 @@ def test_a_real_size_capture_records_where_the_base_stood(tmp_path):
 
 def test_the_fixed_arm_and_tabletop_size_keep_the_earlier_world(tmp_path):
     r = simulate(SimulateConfig(out=tmp_path / "cap", category="safe", seed=1, views=0, width=160, height=120,
-                                size="tabletop", robot="fixed"))
+                                size="tabletop", robot="fixed", grasp="oracle"))
     cap = read_capture(r.capture_dir)
     assert cap.meta.placements == () and "mobile" not in cap.meta.robot
     assert np.linalg.norm(cap.pre.T_world_cam[:2, 3]) < 0.9  # the arm stands at the origin
@@ -136,7 +137,7 @@ def test_a_lid_and_a_drop_down_door_stay_in_view_as_they_open(tmp_path):
     image they left it, and both were modelled as drawers)."""
     for category, seed in (("box", 1000004), ("dishwasher", 1000001)):
         r = simulate(SimulateConfig(out=tmp_path / category, category=category, seed=seed, views=0, width=160,
-                                    height=120))
+                                    height=120, grasp="oracle"))
         cap = read_capture(r.capture_dir, with_labels=True)
         part = read_ground_truth(r.capture_dir, load_meshes=False).moved_part
         assert r.moved and (cap.post.labels == part).sum() >= 0.5 * (cap.pre.labels == part).sum(), category

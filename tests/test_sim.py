@@ -14,7 +14,7 @@ from siam.sim.render import DepthNoiseConfig, apply_depth_noise, opengl_to_openc
 from siam.sim.scene import build_scene, random_object_pose
 from siam.types import CameraIntrinsics, GraspProposal, GraspSource, JointType
 
-SMALL = dict(views=2, width=160, height=120)
+SMALL = dict(views=2, width=160, height=120, grasp="oracle")  # the robot, not the prior, under test
 
 HINGE_SLIDE_MJCF = """
 <mujoco>

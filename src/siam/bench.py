@@ -69,6 +69,10 @@ class BenchConfig(StageConfigs):
     """Procedural objects at real dimensions, or at the tabletop size of earlier versions."""
     robot: Literal["mobile", "fixed"] = "mobile"
     """The xArm6 on a mobile base, or fixed on the floor (with tabletop objects: the earlier world)."""
+    grasp: str = "learned"
+    """Who decides where to grasp: learned (the interaction prior), heuristic, random or oracle;
+    several, comma-separated (``learned,heuristic,random,oracle``), run one after another into
+    ``out/<source>/`` and are compared in ``out/table.md`` (the paper's Table 2)."""
     reuse_captures: bool = False
     """Model the captures already in out/captures (an earlier run with the same seeds) instead of
     simulating them again; their simulation times are then not re-measured."""
@@ -119,9 +123,74 @@ def _stats(values: list[float]) -> dict[str, float | None]:
     return {"mean": float(a.mean()), "median": float(np.median(a)), "min": float(a.min()), "max": float(a.max())}
 
 
-def run_bench(cfg: BenchConfig) -> dict:
-    """Simulate every object, then write ``summary.json`` and ``table.md`` into ``cfg.out``."""
+GRASP_SOURCES = ("learned", "heuristic", "random", "oracle")
 
+
+def grasp_sources(text: str) -> list[str]:
+    """The grasp sources of ``--grasp`` (comma-separated), checked."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [n for n in names if n not in GRASP_SOURCES]
+    if not names or bad or len(set(names)) != len(names):
+        raise UnknownNameError(f"grasp: expected distinct names from {', '.join(GRASP_SOURCES)}, comma-separated; "
+                               f"got {text!r}")
+    return names
+
+
+def run_bench(cfg: BenchConfig) -> dict:
+    """Simulate every object, then write ``summary.json`` and ``table.md`` into ``cfg.out``; with
+    several grasp sources, one such run per source in ``out/<source>/`` and the comparison
+    (``grasp_sources.json``, ``table.md``) in ``out``."""
+    sources = grasp_sources(cfg.grasp)
+    split_categories(cfg.split)
+    if len(sources) == 1:
+        return _run_one(cfg)
+    out = prepare_run_folder(Path(cfg.out), kind="bench")
+    summaries = {s: _run_one(replace(cfg, grasp=s, out=out / s)) for s in sources}
+    combined = {"date": time.strftime("%Y-%m-%d"), "split": cfg.split,
+                "overall": {"errors": sum(v["overall"]["errors"] for v in summaries.values())},
+                "grasp_sources": {s: _grasp_row(v) for s, v in summaries.items()}}
+    write_json(out / "grasp_sources.json", combined)
+    (out / "table.md").write_text("\n".join(format_grasp_table(combined)) + "\n")
+    write_config(out, cfg, None)
+    write_marker(out, "bench")
+    return combined
+
+
+def _grasp_row(summary: dict) -> dict:
+    """One grasp source's interaction and downstream numbers, per split group."""
+    groups = {}
+    for g, by_variant in summary["overall"]["model"].items():
+        cats = [c for c in summary["per_category"] if g == "all" or (c in SEEN) == (g == "seen")]
+        rows = [x for x in summary["objects"] if x["category"] in cats]
+        groups[g] = {**_simulation_stats(rows), "n": len(rows), "model": by_variant.get("siam")}
+    if not groups:  # simulation only
+        groups["all"] = {**summary["overall"], "n": summary["n_objects"], "model": None}
+    return groups
+
+
+def format_grasp_table(combined: dict) -> list[str]:
+    """The paper's Table 2 layout: a row per grasp source and split group."""
+    lines = ["| grasp source | split | n | first attempt | within the attempts | attempts, mean | model produced | "
+             "AP50 moved | AP50 all | axis angle, mean | revolute axis distance, mean | joint state (deg / m) | "
+             "Chamfer whole, mean (mm) |", "|---" * 13 + "|"]
+    for source, groups in combined["grasp_sources"].items():
+        for g, s in groups.items():
+            m = s.get("model") or {}
+
+            def stat(key, spec, scale=1.0):
+                v = (m.get(key) or {}).get("mean") if isinstance(m.get(key), dict) else m.get(key)
+                return _fmt(None if v is None else v * scale, spec)
+            lines.append(f"| {source} | {g} | {s['n']} | {_fmt(s.get('first_attempt_rate'), '.0%')} | "
+                         f"{_fmt(s.get('success_rate'), '.0%')} | {_fmt(s.get('attempts', {}).get('mean'), '.2f')} | "
+                         f"{_fmt(s.get('model_rate'), '.0%')} | {stat('ap50_moved', '.1f', 100)} | "
+                         f"{stat('ap50_all', '.1f', 100)} | {stat('axis_angle_error_deg', '.2f')}° | "
+                         f"{stat('axis_distance_error_m', '.1f', 1000)} mm | {stat('state_error_deg', '.2f')}° / "
+                         f"{stat('state_error_m', '.4f')} m | {stat('chamfer_whole_mm', '.1f')} |")
+    return lines
+
+
+def _run_one(cfg: BenchConfig) -> dict:
+    """One grasp source's benchmark run into ``cfg.out``."""
     cats = split_categories(cfg.split)
     out = prepare_run_folder(Path(cfg.out), kind="bench")
     (out / "captures").mkdir(exist_ok=True)
@@ -153,7 +222,7 @@ def _simulation_row(cfg: BenchConfig, dst: Path, job: _Job) -> dict:
             row = _reused_row(dst, cat, seed)
         else:
             r = simulate(SimulateConfig(out=dst, seed=seed, depth_noise=cfg.depth_noise, overwrite=True, size=cfg.size,
-                                        robot=cfg.robot, **job.source))
+                                        robot=cfg.robot, grasp=cfg.grasp, **job.source))
             row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
                    "reason": r.reason, "error": None}
         row["attempts"] = len(json.loads((dst / "capture.json").read_text()).get("attempts", [])) or 1
@@ -213,6 +282,7 @@ def _summary(cfg: BenchConfig, cats: tuple[str, ...], rows: list[dict], evals: d
         "machine": f"{platform.machine()}, {__import__('os').cpu_count()} cores, {platform.python_version()}",
         "captures": "reused from an earlier run" if cfg.reuse_captures else "simulated",
         "date": time.strftime("%Y-%m-%d"),
+        "grasp": cfg.grasp,
         "depth_noise": cfg.depth_noise,
         "overall": {
             **_simulation_stats(rows),
@@ -354,6 +424,9 @@ def format_table(summary: dict) -> str:
     """Markdown tables: the paper's Table 1 layout (categories as columns), then simulation."""
     lines = _model_table(summary) if summary["stage"] != "simulate" else []
     lines += _simulation_table(summary)
+    if summary.get("grasp") and summary.get("per_category"):
+        lines += ["", f"Grasp source: {summary['grasp']}", ""]
+        lines += format_grasp_table({"grasp_sources": {summary["grasp"]: _grasp_row(summary)}})
     return "\n".join(lines) + "\n"
 
 

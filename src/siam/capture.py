@@ -459,3 +459,50 @@ def read_ground_truth(folder: Path, load_meshes: bool = True) -> GroundTruth:
         raise CaptureFormatError(f"{path}: field {exc.args[0]!r} is missing") from exc
     except (ContractError, ValueError, TypeError) as exc:
         raise CaptureFormatError(f"{path}: {exc}") from exc
+
+
+# --- one frame on its own (``siam propose`` on a robot's single view) --------------------------
+
+FRAME_FORMAT = "siam-frame"
+
+
+def write_frame(frame: RGBDFrame, folder: Path) -> Path:
+    """Write one RGB-D frame as ``frame.json`` + ``rgb.png`` + ``depth.png`` (no labels)."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(frame.rgb).save(folder / "rgb.png")
+    _write_depth(folder / "depth.png", frame.depth)
+    doc = {"format": FRAME_FORMAT, "format_version": FORMAT_VERSION, "intrinsics": frame.K.to_dict(),
+           "depth_scale_m": DEPTH_SCALE_M, **_frame_entry(frame, "")}
+    write_json(folder / "frame.json", doc)
+    return folder / "frame.json"
+
+
+def read_frame_file(path: Path) -> RGBDFrame:
+    """Read one frame: ``frame.json`` (format ``siam-frame``: intrinsics, depth_scale_m, rgb, depth,
+    T_world_cam, t; images relative to it).
+
+    Raises:
+        CaptureFormatError: a file is missing, unreadable or inconsistent.
+    """
+    path = Path(path)
+    doc = _load_json(path)
+    problems: list[str] = []
+    if doc.get("format") != FRAME_FORMAT:
+        problems.append(f"format: expected {FRAME_FORMAT!r}, got {doc.get('format')!r}")
+    K = None
+    intr = _field(doc, "intrinsics", problems, "frame", dict)
+    if intr is not None:
+        try:
+            K = CameraIntrinsics(**{k: intr.get(k) for k in ("width", "height", "fx", "fy", "cx", "cy")})
+        except (ContractError, TypeError) as exc:
+            problems.append(f"intrinsics: {exc}")
+    scale = _field(doc, "depth_scale_m", problems, "frame", (int, float))
+    if scale is not None and not scale > 0:
+        problems.append(f"depth_scale_m: expected > 0, got {scale}")
+    frame = None
+    if K is not None and scale:
+        frame = _read_frame(path.parent, doc, K, scale, "frame", problems, None)
+    if problems or frame is None:
+        raise CaptureFormatError(format_problems(str(path), problems or ["frame: unreadable"]))
+    return frame

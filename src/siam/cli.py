@@ -1,4 +1,4 @@
-"""The ``siam`` command: ``siam demo | simulate | model | verify | generate | train segmenter | bench``."""
+"""The ``siam`` command: ``siam demo | simulate | propose | model | verify | generate | train segmenter|prior | bench``."""
 
 from __future__ import annotations
 
@@ -9,31 +9,42 @@ from typing import Annotated, Union
 import numpy as np
 import tyro
 
+from siam.act.train import PriorTrainConfig, train_prior
 from siam.bench import BenchConfig, run_bench
 from siam.cli_help import group_help, prefixed, prefixes, setting_groups, short_help
 from siam.errors import ConfigError, SiamError, format_problems
 from siam.export.verify import VerifyConfig, verify
 from siam.generate import GenerateConfig, generate_pairs
 from siam.perceive.train import TrainConfig, train_segmenter
-from siam.pipeline import DemoConfig, ModelConfig, SimulateConfig, demo, model, simulate
+from siam.pipeline import (
+    DemoConfig,
+    ModelConfig,
+    ProposeCommandConfig,
+    SimulateConfig,
+    demo,
+    model,
+    propose_command,
+    simulate,
+)
 
 Command = Union[
     Annotated[DemoConfig, tyro.conf.subcommand("demo")],
     Annotated[SimulateConfig, tyro.conf.subcommand("simulate")],
+    Annotated[ProposeCommandConfig, tyro.conf.subcommand("propose")],
     Annotated[ModelConfig, tyro.conf.subcommand("model")],
     Annotated[VerifyConfig, tyro.conf.subcommand("verify")],
     Annotated[GenerateConfig, tyro.conf.subcommand("generate")],
     Annotated[BenchConfig, tyro.conf.subcommand("bench")],
 ]
-TRAINABLE = {"segmenter": TrainConfig}  # siam train <name>
+TRAINABLE = {"segmenter": TrainConfig, "prior": PriorTrainConfig}  # siam train <name>
 # The short ``--help`` of the commands with many flags: the options people change.
 SHORT_HELP = {
     "model": (ModelConfig, ("out", "overwrite", "from", "reuse", "figures", "shape", "without-trajectory",
                             "accept-inconsistent", "segment.weights", "cloud.floor-z"), ("capture",)),
-    "simulate": (SimulateConfig, ("out", "category", "urdf", "mjcf", "part", "seed", "views", "depth-noise",
-                                  "yaw-deg", "overwrite"), ()),
-    "bench": (BenchConfig, ("out", "split", "per-category", "isolation", "trajectoryless", "ablation", "verify",
-                            "reuse-captures", "keep-captures", "depth-noise"), ()),
+    "simulate": (SimulateConfig, ("out", "category", "urdf", "mjcf", "grasp", "part", "seed", "views", "depth-noise",
+                                  "overwrite"), ()),
+    "bench": (BenchConfig, ("out", "split", "per-category", "grasp", "isolation", "trajectoryless", "ablation", "verify",
+                            "reuse-captures", "depth-noise"), ()),
 }
 
 
@@ -132,15 +143,33 @@ def _train(cmd: TrainConfig) -> int:
     return 0
 
 
+def _train_prior(cmd: PriorTrainConfig) -> int:
+    print(f"weights: {train_prior(cmd)}")
+    return 0
+
+
+def _propose(cmd: ProposeCommandConfig) -> int:
+    doc = propose_command(cmd)
+    for c in doc["candidates"]:
+        print(f"{c['rank']}. {c['primitive']} at {c['point']} along {c['direction']} (score {c['score']:.3f}, "
+              f"joint {c['joint_type']})")
+    print(f"proposal time: {doc['propose_s']:.2f} s")
+    print(f"proposals: {Path(cmd.out) / 'proposals.json'}")
+    print(f"picture:   {Path(cmd.out) / 'proposals.png'}")
+    return 0
+
+
 def _bench(cmd: BenchConfig) -> int:
     summary = run_bench(cmd)
     print((Path(cmd.out) / "table.md").read_text())
-    print(f"summary: {Path(cmd.out) / 'summary.json'}")
+    name = "grasp_sources.json" if "grasp_sources" in summary else "summary.json"
+    print(f"summary: {Path(cmd.out) / name}")
     return 0 if summary["overall"]["errors"] == 0 else 1
 
 
 RUNNERS = {SimulateConfig: _simulate, DemoConfig: _demo, ModelConfig: _model, VerifyConfig: _verify,
-           GenerateConfig: _generate, TrainConfig: _train, BenchConfig: _bench}
+           GenerateConfig: _generate, TrainConfig: _train, PriorTrainConfig: _train_prior, BenchConfig: _bench,
+           ProposeCommandConfig: _propose}
 
 
 def _run(cmd) -> int:

@@ -1,10 +1,17 @@
-"""Training pairs for the segmentation network: one object, one camera, two joint states.
+"""Training data: pairs for the segmentation network (one object, one camera, two joint states),
+and single views for the interaction prior (``--split prior``).
 
 As the paper renders its training pairs, no arm moves here: the object is posed as ``siam
 simulate`` would pose it, the camera stands where the observation pose would put it (random
 elevation, azimuth and distance), one movable part is set forward by 10-40% of its range, and both
 states are rendered with the same depth noise model. Each pair stores the sampled pre cloud, the
 true flow, and per-point part, joint-type and instance labels. Seen categories only.
+
+A prior view is what the robot has before it touches anything: the object stands where ``siam
+simulate`` would put it for the mobile robot (any yaw), the camera looks at it from any side
+(mostly its front), and the per-point targets come from the simulator: movable or not, joint type,
+the direction the point moves when its part opens, and graspability (handles; on a hinged part the
+faces that open towards the camera, more the farther from the hinge; on a sliding part its front).
 """
 
 from __future__ import annotations
@@ -26,8 +33,9 @@ from siam.objects.registry import SEEN, generate
 from siam.outputs import check_output_folder, write_atomically, write_config, write_json
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.sim.interaction import fit_distance, look_at_camera
+from siam.sim.oracle import opening_direction
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
-from siam.sim.scene import build_scene, random_object_pose
+from siam.sim.scene import build_scene, free_object_pose, random_object_pose
 from siam.types import CameraIntrinsics, JointType
 
 TRAIN_SEED_BASE = 0  # test seeds start at 1_000_000 (siam.bench.TEST_SEED_BASE)
@@ -42,10 +50,11 @@ class GenerateConfig:
 
     out: Path
     """Output folder (pairs.npz and config.json)."""
-    split: Literal["train", "val"] = "train"
-    """train uses seeds from 0, val from 500,000; both only the seen categories."""
+    split: Literal["train", "val", "prior"] = "train"
+    """train uses seeds from 0, val from 500,000 (segmentation pairs); prior: single views for the
+    interaction prior, seeds from 0 (views.npz). All only the seen categories."""
     n: int = 1000
-    """Number of pairs."""
+    """Number of pairs (views for --split prior)."""
     pairs_per_object: int = 6
     """Pairs rendered from each generated object (other camera, part and motion)."""
     width: int = 640
@@ -163,6 +172,8 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
     if cfg.n < 1 or cfg.pairs_per_object < 1:
         raise InvalidInputError(f"generate: expected n >= 1 and pairs_per_object >= 1, got {cfg.n}, {cfg.pairs_per_object}")
     check_output_folder(cfg.out, cfg.overwrite, kind="dataset")
+    if cfg.split == "prior":
+        return generate_prior_views(cfg)
     K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
     noise = DepthNoiseConfig() if cfg.depth_noise else None
     seed0 = TRAIN_SEED_BASE if cfg.split == "train" else 500_000
@@ -187,5 +198,134 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
         np.savez_compressed(folder / "pairs.npz", **arrays)
         write_config(folder, cfg, seed0)
         write_json(folder / "README.json", {"pairs": len(pairs), "split": cfg.split})
+
+    return write_atomically(cfg.out, fill, "dataset", overwrite=cfg.overwrite)
+
+
+# --- interaction-prior views ------------------------------------------------------------------
+
+HANDLE_RADIUS_M = 0.03  # points this close to a handle's grasp spot are the best grasps
+MIN_LEVER_M = 0.05  # as the oracle: a hinged part grasped nearer its axis barely turns
+
+
+def _prior_camera(scene, T_world_object: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A camera looking at the object from a side drawn around it (two thirds of the time within
+    80 degrees of its front, else anywhere), 0-50 degrees up, the whole object in view."""
+    pts = np.vstack([mesh.vertices for mesh in scene.part_meshes().values()])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    center = (lo + hi) / 2
+    front = T_world_object[:3, 0] * np.array([1.0, 1.0, 0.0])
+    a0 = np.arctan2(front[1], front[0])
+    a = a0 + (rng.uniform(-1.4, 1.4) if rng.random() < 2 / 3 else rng.uniform(-np.pi, np.pi))
+    e = np.radians(rng.uniform(0.0, 50.0))
+    direction = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    dist = fit_distance(scene.K, corners, center, direction, margin=rng.uniform(0.65, 0.9)) * rng.uniform(1.0, 1.15)
+    return look_at_camera(center + max(dist, 0.4) * direction, center + rng.normal(0, 0.02, 3))
+
+
+def _handle_points(scene, asset) -> np.ndarray:
+    """World positions of every handle grasp spot of a movable part (K x 3)."""
+    spots = []
+    for part, _ in scene.part_joint.items():
+        link = asset.link(scene.parts[part].name)
+        joint = asset.joint_of_child(link.name)
+        body = scene.part_body[part]
+        R = scene.data.xmat[body].reshape(3, 3)
+        spots += [scene.data.xpos[body] + R @ (np.asarray(h.point) - np.asarray(joint.origin)) for h in link.handles]
+    return np.asarray(spots).reshape(-1, 3)
+
+
+def _prior_targets(scene, asset, points: np.ndarray, labels: np.ndarray, eye: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-point targets from the simulator: movable, joint type, opening direction, graspability."""
+    m, d = scene.model, scene.data
+    n = len(points)
+    movable, jtype = np.zeros(n, np.uint8), np.zeros(n, np.int8)
+    direction, grasp = np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
+    meshes = scene.part_meshes()
+    for part, j in scene.part_joint.items():
+        sel = np.nonzero(labels == part)[0]
+        if len(sel) == 0:
+            continue
+        hinge = m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+        movable[sel], jtype[sel] = 1, 1 if hinge else 2
+        vel = np.array([opening_direction(scene, part, p)[0] for p in points[sel]])
+        direction[sel] = vel
+        _, _, tri = meshes[part].nearest.on_surface(points[sel])
+        normal = meshes[part].face_normals[tri]
+        to_eye = eye[None] - points[sel]
+        to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True)
+        normal *= np.sign(np.einsum("ni,ni->n", normal, to_eye) + 1e-9)[:, None]
+        facing = np.einsum("ni,ni->n", normal, to_eye) > 0.3
+        opens = np.einsum("ni,ni->n", vel, normal) > 0.2
+        if hinge:
+            axis, anchor = d.xaxis[j], d.xanchor[j]
+            rel = points[sel] - anchor
+            lever = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
+            score = np.clip((lever - MIN_LEVER_M) / max(lever.max() - MIN_LEVER_M, 1e-3), 0, 1)
+        else:
+            score = np.where(np.abs(normal @ d.xaxis[j]) > 0.8, 1.0, 0.3)
+        grasp[sel] = np.where(facing & opens, score, 0.0)
+    spots = _handle_points(scene, asset)
+    if len(spots):
+        near = np.min(np.linalg.norm(points[:, None] - spots[None], axis=2), axis=1) < HANDLE_RADIUS_M
+        grasp[near & (movable > 0)] = 1.0
+    return {"movable": movable, "jtype": jtype, "direction": direction, "grasp": grasp}
+
+
+def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntrinsics, noise, rng, workdir: Path,
+                           size: str) -> list[dict]:
+    asset = generate(category, seed, size=size)
+    urdf = write_urdf(asset, workdir / f"{category}_{seed}")
+    T_world_object = free_object_pose(asset.extent, rng)
+    scene = build_scene(T_world_object, K, urdf=urdf, object_name=asset.name, robot="fixed")
+    m, d = scene.model, scene.data
+    m.geom_rgba[np.isin(m.geom_bodyid, list(scene.arm.bodies)), 3] = 0.0  # no arm in the view
+    for j in scene.part_joint.values():
+        name = m.joint(j).name.removeprefix("object/")
+        if name in asset.initial_state:
+            d.qpos[m.jnt_qposadr[j]] = asset.initial_state[name]
+    mujoco.mj_forward(m, d)
+    renderer = FrameRenderer(scene)
+    views = []
+    try:
+        for _ in range(n_views):
+            T_cam = _prior_camera(scene, T_world_object, rng)
+            _place_camera(scene, T_cam)
+            pre = renderer.render(0.0, rng, noise)
+            try:
+                cloud = object_cloud(pre, CloudConfig()).sampled
+            except InvalidInputError:
+                continue  # out of view or beyond the sensor's range: draw another
+            eye = T_cam[:3, 3]
+            targets = _prior_targets(scene, asset, cloud.points, cloud.labels, eye)
+            views.append({"points": cloud.points.astype(np.float32), "colors": (cloud.colors * 255).astype(np.uint8),
+                          "eye": eye.astype(np.float32), **targets, "category": category, "seed": seed})
+    finally:
+        renderer.close()
+    return views
+
+
+def generate_prior_views(cfg: GenerateConfig) -> Path:
+    """Render ``cfg.n`` interaction-prior views into ``cfg.out/views.npz`` (all or nothing)."""
+    K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
+    noise = DepthNoiseConfig() if cfg.depth_noise else None
+    rng = np.random.default_rng(TRAIN_SEED_BASE + 7)
+    views: list[dict] = []
+    with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp, tqdm(total=cfg.n, desc="views", unit="view") as bar:
+        k = 0
+        while len(views) < cfg.n:
+            size = cfg.size if cfg.size != "mixed" else ("tabletop" if k % 4 == 3 else "real")
+            new = _prior_views_of_object(SEEN[k % len(SEEN)], TRAIN_SEED_BASE + k,
+                                         min(cfg.pairs_per_object, cfg.n - len(views)), K, noise, rng, Path(tmp), size)
+            views.extend(new)
+            bar.update(len(new))
+            k += 1
+
+    def fill(folder: Path) -> None:
+        keys = ("points", "colors", "eye", "movable", "jtype", "direction", "grasp", "category", "seed")
+        np.savez_compressed(folder / "views.npz", **{key: np.stack([v[key] for v in views]) for key in keys})
+        write_config(folder, cfg, TRAIN_SEED_BASE)
+        write_json(folder / "README.json", {"views": len(views), "split": cfg.split})
 
     return write_atomically(cfg.out, fill, "dataset", overwrite=cfg.overwrite)

@@ -15,7 +15,9 @@ import numpy as np
 import tyro
 from scipy.spatial import cKDTree
 
-from siam import evaluate, export, kinematics, perceive, reconstruct
+from siam import act, evaluate, export, kinematics, perceive, reconstruct
+from siam.act import ProposeConfig
+from siam.act.figure import draw_candidates
 from siam.artifacts import (
     STAGES,
     KinematicModel,
@@ -31,9 +33,9 @@ from siam.artifacts import (
     write_perception,
     write_reconstruction,
 )
-from siam.capture import read_capture, read_ground_truth, write_capture
+from siam.capture import read_capture, read_frame_file, read_ground_truth, write_capture
 from siam.config_check import check_config
-from siam.errors import InconsistentCaptureError, InvalidInputError, format_problems
+from siam.errors import InconsistentCaptureError, InvalidInputError, NotVisibleError, format_problems
 from siam.evaluate.figures import capture_figures, mesh_figures, model_figures
 from siam.evaluate.report import ObjectEval
 from siam.evaluate.scores import ShapeScores
@@ -53,7 +55,7 @@ from siam.outputs import (
     write_marker,
 )
 from siam.perceive import PerceiveConfig, SegmentConfig, without_trajectory
-from siam.perceive.cloud import CloudConfig
+from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.perceive.flow import FlowConfig
 from siam.reconstruct import ReconstructConfig
 from siam.registration import grasp_anchor
@@ -62,7 +64,7 @@ from siam.sim.interaction import InteractionConfig, Recording, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
 from siam.sim.scene import Scene, build_scene, free_object_pose, random_object_pose
-from siam.types import CameraIntrinsics, Capture, CaptureMeta, GroundTruth, JointEstimate
+from siam.types import CameraIntrinsics, Capture, CaptureMeta, GraspProposal, GroundTruth, JointEstimate, RGBDFrame
 
 ROBOT_NAMES = {"fixed": "xarm6 (pybullet_data xarm6_with_gripper)",
                "mobile": "xarm6 (pybullet_data xarm6_with_gripper) on a mobile base with a torso lift"}
@@ -88,7 +90,11 @@ class SimulateConfig:
     seed: int = 0
     """Seeds the object, its pose, the interaction and the depth noise."""
     part: str | None = None
-    """Movable part (link name) to interact with; a random visible one when omitted."""
+    """Movable part (link name) to interact with, with ``--grasp oracle``; a random visible one when omitted."""
+    grasp: Literal["learned", "heuristic", "random", "oracle"] = "learned"
+    """Who decides where to grasp and which way to move: the learned interaction prior, from the
+    pre frame alone; a geometry-only heuristic (what protrudes from the front); a random visible
+    point and direction; or the oracle, which reads the simulator's ground truth."""
     views: int = 8
     """RGB-D views recorded along the interaction."""
     depth_noise: bool = True
@@ -116,6 +122,8 @@ class SimulateConfig:
     reach, the tabletop world of earlier versions."""
     interaction: InteractionConfig = InteractionConfig()
     noise: DepthNoiseConfig = DepthNoiseConfig()
+    propose: ProposeConfig = ProposeConfig()
+    """How the learned, heuristic and random proposers choose their candidates."""
 
     def sources(self) -> int:
         return sum(x is not None for x in (self.category, self.urdf, self.mjcf))
@@ -212,6 +220,9 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
     if cfg.scale != 1.0 and cfg.category is not None:
         raise InvalidInputError(f"--scale: applies to --urdf and --mjcf objects (procedural objects come at their "
                                 f"generated size), got {cfg.scale} with --category {cfg.category}")
+    if cfg.part is not None and cfg.grasp != "oracle":
+        raise InvalidInputError(f"--part: names a part only the oracle knows; use it with --grasp oracle "
+                                f"(got --grasp {cfg.grasp})")
     inputs = [p for p in (cfg.urdf, cfg.mjcf) if p is not None]
     check_output_folder(cfg.out, cfg.overwrite, inputs, kind="capture")
     K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
@@ -225,11 +236,7 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
                             robot=cfg.robot)
         _set_initial_state(scene, obj.asset)
 
-        def grasp_fn(s: Scene, pre):
-            if obj.asset is not None:
-                return handle_grasp(s, obj.asset, pre, rng, cfg.part)
-            return surface_grasp(s, pre, rng, cfg.part)
-
+        grasp_fn = _oracle_grasp_fn(obj, cfg, rng) if cfg.grasp == "oracle" else _proposing_grasp_fn(cfg, rng)
         recording = Recording(cfg.views, cfg.noise if cfg.depth_noise else None)
         result, grasp = run_interaction(scene, grasp_fn, cfg.interaction, rng, recording)
         gt = _ground_truth(scene, result, T_world_object)
@@ -259,6 +266,104 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
     return SimulateResult(out, result.moved, result.reason, fraction, time.perf_counter() - t0)
 
 
+def _oracle_grasp_fn(obj: _ObjectSource, cfg: SimulateConfig, rng: np.random.Generator):
+    """The oracle: a handle of a generated object, a visible face of an external one's movable
+    part (both read from the simulator)."""
+    def grasp_fn(s: Scene, pre: RGBDFrame) -> GraspProposal:
+        if obj.asset is not None:
+            return handle_grasp(s, obj.asset, pre, rng, cfg.part)
+        return surface_grasp(s, pre, rng, cfg.part)
+    return grasp_fn
+
+
+def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
+    """The robot's own proposer: candidates from each new pre frame alone (never the scene), then
+    the next one of the same frame at each call."""
+    proposer = act.Proposer(cfg.grasp, cfg.propose)
+    memo: dict = {"pre": None, "grasps": [], "next": 0}
+
+    def grasp_fn(_scene: Scene, pre: RGBDFrame) -> GraspProposal:
+        if memo["pre"] is not pre:
+            memo.update(pre=pre, grasps=propose_on_frame(proposer, pre, CloudConfig(), rng), next=0)
+        grasp = memo["grasps"][memo["next"] % len(memo["grasps"])]
+        memo["next"] += 1
+        return grasp
+    return grasp_fn
+
+
+def propose_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng: np.random.Generator,
+                     ) -> list[GraspProposal]:
+    """Ranked grasps from one frame, its labels (simulation only) stripped first."""
+    return [c.grasp(proposer.source) for c in _candidates_on_frame(proposer, frame, cloud, rng)]
+
+
+def _candidates_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng) -> list[act.Candidate]:
+    blind = replace(frame, labels=None)
+    try:
+        obj = object_cloud(blind, cloud, "pre frame")
+    except InvalidInputError as exc:
+        raise NotVisibleError(f"nothing to propose on: {exc}") from exc
+    return proposer.candidates(obj.sampled, obj.dense, blind.T_world_cam, rng)
+
+
+@dataclass(frozen=True)
+class ProposeCommandConfig:
+    """Propose where to grasp and how to move, from one RGB-D view (a capture's pre frame, or a
+    ``frame.json``), without touching anything: ranked candidates as JSON and a picture."""
+
+    source: tyro.conf.Positional[Path]
+    """A capture folder (its pre frame), a folder with frame.json, or a frame.json file."""
+    out: Path = Path("runs/propose")
+    """Output folder: proposals.json, proposals.png, config.json."""
+    grasp: Literal["learned", "heuristic", "random"] = "learned"
+    """The proposer: the learned interaction prior, the geometry-only heuristic, or random."""
+    seed: int = 0
+    """Seeds the random proposer (the others are deterministic)."""
+    overwrite: bool = False
+    """Replace ``--out`` when it is a proposals folder siam wrote."""
+    propose: ProposeConfig = ProposeConfig()
+    cloud: CloudConfig = CloudConfig()
+    """How the object is cut out of the frame (``--cloud.floor-z`` for a robot whose floor is not z = 0)."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
+
+
+def _read_any_frame(source: Path) -> RGBDFrame:
+    source = Path(source)
+    if source.is_dir() and (source / "capture.json").is_file():
+        return read_capture(source).pre
+    if source.is_dir():
+        if not (source / "frame.json").is_file():
+            raise InvalidInputError(f"{source}: expected a capture folder (capture.json) or a frame folder "
+                                    "(frame.json); found neither")
+        source = source / "frame.json"
+    if not source.is_file():
+        raise InvalidInputError(f"{source}: does not exist")
+    return read_frame_file(source)
+
+
+def propose_command(cfg: ProposeCommandConfig) -> dict:
+    """Run ``siam propose``: write the ranked candidates and their picture; returns the JSON document."""
+    check_output_folder(cfg.out, cfg.overwrite, [cfg.source], kind="proposals")
+    frame = _read_any_frame(cfg.source)
+    proposer = act.Proposer(cfg.grasp, cfg.propose)
+    t0 = time.perf_counter()
+    candidates = _candidates_on_frame(proposer, frame, cfg.cloud, np.random.default_rng(cfg.seed))
+    seconds = time.perf_counter() - t0
+    doc = {"source": str(cfg.source), "grasp_source": proposer.source.value, "frame": "world frame of the frame's "
+           "T_world_cam; metres", "propose_s": round(seconds, 4),
+           "candidates": [c.to_json(rank) for rank, c in enumerate(candidates, 1)]}
+
+    def fill(folder: Path) -> None:
+        write_json(folder / "proposals.json", doc)
+        draw_candidates(frame, candidates, folder / "proposals.png")
+        write_config(folder, cfg, cfg.seed)
+
+    write_atomically(cfg.out, fill, "proposals", overwrite=cfg.overwrite, inputs=[cfg.source])
+    return doc
+
+
 @dataclass(frozen=True)
 class DemoConfig:
     """Simulate the default object (a storage cabinet with a drawer and a door), model it, export
@@ -272,6 +377,8 @@ class DemoConfig:
     """RGB-D views recorded along the interaction."""
     depth_noise: bool = True
     """Structured-light depth noise (off gives exact depth)."""
+    grasp: Literal["learned", "heuristic", "random", "oracle"] = "learned"
+    """Who decides where to grasp (``siam simulate --grasp``); the oracle pulls the drawer."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -280,7 +387,8 @@ class DemoConfig:
 def demo(cfg: DemoConfig) -> dict:
     """Run the demo: simulate, model, verify; returns the named outputs."""
     out = prepare_run_folder(Path(cfg.out), kind="demo")
-    sim = simulate(SimulateConfig(out=out / "capture", category="storage", seed=cfg.seed, part=DEFAULT_DEMO_PART,
+    part = DEFAULT_DEMO_PART if cfg.grasp == "oracle" else None
+    sim = simulate(SimulateConfig(out=out / "capture", category="storage", seed=cfg.seed, part=part, grasp=cfg.grasp,
                                   views=cfg.views, depth_noise=cfg.depth_noise, overwrite=True,
                                   storage_layout=DEFAULT_DEMO_LAYOUT))
     capture = read_capture(sim.capture_dir, with_labels=True)

@@ -34,8 +34,11 @@ class SolverStatus(str, Enum):
 class GraspSource(str, Enum):
     """Where a grasp proposal came from."""
 
-    ORACLE = "oracle"
-    PRIOR = "prior"
+    ORACLE = "oracle"  # read from the simulator's ground truth
+    LEARNED = "learned"  # the trained interaction prior, from the pre frame alone
+    HEURISTIC = "heuristic"  # geometry only: the most protruding region of the front
+    RANDOM = "random"  # a random visible object point and direction
+    PRIOR = "prior"  # never written; older readers knew the name
     USER = "user"
 
 

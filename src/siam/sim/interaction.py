@@ -395,14 +395,22 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     qpos_pre = d.qpos.copy()
     t_start = d.time
     attempts: list[dict] = []
+    action, grasped = "proposed", None
     for k in range(cfg.max_attempts):
         if k > 0:
-            grasp = grasp_fn(scene, pre) if k % 2 == 0 else replace(grasp, pull=-grasp.pull)
-        if scene.arm.mobile:
-            _place_for_grasp(run, grasp, cfg, footprint)
-            placements.append(_placement_record("attempt", run.ik.base_q, attempt=k + 1))
-        grasped, reason, held_m = _attempt(run, scene, grasp, cfg, rng)
-        attempts.append(_attempt_record(k, grasp, reason, held_m, run, t_start))
+            # After a try that moved nothing: the opposite direction, then the next candidate; a
+            # grasp the arm could not reach goes straight to the next candidate.
+            opposite = k % 2 == 1 and not attempts[-1]["stopped"].startswith(UNREACHED)
+            action = "opposite direction" if opposite else "next candidate"
+            grasp = replace(grasp, pull=-grasp.pull) if opposite else grasp_fn(scene, pre)
+        try:
+            if scene.arm.mobile:
+                _place_for_grasp(run, grasp, cfg, footprint)
+                placements.append(_placement_record("attempt", run.ik.base_q, attempt=k + 1))
+            grasped, reason, held_m = _attempt(run, scene, grasp, cfg, rng)
+        except UnreachableError as exc:
+            grasped, reason, held_m = None, f"{UNREACHED}: {exc}", 0.0
+        attempts.append(_attempt_record(k, action, grasp, reason, held_m, run, t_start))
         if held_m >= cfg.min_held_motion_m:
             break
     if scene.arm.mobile:
@@ -421,6 +429,9 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     result = InteractionResult(pre, post, views, traj, grasped, moved, reason, states_before, states_after, qpos_pre,
                                attempts, placements)
     return result, grasp
+
+
+UNREACHED = "the arm could not reach the grasp"
 
 
 def _placement_record(phase: str, base_q: np.ndarray, **extra) -> dict:
@@ -678,9 +689,10 @@ def motion_primitive(grasp: GraspProposal) -> str:
     return "lift" if direction[2] > 0.7 else "pull"
 
 
-def _attempt_record(k: int, grasp: GraspProposal, reason: str, held_m: float, run: _Runner, t_start: float) -> dict:
+def _attempt_record(k: int, action: str, grasp: GraspProposal, reason: str, held_m: float, run: _Runner,
+                    t_start: float) -> dict:
     """One attempt as capture.json records it (times from the pre frame, s)."""
-    return {"attempt": k + 1, "action": "opposite direction" if k % 2 else ("proposed" if k == 0 else "next candidate"),
+    return {"attempt": k + 1, "action": action, "grasp_source": grasp.source.value, "score": float(grasp.score),
             "primitive": motion_primitive(grasp),
             "grasp_point": grasp.point.tolist(), "direction": unit(grasp.pull).tolist(), "part": grasp.part,
             "stopped": reason, "held_point_moved_m": held_m, "t_end_s": float(run.d.time - t_start)}

@@ -1,0 +1,231 @@
+"""Grasp proposals from the pre-interaction view: learned (the interaction prior), heuristic
+(geometry only) or random; ranked, each with a contact point, an approach along the local surface
+normal, a pre-grasp stand-off checked free against the observed cloud, and a first action
+direction.
+
+Only the object cloud cut out of the pre frame and the camera pose come in; no ground truth, no
+simulator. A real robot's frame gives the same proposals as the simulator's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar, Literal
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from siam.act.prior import PRIOR_CLASSES, Prior, estimate_normals
+from siam.config_check import check_config
+from siam.errors import InvalidInputError, NotVisibleError
+from siam.types import GraspProposal, GraspSource, PointCloud
+
+DEFAULT_PRIOR_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "prior.pt"
+METHODS = ("learned", "heuristic", "random")
+Method = Literal["learned", "heuristic", "random"]
+_SOURCE = {"learned": GraspSource.LEARNED, "heuristic": GraspSource.HEURISTIC, "random": GraspSource.RANDOM}
+
+
+@dataclass(frozen=True)
+class ProposeConfig:
+    """How grasp candidates are chosen from the pre-interaction view."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"clearance_m", "nms_m", "pregrasp_m", "top_k"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"min_movable", "nms_share"})
+
+    weights: Path = DEFAULT_PRIOR_WEIGHTS
+    """Interaction-prior weights (``siam train prior``)."""
+    top_k: int = 5
+    """Candidates returned, best first (the robot tries them in order)."""
+    min_movable: float = 0.35
+    """When no point that faces the camera reaches this movable-part probability, the view shows
+    nothing to act on (the robot looks from another side)."""
+    facing_cos: float = 0.3
+    """A point faces the camera when its normal is within 72 degrees of the view ray."""
+    nms_m: float = 0.08
+    """Candidates lie at least this far apart (m) ..."""
+    nms_share: float = 0.12
+    """... or this share of the cloud's diagonal, whichever is larger."""
+    pregrasp_m: float = 0.10
+    """Stand-off of the pre-grasp pose along the normal (m), which must be free of observed points."""
+    clearance_m: float = 0.025
+    """Free radius around the approach segment (m): the fingers' half-width."""
+    floor_z: float = 0.0
+    """Height of the floor in the world frame (m)."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One ranked grasp candidate, world frame."""
+
+    point: np.ndarray  # 3, contact point (m)
+    normal: np.ndarray  # 3, unit surface normal towards the camera
+    direction: np.ndarray  # 3, unit first action direction
+    score: float
+    movable: float  # movable-part probability (1 for the baselines, which do not estimate it)
+    joint_type: str  # the prior's joint type at the point ("unknown" for the baselines)
+    pregrasp: np.ndarray  # 3, the stand-off the gripper comes in from (m)
+
+    @property
+    def primitive(self) -> str:
+        """pull, push (into the surface) or lift (mostly up), as the robot will execute it."""
+        if self.direction @ -self.normal > 0.5:
+            return "push"
+        return "lift" if self.direction[2] > 0.7 else "pull"
+
+    def grasp(self, source: GraspSource) -> GraspProposal:
+        return GraspProposal(point=self.point.copy(), approach=-self.normal, pull=self.direction.copy(),
+                             source=source, score=float(self.score))
+
+    def to_json(self, rank: int) -> dict:
+        return {"rank": rank, "point": self.point.round(5).tolist(), "approach": (-self.normal).round(5).tolist(),
+                "pregrasp_point": self.pregrasp.round(5).tolist(), "direction": self.direction.round(5).tolist(), "primitive": self.primitive,
+                "score": round(float(self.score), 5), "movable": round(float(self.movable), 5),
+                "joint_type": self.joint_type}
+
+
+class Proposer:
+    """Proposes ranked grasp candidates from an object cloud; the learned prior loads once."""
+
+    def __init__(self, method: Method, cfg: ProposeConfig = ProposeConfig()) -> None:
+        if method not in METHODS:
+            raise InvalidInputError(f"grasp: expected one of {', '.join(METHODS)}, got {method!r}")
+        self.method, self.cfg = method, cfg
+        self.prior = Prior.load(cfg.weights) if method == "learned" else None
+
+    @property
+    def source(self) -> GraspSource:
+        return _SOURCE[self.method]
+
+    def candidates(self, sampled: PointCloud, dense: PointCloud, T_world_cam: np.ndarray,
+                   rng: np.random.Generator | None = None) -> list[Candidate]:
+        """The ranked candidates (at most ``top_k``).
+
+        Raises:
+            NotVisibleError: nothing in view to act on (the prior sees no movable part), or no
+                candidate has a free approach.
+        """
+        eye = np.asarray(T_world_cam, float)[:3, 3]
+        points = sampled.points
+        if len(points) < 20:
+            raise InvalidInputError(f"propose: the object cloud has {len(points)} points; expected at least 20")
+        normals = estimate_normals(points, eye)
+        to_eye = eye[None] - points
+        to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True).clip(1e-9)
+        facing = np.einsum("ni,ni->n", normals, to_eye) > self.cfg.facing_cos
+        scored = {"learned": self._learned, "heuristic": _heuristic, "random": _random}[self.method]
+        score, direction, movable, jtype = scored(sampled, normals, facing, eye, self.cfg, rng)
+        return self._select(points, normals, facing, score, direction, movable, jtype, dense.points)
+
+    def proposals(self, sampled: PointCloud, dense: PointCloud, T_world_cam: np.ndarray,
+                  rng: np.random.Generator | None = None) -> list[GraspProposal]:
+        return [c.grasp(self.source) for c in self.candidates(sampled, dense, T_world_cam, rng)]
+
+    def _learned(self, cloud: PointCloud, normals, facing, eye, cfg: ProposeConfig, rng):
+        colors = cloud.colors if cloud.colors is not None else np.full_like(cloud.points, 0.5)
+        out = self.prior.predict(cloud.points, colors, normals, eye, cfg.floor_z)
+        best = float(out.movable[facing].max()) if facing.any() else 0.0
+        if best < cfg.min_movable:
+            raise NotVisibleError(f"the interaction prior sees no movable part in view: the highest movable-part "
+                                  f"probability of a point facing the camera is {best:.2f} (at least "
+                                  f"{cfg.min_movable:.2f} needed)")
+        names = np.array(PRIOR_CLASSES)[out.joint_type.argmax(axis=1)]
+        return out.movable * out.grasp, out.direction, out.movable, names
+
+    def _select(self, points, normals, facing, score, direction, movable, jtype, dense: np.ndarray) -> list[Candidate]:
+        """Best first, at least the suppression radius apart, with a free approach."""
+        radius = max(self.cfg.nms_m, self.cfg.nms_share * float(np.linalg.norm(np.ptp(points, axis=0))))
+        tree = cKDTree(dense)
+        order = [i for i in np.argsort(-score, kind="stable") if facing[i] and score[i] > 0]
+        chosen: list[Candidate] = []
+        for i in order:
+            if len(chosen) == self.cfg.top_k:
+                break
+            if any(np.linalg.norm(points[i] - c.point) < radius for c in chosen):
+                continue
+            if not _approach_free(points[i], normals[i], tree, self.cfg):
+                continue
+            chosen.append(Candidate(points[i].copy(), normals[i].copy(), _unit(direction[i]), float(score[i]),
+                                    float(movable[i]), str(jtype[i]), points[i] + self.cfg.pregrasp_m * normals[i]))
+        if not chosen:
+            raise NotVisibleError(f"{self.method} proposer: no candidate grasp facing the camera has a free approach "
+                                  f"({len(order)} scored points, {self.cfg.clearance_m * 100:.1f} cm clearance over "
+                                  f"{self.cfg.pregrasp_m * 100:.0f} cm)")
+        return chosen
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
+
+
+def _approach_free(point: np.ndarray, normal: np.ndarray, tree: cKDTree, cfg: ProposeConfig) -> bool:
+    """No observed point within ``clearance_m`` of the stand-off segment (from 3 cm off the surface
+    to the pre-grasp point): the fingers come in through free space."""
+    start = 0.03 + cfg.clearance_m
+    if cfg.pregrasp_m <= start:
+        return True
+    ts = np.arange(start, cfg.pregrasp_m + 1e-9, cfg.clearance_m / 2)
+    samples = point[None] + ts[:, None] * normal[None]
+    return not any(len(hits) for hits in tree.query_ball_point(samples, cfg.clearance_m))
+
+
+def _front_plane(points: np.ndarray, normals: np.ndarray, facing: np.ndarray, rng: np.random.Generator, tol: float = 0.015, tries: int = 200
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(point on, unit normal of, inlier mask of) the object's front as the camera sees it: the
+    largest plane among the facing points whose normals agree with it (RANSAC), or a plane parallel
+    to it, 5 cm or more nearer the camera, with at least a third of its support (a wall behind a
+    cabinet is larger than the cabinet's front)."""
+    idx = np.nonzero(facing)[0]
+    planes = []
+    for _ in range(tries):
+        a, b, c = points[rng.choice(idx, 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        if np.linalg.norm(n) < 1e-9:
+            continue
+        n = _unit(n)
+        n = n if n @ normals[idx].mean(axis=0) >= 0 else -n
+        inl = facing & (np.abs((points - a) @ n) < tol) & (np.abs(normals @ n) > 0.9)
+        if inl.sum() >= 3:
+            planes.append((a, n, inl))
+    if not planes:
+        return points[idx[0]], normals[idx[0]], np.zeros(len(points), bool)
+    best = max(planes, key=lambda p: int(p[2].sum()))
+    # A strong plane parallel to the largest and at least 5 cm in front of it is the front.
+    ahead = [p for p in planes if p[2].sum() >= best[2].sum() / 3 and abs(p[1] @ best[1]) > 0.99
+             and float(np.mean((points[p[2]] - best[0]) @ best[1])) > 0.05]
+    return max(ahead, key=lambda p: int(p[2].sum())) if ahead else best
+
+
+def _heuristic(cloud: PointCloud, normals, facing, eye, cfg: ProposeConfig, rng):
+    """Geometry only: what protrudes 1-10 cm from the front plane (a handle, a knob) is grasped and
+    pulled along the plane's normal; with nothing protruding, the front's points farthest from its
+    centre (an edge to pinch)."""
+    points = cloud.points
+    if facing.sum() < 3:
+        raise NotVisibleError(f"heuristic proposer: {int(facing.sum())} object points face the camera")
+    p0, n, inliers = _front_plane(points, normals, facing, np.random.default_rng(0))
+    height = (points - p0) @ n
+    lateral = points - p0 - np.outer(height, n)
+    centre = lateral[inliers].mean(axis=0) if inliers.any() else lateral.mean(axis=0)
+    span = np.linalg.norm(lateral - centre, axis=1)
+    near = span <= (span[inliers].max() if inliers.any() else span.max()) + 0.02
+    protrude = facing & near & (height > 0.01) & (height < 0.10)
+    score = np.where(protrude, 1.0 + height, 0.0) if protrude.any() else np.where(inliers, span / span.max(), 0.0)
+    direction = np.repeat(n[None], len(points), axis=0)
+    return score, direction, np.ones(len(points)), np.full(len(points), "unknown")
+
+
+def _random(cloud: PointCloud, normals, facing, eye, cfg: ProposeConfig, rng):
+    """A random visible object point, and a random direction off its surface."""
+    if rng is None:
+        raise InvalidInputError("random proposer: needs a random generator (seed)")
+    n = len(cloud.points)
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True).clip(1e-9)
+    d *= np.where(np.einsum("ni,ni->n", d, normals) < 0, -1.0, 1.0)[:, None]  # off the surface, not into it
+    return rng.random(n), d, np.ones(n), np.full(n, "unknown")

@@ -1,0 +1,154 @@
+"""``siam train prior``: fit the interaction prior on views from ``siam generate --split prior``.
+
+Each sample is one pre-interaction view's object cloud with per-point targets read from the
+simulator when the data was made: movable or not, graspability, joint type, and the direction the
+point moves when its part opens. Normals are estimated from the cloud exactly as at run time;
+clouds (with their camera, normals and directions) are turned about the vertical at random.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+from tqdm import tqdm
+
+from siam.act.prior import Prior, PriorNet, PriorNetConfig, estimate_normals, prior_features
+from siam.config_check import check_config
+from siam.errors import InvalidInputError
+from siam.geometry import rotation_about
+from siam.outputs import write_json
+
+FIELDS = ("points", "colors", "eye", "movable", "grasp", "jtype", "direction")
+
+
+@dataclass(frozen=True)
+class PriorTrainConfig:
+    """``siam train prior``."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"batch", "iterations", "lr", "threads"})
+
+    data: Path
+    """Folder written by ``siam generate --split prior`` (views.npz)."""
+    out: Path = Path("runs/weights/prior.pt")
+    """Weights file to write (and its recipe, ``<out>.json``); the shipped weights are replaced only
+    when named here, with ``--overwrite``."""
+    overwrite: bool = False
+    """Replace an existing weights file (and its recipe)."""
+    iterations: int = 1500
+    """Optimiser steps."""
+    batch: int = 8
+    """Views per step."""
+    lr: float = 2e-3
+    """Peak learning rate (AdamW, one-cycle schedule)."""
+    threads: int = 2
+    """CPU threads torch may use."""
+    seed: int = 0
+    """Seeds the initial weights, the batches and the augmentation."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
+
+
+def load_views(folder: Path) -> dict[str, np.ndarray]:
+    """The views of a prior dataset, with the run-time normals added."""
+    path = Path(folder) / "views.npz"
+    if not path.is_file():
+        raise InvalidInputError(f"{path}: prior training views do not exist (write them with "
+                                "`siam generate --split prior`)")
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files}
+    for key in FIELDS:
+        if key not in data:
+            raise InvalidInputError(f"{path}: field {key!r} is missing")
+    points = data["points"].astype(np.float64)
+    data["normals"] = np.stack([estimate_normals(p, e) for p, e in zip(points, data["eye"].astype(np.float64))])
+    return data
+
+
+def _augment(data: dict[str, np.ndarray], i: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """One view turned about the vertical through its centre, with colour jitter: (x, f, direction)."""
+    R = rotation_about(np.array([0.0, 0.0, 1.0]), rng.uniform(-np.pi, np.pi))
+    p = data["points"][i].astype(np.float64)
+    c = p.mean(axis=0) * np.array([1.0, 1.0, 0.0])
+    turn = lambda v: v @ R.T  # noqa: E731
+    points = turn(p - c) + c
+    eye = turn(data["eye"][i].astype(np.float64) - c) + c
+    colors = np.clip(data["colors"][i].astype(np.float64) * rng.uniform(0.8, 1.2) + rng.normal(0, 0.03, 3), 0, 1)
+    x, f = prior_features(points, colors, turn(data["normals"][i]), eye, 0.0)
+    return x, f, turn(data["direction"][i].astype(np.float64))
+
+
+def prior_losses(net: PriorNet, data: dict[str, np.ndarray], idx: np.ndarray, rng: np.random.Generator
+                 ) -> dict[str, torch.Tensor]:
+    """Movable (BCE), graspability (BCE on soft targets), joint type (CE) and direction (1 - cos,
+    on movable points) of one batch."""
+    x, f, d = zip(*(_augment(data, i, rng) for i in idx))
+    out = net(torch.as_tensor(np.stack(x)), torch.as_tensor(np.stack(f)))
+    movable = torch.as_tensor(data["movable"][idx].astype(np.float32))
+    grasp = torch.as_tensor(data["grasp"][idx].astype(np.float32))
+    jtype = torch.as_tensor(data["jtype"][idx].astype(np.int64))
+    direction = torch.as_tensor(np.stack(d), dtype=torch.float32)
+    cos = (out["direction"] * direction).sum(dim=-1)
+    on = movable > 0.5
+    return {"movable": F.binary_cross_entropy_with_logits(out["movable"], movable),
+            "grasp": F.binary_cross_entropy_with_logits(out["grasp"], grasp, pos_weight=torch.tensor(4.0)),
+            "type": F.cross_entropy(out["type"].reshape(-1, 3), jtype.reshape(-1)),
+            "direction": (1 - cos[on]).mean() if on.any() else cos.sum() * 0}
+
+
+def train_prior(cfg: PriorTrainConfig) -> Path:
+    """Train, then write weights (with the command that reproduces them) to ``cfg.out``."""
+    out = Path(cfg.out)
+    existing = [p for p in (out, out.with_suffix(".json")) if p.exists()]
+    if existing and not cfg.overwrite:
+        raise InvalidInputError(f"--out {out}: {existing[0]} exists; pass --overwrite to replace it")
+    data = load_views(cfg.data)
+    n = len(data["points"])
+    if n < cfg.batch:
+        raise InvalidInputError(f"{cfg.data}: {n} views; expected at least --batch {cfg.batch}")
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    prior = Prior(PriorNetConfig())
+    net = prior.net_.train()
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.iterations, pct_start=0.1)
+    t0, log = time.time(), []
+    bar = tqdm(range(cfg.iterations), desc="train prior", unit="it")
+    for it in bar:
+        losses = prior_losses(net, data, rng.choice(n, cfg.batch, replace=False), rng)
+        total = losses["movable"] + 2 * losses["grasp"] + losses["type"] + losses["direction"]
+        opt.zero_grad()
+        total.backward()
+        opt.step()
+        sched.step()
+        if it % 20 == 0:
+            log.append({"it": it, **{k: round(v.item(), 5) for k, v in losses.items()}})
+            bar.set_postfix(mov=f"{log[-1]['movable']:.3f}", gr=f"{log[-1]['grasp']:.3f}")
+    prior.net_ = net.eval()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    prior.save(tmp, {"train": {k: str(v) for k, v in asdict(cfg).items()}, "views": n})
+    tmp.replace(out)
+    _write_recipe(cfg, out, n, time.time() - t0, log)
+    return out
+
+
+def _write_recipe(cfg: PriorTrainConfig, out: Path, n: int, seconds: float, log: list[dict]) -> None:
+    """``<out>.json``: the command that reproduces the weights, the data's config and the loss log."""
+    data_config = Path(cfg.data) / "config.json"
+    data_doc = json.loads(data_config.read_text()) if data_config.is_file() else None
+    data_cfg = (data_doc or {}).get("config", {})
+    command = (f"siam generate --split prior --n {data_cfg.get('n', n)} --size {data_cfg.get('size', 'real')} "
+               f"--out {cfg.data} && siam train prior --data {cfg.data} --out {cfg.out} --iterations {cfg.iterations} "
+               f"--batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}" + (" --overwrite" if cfg.overwrite else ""))
+    write_json(out.with_suffix(".json"), {"command": command, "views": n, "data_config": data_doc,
+                                          "iterations": cfg.iterations, "train_seconds": round(seconds, 1),
+                                          "threads": cfg.threads, "log": log})

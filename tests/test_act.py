@@ -1,0 +1,180 @@
+"""The interaction prior and the grasp proposers: no ground truth reaches them, the same frame
+gives the same proposals however it arrives, bad frames are named errors."""
+
+import ast
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import siam.act
+from siam.act import ProposeConfig, Proposer, estimate_normals
+from siam.capture import read_capture, read_frame_file, write_frame
+from siam.cli import main
+from siam.errors import InvalidInputError, NotVisibleError
+from siam.perceive.cloud import CloudConfig
+from siam.pipeline import SimulateConfig, propose_on_frame, simulate
+from siam.types import GraspSource, PointCloud
+
+ACT = Path(siam.act.__file__).parent
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+    return names
+
+
+def test_the_proposer_never_sees_the_simulator_or_ground_truth():
+    for path in ACT.glob("*.py"):
+        text = path.read_text()
+        assert not any(m.startswith(("siam.sim", "siam.capture", "siam.objects", "siam.truth", "siam.evaluate",
+                                     "mujoco")) for m in _imports(path)), path
+        assert "gt/" not in text and "labels" not in text, path
+
+
+def test_normals_of_a_plane_face_the_camera():
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(-0.3, 0.3, (400, 2)), np.zeros(400)]
+    n = estimate_normals(pts, np.array([0.1, 0.0, 1.0]))
+    assert np.all(n[:, 2] > 0.99)
+    n = estimate_normals(pts, np.array([0.1, 0.0, -1.0]))
+    assert np.all(n[:, 2] < -0.99)
+
+
+def _front_with_a_handle(rng) -> PointCloud:
+    """A 0.5 x 0.5 m front at x = 0 facing +x, with a bar handle 4 cm proud of it."""
+    front = np.c_[np.zeros(1500), rng.uniform(-0.25, 0.25, 1500), rng.uniform(0.2, 0.7, 1500)]
+    bar = np.c_[rng.uniform(0.035, 0.045, 120), rng.uniform(0.1, 0.2, 120), rng.uniform(0.5, 0.51, 120)]
+    return PointCloud(points=np.vstack([front, bar]), colors=np.full((1620, 3), 0.5))
+
+
+def test_the_heuristic_grasps_what_protrudes_and_pulls_it_out():
+    cloud = _front_with_a_handle(np.random.default_rng(1))
+    T = np.eye(4)
+    T[:3, 3] = [1.2, 0.0, 0.6]
+    (best, *_) = Proposer("heuristic").candidates(cloud, cloud, T)
+    assert best.point[0] > 0.03 and 0.1 <= best.point[1] <= 0.2  # on the handle
+    assert best.direction[0] > 0.99 and best.primitive == "pull"
+    assert best.pregrasp[0] > best.point[0] + 0.09
+
+
+def test_random_proposals_are_seeded_and_off_the_surface():
+    cloud = _front_with_a_handle(np.random.default_rng(1))
+    T = np.eye(4)
+    T[:3, 3] = [1.2, 0.0, 0.6]
+    a = Proposer("random").candidates(cloud, cloud, T, np.random.default_rng(5))
+    b = Proposer("random").candidates(cloud, cloud, T, np.random.default_rng(5))
+    assert [c.point.tolist() for c in a] == [c.point.tolist() for c in b] and len(a) == 5
+    assert all(c.direction @ c.normal >= 0 for c in a)
+
+
+def test_a_blocked_approach_is_never_proposed():
+    """A shelf sticks out 4-20 cm from the front at z = 0.5 m: the fingers cannot come in along it."""
+    rng = np.random.default_rng(2)
+    front = np.c_[np.zeros(2000), rng.uniform(-0.25, 0.25, 2000), rng.uniform(0.0, 1.0, 2000)]
+    shelf = np.c_[rng.uniform(0.04, 0.2, 1500), rng.uniform(-0.25, 0.25, 1500), np.full(1500, 0.5)]
+    shelf = shelf[np.argsort(shelf[:, 0])]
+    slab = np.vstack([front, shelf])
+    cloud = PointCloud(points=slab, colors=np.full((len(slab), 3), 0.5))
+    T = np.eye(4)
+    T[:3, 3] = [1.5, 0.0, 1.5]
+    found = Proposer("random", ProposeConfig(top_k=30, nms_m=0.01, nms_share=0.0)).candidates(
+        cloud, cloud, T, np.random.default_rng(0))
+    on_front = [c for c in found if c.point[0] < 0.01]
+    assert len(on_front) > 10
+    assert not any(abs(c.point[2] - 0.5) < 0.02 for c in on_front)  # along the shelf
+
+
+def test_no_movable_part_in_view_is_a_named_error(small_capture):
+    cap = read_capture(small_capture.capture_dir)
+    strict = Proposer("learned", ProposeConfig(min_movable=1.0))
+    with pytest.raises(NotVisibleError, match="no movable part in view"):
+        propose_on_frame(strict, cap.pre, CloudConfig(), np.random.default_rng(0))
+    empty = replace(cap.pre, depth=np.zeros_like(cap.pre.depth))
+    with pytest.raises(NotVisibleError, match="nothing to propose on"):
+        propose_on_frame(Proposer("learned"), empty, CloudConfig(), np.random.default_rng(0))
+
+
+def _same(a, b):
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.point, y.point)
+        np.testing.assert_array_equal(x.pull, y.pull)
+        assert x.score == y.score and x.source == y.source == GraspSource.LEARNED
+
+
+def test_labels_and_ground_truth_change_nothing(small_capture, tmp_path):
+    proposer = Proposer("learned")
+    rng = np.random.default_rng(0)
+    labelled = read_capture(small_capture.capture_dir, with_labels=True).pre
+    assert labelled.labels is not None
+    blind_dir = tmp_path / "no_gt"
+    shutil.copytree(small_capture.capture_dir, blind_dir, ignore=shutil.ignore_patterns("gt"))
+    blind = read_capture(blind_dir).pre
+    _same(propose_on_frame(proposer, labelled, CloudConfig(), rng), propose_on_frame(proposer, blind, CloudConfig(), rng))
+
+
+def test_a_frame_written_and_read_back_gives_the_same_proposals(small_capture, tmp_path):
+    proposer = Proposer("learned")
+    pre = read_capture(small_capture.capture_dir).pre
+    again = read_frame_file(write_frame(pre, tmp_path / "frame"))
+    np.testing.assert_array_equal(again.depth, pre.depth)
+    rng = np.random.default_rng(0)
+    _same(propose_on_frame(proposer, pre, CloudConfig(), rng), propose_on_frame(proposer, again, CloudConfig(), rng))
+
+
+def test_siam_propose_writes_json_and_a_picture(small_capture, tmp_path, capsys):
+    out = tmp_path / "prop"
+    assert main(["propose", str(small_capture.capture_dir), "--out", str(out)]) == 0
+    doc = json.loads((out / "proposals.json").read_text())
+    assert doc["grasp_source"] == "learned" and 1 <= len(doc["candidates"]) <= 5
+    first = doc["candidates"][0]
+    assert first["rank"] == 1 and first["primitive"] in ("pull", "push", "lift")
+    assert np.isclose(np.linalg.norm(first["approach"]), 1.0, atol=1e-4)
+    assert (out / "proposals.png").stat().st_size > 1000
+    frame_dir = tmp_path / "frame"
+    write_frame(read_capture(small_capture.capture_dir).pre, frame_dir)
+    assert main(["propose", str(frame_dir), "--out", str(tmp_path / "prop2")]) == 0
+    assert json.loads((tmp_path / "prop2" / "proposals.json").read_text())["candidates"] == doc["candidates"]
+
+
+def test_siam_propose_bad_inputs(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert main(["propose", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
+    assert "capture.json" in capsys.readouterr().err and not (tmp_path / "o").exists()
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "frame.json").write_text(json.dumps({"format": "siam-frame", "depth_scale_m": 0.001}))
+    assert main(["propose", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "intrinsics" in err and "field is missing" in err and not (tmp_path / "o").exists()
+    assert sorted(p.name for p in bad.iterdir()) == ["frame.json"]
+
+
+def test_missing_weights_are_named(tmp_path):
+    with pytest.raises(InvalidInputError, match="prior weights do not exist"):
+        Proposer("learned", ProposeConfig(weights=tmp_path / "none.pt"))
+
+
+def test_the_learned_prior_acts_without_the_oracle(tmp_path):
+    """The robot grasps where the prior says, from its own pre frame: the capture says so."""
+    r = simulate(SimulateConfig(out=tmp_path / "cap", category="safe", seed=1, views=0, width=160, height=120,
+                                size="tabletop", robot="fixed", grasp="learned"))
+    doc = json.loads((r.capture_dir / "capture.json").read_text())
+    assert doc["grasp_source"] == "learned"
+    assert all(a["grasp_source"] == "learned" and a["part"] is None for a in doc["attempts"])
+    assert r.moved and r.moved_fraction >= 0.05
+
+
+def test_part_needs_the_oracle(tmp_path, capsys):
+    assert main(["simulate", "--category", "box", "--part", "lid", "--out", str(tmp_path / "o")]) == 2
+    assert "--grasp oracle" in capsys.readouterr().err and not (tmp_path / "o").exists()
