@@ -178,3 +178,24 @@ def test_the_learned_prior_acts_without_the_oracle(tmp_path):
 def test_part_needs_the_oracle(tmp_path, capsys):
     assert main(["simulate", "--category", "box", "--part", "lid", "--out", str(tmp_path / "o")]) == 2
     assert "--grasp oracle" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_prior_views_do_not_depend_on_the_workers_and_train(tmp_path):
+    from siam.act.train import PriorTrainConfig, train_prior
+    from siam.generate import GenerateConfig, generate_pairs
+
+    one = generate_pairs(GenerateConfig(out=tmp_path / "one", split="prior", n=6, pairs_per_object=3, width=160,
+                                        height=120, size="tabletop"))
+    two = generate_pairs(GenerateConfig(out=tmp_path / "two", split="prior", n=6, pairs_per_object=3, width=160,
+                                        height=120, size="tabletop", workers=2))
+    a, b = np.load(one / "views.npz"), np.load(two / "views.npz")
+    assert all(np.array_equal(a[k], b[k]) for k in a.files) and len(a["points"]) == 6
+    movable = a["movable"] > 0
+    assert movable.any() and (~movable).any()
+    assert np.allclose(np.linalg.norm(a["direction"][movable], axis=1), 1.0, atol=1e-4)
+    assert np.all(a["grasp"][~movable] == 0) and a["grasp"].max() == 1.0
+    assert set(np.unique(a["jtype"][movable])) <= {1, 2} and np.all(a["jtype"][~movable] == 0)
+    out = train_prior(PriorTrainConfig(data=one, out=tmp_path / "w" / "prior.pt", iterations=20, batch=2, threads=1))
+    recipe = json.loads(out.with_suffix(".json").read_text())
+    assert recipe["command"].startswith("siam generate --split prior") and len(recipe["log"]) == 1
+    assert Proposer("learned", ProposeConfig(weights=out)).prior is not None

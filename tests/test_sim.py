@@ -147,8 +147,8 @@ def test_a_grasp_on_the_base_records_no_motion(tmp_path):
     result, _ = run_interaction(scene, grasp_top, InteractionConfig(), np.random.default_rng(0), Recording(views=0))
     assert not result.moved and "static base" in result.reason
     assert result.states_after == pytest.approx(result.states_before, abs=1e-4)
-    # Every attempt is recorded: the proposal, the opposite direction, the next candidate.
-    assert [a["action"] for a in result.attempts] == ["proposed", "opposite direction", "next candidate"]
+    # Every attempt is recorded; nothing was held, so pulling the other way is pointless: the next candidates.
+    assert [a["action"] for a in result.attempts] == ["proposed", "next candidate", "next candidate"]
     assert all(a["held_point_moved_m"] == 0.0 for a in result.attempts)
 
 

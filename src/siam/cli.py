@@ -134,7 +134,7 @@ def _verify(cmd: VerifyConfig) -> int:
 
 
 def _generate(cmd: GenerateConfig) -> int:
-    print(f"training pairs: {generate_pairs(cmd)}")
+    print(f"dataset: {generate_pairs(cmd)}")
     return 0
 
 

@@ -16,6 +16,7 @@ faces that open towards the camera, more the farther from the hinge; on a slidin
 
 from __future__ import annotations
 
+import multiprocessing
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,7 +47,7 @@ SEMANTIC = {None: 0, JointType.REVOLUTE: 1, JointType.PRISMATIC: 2}
 class GenerateConfig:
     """``siam generate``: render training pairs for the segmentation network."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "n", "pairs_per_object", "width"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "n", "pairs_per_object", "width", "workers"})
 
     out: Path
     """Output folder (pairs.npz and config.json)."""
@@ -68,6 +69,8 @@ class GenerateConfig:
     mixed (every other object real)."""
     overwrite: bool = False
     """Replace an existing dataset folder (only once the new one is complete)."""
+    workers: int = 1
+    """Processes rendering objects at once (--split prior; the views do not depend on it)."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -306,21 +309,38 @@ def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntr
     return views
 
 
+def _prior_object_job(job: tuple) -> list[dict]:
+    """One object's views, with its own generator (objects are independent: any worker may take it)."""
+    category, seed, n_views, width, height, depth_noise, size = job
+    K = CameraIntrinsics.realsense_like(width, height)
+    noise = DepthNoiseConfig() if depth_noise else None
+    with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp:
+        views = _prior_views_of_object(category, seed, n_views, K, noise, np.random.default_rng([seed, 7]), Path(tmp),
+                                       size)
+    # The network's levels are prefixes of a 2,048-point FPS sample: a view with fewer is left out.
+    return [v for v in views if len(v["points"]) == CloudConfig().n_points]
+
+
 def generate_prior_views(cfg: GenerateConfig) -> Path:
-    """Render ``cfg.n`` interaction-prior views into ``cfg.out/views.npz`` (all or nothing)."""
-    K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
-    noise = DepthNoiseConfig() if cfg.depth_noise else None
-    rng = np.random.default_rng(TRAIN_SEED_BASE + 7)
+    """Render ``cfg.n`` interaction-prior views into ``cfg.out/views.npz`` (all or nothing), one
+    object per task on ``cfg.workers`` processes; the result does not depend on their number."""
     views: list[dict] = []
-    with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp, tqdm(total=cfg.n, desc="views", unit="view") as bar:
-        k = 0
-        while len(views) < cfg.n:
-            size = cfg.size if cfg.size != "mixed" else ("tabletop" if k % 4 == 3 else "real")
-            new = _prior_views_of_object(SEEN[k % len(SEEN)], TRAIN_SEED_BASE + k,
-                                         min(cfg.pairs_per_object, cfg.n - len(views)), K, noise, rng, Path(tmp), size)
-            views.extend(new)
-            bar.update(len(new))
-            k += 1
+
+    def job(k: int) -> tuple:
+        size = cfg.size if cfg.size != "mixed" else ("tabletop" if k % 4 == 3 else "real")
+        return SEEN[k % len(SEEN)], TRAIN_SEED_BASE + k, cfg.pairs_per_object, cfg.width, cfg.height, \
+            cfg.depth_noise, size
+
+    k = 0
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(cfg.workers) as pool, tqdm(total=cfg.n, desc="views", unit="view") as bar:
+        while len(views) < cfg.n:  # in chunks of about the objects still needed, in seed order
+            chunk = int(np.ceil((cfg.n - len(views)) / cfg.pairs_per_object)) + cfg.workers
+            for new in pool.imap(_prior_object_job, [job(i) for i in range(k, k + chunk)]):
+                new = new[: cfg.n - len(views)]
+                views.extend(new)
+                bar.update(len(new))
+            k += chunk
 
     def fill(folder: Path) -> None:
         keys = ("points", "colors", "eye", "movable", "jtype", "direction", "grasp", "category", "seed")

@@ -62,8 +62,8 @@ class InteractionConfig:
     control_hz: float = 100.0
     """Rate of the arm's position control loop (Hz)."""
     max_attempts: int = 3
-    """Attempts before giving up: the proposed grasp and direction, the opposite direction, then
-    the next grasp candidate."""
+    """Attempts before giving up: the proposed grasp and direction; a held part that did not follow
+    is pulled the other way once; otherwise (nothing held, out of reach) the next grasp candidate."""
     min_held_motion_m: float = 0.01
     """An attempt moved the part when the held point (the closed gripper) travelled this far (m):
     the robot's own sensing decides, not the simulator's joint state."""
@@ -398,9 +398,9 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     action, grasped = "proposed", None
     for k in range(cfg.max_attempts):
         if k > 0:
-            # After a try that moved nothing: the opposite direction, then the next candidate; a
-            # grasp the arm could not reach goes straight to the next candidate.
-            opposite = k % 2 == 1 and not attempts[-1]["stopped"].startswith(UNREACHED)
+            # A part held that did not follow: the same grasp the other way; else (that was
+            # tried, nothing was grasped, the arm could not reach) the next candidate.
+            opposite = grasped is not None and action != "opposite direction"
             action = "opposite direction" if opposite else "next candidate"
             grasp = replace(grasp, pull=-grasp.pull) if opposite else grasp_fn(scene, pre)
         try:
