@@ -199,3 +199,25 @@ def test_prior_views_do_not_depend_on_the_workers_and_train(tmp_path):
     recipe = json.loads(out.with_suffix(".json").read_text())
     assert recipe["command"].startswith("siam generate --split prior") and len(recipe["log"]) == 1
     assert Proposer("learned", ProposeConfig(weights=out)).prior is not None
+
+
+def test_bench_grasp_sources_and_reuse_of_finished_runs(tmp_path):
+    from siam.bench import BenchConfig, _finished_run, grasp_sources
+    from siam.errors import UnknownNameError
+    from siam.outputs import write_config, write_json
+
+    assert grasp_sources("learned, oracle") == ["learned", "oracle"]
+    for bad in ("", "learned,learned", "magic"):
+        with pytest.raises(UnknownNameError, match="grasp"):
+            grasp_sources(bad)
+    sub = tmp_path / "heuristic"
+    sub.mkdir()
+    done = BenchConfig(out=sub, grasp="heuristic", per_category=5)
+    write_config(sub, done, None)
+    write_json(sub / "summary.json", {"prior_weights_sha256": None, "n_objects": 50})
+    assert _finished_run(replace(done, reuse_runs=True))["n_objects"] == 50
+    with pytest.raises(InvalidInputError, match="per_category"):
+        _finished_run(replace(done, per_category=2))
+    write_json(sub / "summary.json", {"prior_weights_sha256": "0" * 64})
+    with pytest.raises(InvalidInputError, match="interaction-prior weights"):
+        _finished_run(replace(done, grasp="learned"))

@@ -7,6 +7,7 @@ pooled over the objects of a category (and of a split), as the paper's per-categ
 
 from __future__ import annotations
 
+import hashlib
 import json
 import platform
 import shutil
@@ -18,16 +19,17 @@ from typing import ClassVar, Literal
 import numpy as np
 from tqdm import tqdm
 
+from siam.act import DEFAULT_PRIOR_WEIGHTS
 from siam.capture import read_ground_truth
 from siam.config_check import check_config
-from siam.errors import SiamError, UnknownNameError
+from siam.errors import InvalidInputError, SiamError, UnknownNameError
 from siam.evaluate import metrics as M
 from siam.evaluate.report import ObjectEval
 from siam.evaluate.scores import VerifyScore, finite_or_none
 from siam.export.verify import VerifyConfig, verify
 from siam.objects import CATEGORIES, SEEN, UNSEEN
 from siam.objects.external_set import CONVENTIONS, write_external_set
-from siam.outputs import prepare_run_folder, write_config, write_json, write_marker
+from siam.outputs import config_doc, prepare_run_folder, write_config, write_json, write_marker
 from siam.pipeline import ModelConfig, SimulateConfig, StageConfigs, model, simulate, stage_configs
 
 TEST_SEED_BASE = 1_000_000  # test seeds: disjoint from training seeds, which start at 0
@@ -73,6 +75,10 @@ class BenchConfig(StageConfigs):
     """Who decides where to grasp: learned (the interaction prior), heuristic, random or oracle;
     several, comma-separated (``learned,heuristic,random,oracle``), run one after another into
     ``out/<source>/`` and are compared in ``out/table.md`` (the paper's Table 2)."""
+    reuse_runs: bool = False
+    """With several grasp sources: take a source's finished run already in ``out/<source>/`` (same
+    settings, same prior weights) instead of running it again; the others run. A run made with
+    other settings is refused, naming them."""
     reuse_captures: bool = False
     """Model the captures already in out/captures (an earlier run with the same seeds) instead of
     simulating them again; their simulation times are then not re-measured."""
@@ -145,8 +151,16 @@ def run_bench(cfg: BenchConfig) -> dict:
     if len(sources) == 1:
         return _run_one(cfg)
     out = prepare_run_folder(Path(cfg.out), kind="bench")
-    summaries = {s: _run_one(replace(cfg, grasp=s, out=out / s)) for s in sources}
-    combined = {"date": time.strftime("%Y-%m-%d"), "split": cfg.split,
+    summaries, reused = {}, []
+    for s in sources:
+        sub = replace(cfg, grasp=s, out=out / s)
+        if cfg.reuse_runs and (sub.out / "summary.json").is_file():
+            summaries[s] = _finished_run(sub)
+            reused.append(s)
+        else:
+            summaries[s] = _run_one(sub)
+    combined = {"date": time.strftime("%Y-%m-%d"), "split": cfg.split, "reused_runs": reused,
+                "git_commits": {s: json.loads((out / s / "config.json").read_text()).get("git_commit") for s in sources},
                 "overall": {"errors": sum(v["overall"]["errors"] for v in summaries.values())},
                 "grasp_sources": {s: _grasp_row(v) for s, v in summaries.items()}}
     write_json(out / "grasp_sources.json", combined)
@@ -154,6 +168,29 @@ def run_bench(cfg: BenchConfig) -> dict:
     write_config(out, cfg, None)
     write_marker(out, "bench")
     return combined
+
+
+IGNORED_FOR_REUSE = ("out", "reuse_runs", "reuse_captures", "keep_captures")
+
+
+def _weights_digest(source: str) -> str | None:
+    """sha256 of the interaction-prior weights a learned run uses (None for the other sources)."""
+    return hashlib.sha256(DEFAULT_PRIOR_WEIGHTS.read_bytes()).hexdigest() if source == "learned" else None
+
+
+def _finished_run(cfg: BenchConfig) -> dict:
+    """The summary of a finished sub-run in ``cfg.out``, once its settings are known to be these."""
+    done = json.loads((Path(cfg.out) / "config.json").read_text())["config"]
+    want = config_doc(cfg)
+    differ = [f"{k} (run {done.get(k)!r}, asked {want[k]!r})" for k in want
+              if k not in IGNORED_FOR_REUSE and done.get(k) != want[k]]
+    summary = json.loads((Path(cfg.out) / "summary.json").read_text())
+    if summary.get("prior_weights_sha256") != _weights_digest(cfg.grasp):
+        differ.append("the interaction-prior weights")
+    if differ:
+        raise InvalidInputError(f"--reuse-runs: {cfg.out} was made with other settings: {'; '.join(differ)}; "
+                                "run it again (without --reuse-runs, or move it away)")
+    return summary
 
 
 def _grasp_row(summary: dict) -> dict:
@@ -283,6 +320,7 @@ def _summary(cfg: BenchConfig, cats: tuple[str, ...], rows: list[dict], evals: d
         "captures": "reused from an earlier run" if cfg.reuse_captures else "simulated",
         "date": time.strftime("%Y-%m-%d"),
         "grasp": cfg.grasp,
+        "prior_weights_sha256": _weights_digest(cfg.grasp),
         "depth_noise": cfg.depth_noise,
         "overall": {
             **_simulation_stats(rows),

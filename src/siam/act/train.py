@@ -67,6 +67,8 @@ def load_views(folder: Path) -> dict[str, np.ndarray]:
     for key in FIELDS:
         if key not in data:
             raise InvalidInputError(f"{path}: field {key!r} is missing")
+    if data["colors"].dtype == np.uint8:  # stored as 8-bit RGB; the network reads colours in [0, 1]
+        data["colors"] = data["colors"].astype(np.float32) / 255.0
     points = data["points"].astype(np.float64)
     data["normals"] = np.stack([estimate_normals(p, e) for p, e in zip(points, data["eye"].astype(np.float64))])
     return data
