@@ -38,9 +38,9 @@ class ProposeConfig:
     """Interaction-prior weights (``siam train prior``)."""
     top_k: int = 5
     """Candidates returned, best first (the robot tries them in order)."""
-    min_movable: float = 0.35
-    """When no point that faces the camera reaches this movable-part probability, the view shows
-    nothing to act on (the robot looks from another side)."""
+    min_movable: float = 0.5
+    """Only points that face the camera with at least this movable-part probability are grasp
+    candidates; with none, the view shows nothing to act on (the robot looks from another side)."""
     facing_cos: float = 0.3
     """A point faces the camera when its normal is within 72 degrees of the view ray."""
     nms_m: float = 0.08
@@ -134,7 +134,8 @@ class Proposer:
                                   f"probability of a point facing the camera is {best:.2f} (at least "
                                   f"{cfg.min_movable:.2f} needed)")
         names = np.array(PRIOR_CLASSES)[out.joint_type.argmax(axis=1)]
-        return out.movable * out.grasp, out.direction, out.movable, names
+        score = np.where(out.movable >= cfg.min_movable, out.movable * out.grasp, 0.0)
+        return score, out.direction, out.movable, names
 
     def _select(self, points, normals, facing, score, direction, movable, jtype, dense: np.ndarray) -> list[Candidate]:
         """Best first, at least the suppression radius apart, with a free approach."""

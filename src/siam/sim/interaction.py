@@ -33,6 +33,9 @@ PROTOCOL_MAX_FRACTION = 0.4
 PULL_REACH_STEPS_M = (0.06, 0.12, 0.18, 0.24, 0.30, 0.36)  # the stretch of a pull a base pose is judged by
 NO_VIEW = "no viewpoint the arm reaches sees the object whole"
 FACE_GRASP_DEG = 30.0  # look again, facing the grasp, when the first view is further off it
+CONFIDENT_SCORE = 0.6
+"""A proposal scoring less (the learned prior's movable-times-graspable probability) makes the
+robot look from the other sides too and act from the surest view; the oracle's score is 1."""
 STILL_DEPTH_M = 0.005  # a pixel whose depth changed more than this between two looks moved
 STILL_SHARE = 0.002  # the scene is still when fewer pixels than this share moved
 BASE_SPEED = 0.5  # m/s, planar
@@ -443,9 +446,11 @@ def _placement_record(phase: str, base_q: np.ndarray, **extra) -> dict:
 def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
                     footprint: placement.Footprint, box: _ObjectBox, placements: list[dict]):
     """Drive to viewpoints around the object, nearest side first, until the grasp proposer finds
-    a movable part to act on in the view; then, when the proposed grasp faces away from that
-    view by more than ``FACE_GRASP_DEG``, look again from the side it faces. The recording starts
-    at the last view's pre frame, which the grasp is proposed from.
+    a movable part to act on in the view, with a score of at least ``CONFIDENT_SCORE`` (a less
+    sure one is kept while the other sides are tried, and the surest view is taken again at the
+    end); then, when the proposed grasp faces away from that view by more than
+    ``FACE_GRASP_DEG``, look again from the side it faces. The recording starts at the last
+    view's pre frame, which the grasp is proposed from.
 
     Returns:
         (camera pose, arm joints, pre frame, grasp proposal).
@@ -454,29 +459,60 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
     scene.data.qpos[scene.arm.qpos] = HOME_Q
     mujoco.mj_forward(scene.model, scene.data)
     start_xy = run.base_cmd[:2].copy()
-    left = []
+    look = partial(_look_from, run, renderer, scene, box, footprint=footprint, ik_check=ik_check, grasp_fn=grasp_fn,
+                   rng=rng, rec=rec)
+    left, unsure = [], []
     for azimuth in placement.VIEW_AZIMUTHS_DEG:
         side = placement.side_toward(box.center, start_xy, azimuth)
-        seen = _look_from(run, renderer, scene, box, side, footprint, ik_check, grasp_fn, rng, rec)
+        seen = look(side)
         if isinstance(seen, str):
             left.append(f"side {azimuth:+.0f} deg: {seen}")
             placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, left=seen))
             continue
-        placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth,
+        placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, score=seen[3].score,
                                             eye=np.round(seen[0][:3, 3], 4).tolist()))
-        facing = -np.array([seen[3].approach[0], seen[3].approach[1], 0.0])
-        if np.linalg.norm(facing) > 0.5 and np.degrees(np.arccos(np.clip(unit(facing) @ side, -1, 1))) > FACE_GRASP_DEG:
-            again = _look_from(run, renderer, scene, box, unit(facing), footprint, ik_check, grasp_fn, rng, rec)
-            if not isinstance(again, str):
-                placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp",
-                                                    eye=np.round(again[0][:3, 3], 4).tolist()))
-                return again
-            placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp", left=again))
-            seen = _look_from(run, renderer, scene, box, side, footprint, ik_check, grasp_fn, rng, rec)
-            if isinstance(seen, str):  # the first view, taken again, no longer offers the grasp
-                left.append(f"side {azimuth:+.0f} deg, again: {seen}")
-                continue
+        if seen[3].score < CONFIDENT_SCORE:
+            unsure.append((seen[3].score, azimuth))
+            continue
+        final = _face_the_grasp(seen, side, look, run, placements, left, azimuth)
+        if final is not None:
+            return final
+    if unsure:  # back to the side whose proposal was surest
+        azimuth = max(unsure)[1]
+        side = placement.side_toward(box.center, start_xy, azimuth)
+        seen = look(side)
+        if not isinstance(seen, str):
+            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, score=seen[3].score,
+                                                why="the surest proposal of all sides",
+                                                eye=np.round(seen[0][:3, 3], 4).tolist()))
+            final = _face_the_grasp(seen, side, look, run, placements, left, azimuth)
+            if final is not None:
+                return final
+    _no_observation(scene, box, left)
+
+
+def _face_the_grasp(seen, side: np.ndarray, look, run: _Runner, placements: list[dict], left: list[str],
+                    azimuth: float):
+    """The view to act from: ``seen``, or the one facing its grasp when that is more than
+    ``FACE_GRASP_DEG`` off; None when neither still offers a grasp."""
+    facing = -np.array([seen[3].approach[0], seen[3].approach[1], 0.0])
+    if np.linalg.norm(facing) <= 0.5 or np.degrees(np.arccos(np.clip(unit(facing) @ side, -1, 1))) <= FACE_GRASP_DEG:
         return seen
+    again = look(unit(facing))
+    if not isinstance(again, str):
+        placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp",
+                                            eye=np.round(again[0][:3, 3], 4).tolist()))
+        return again
+    placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp", left=again))
+    seen = look(side)
+    if isinstance(seen, str):  # the first view, taken again, no longer offers the grasp
+        left.append(f"side {azimuth:+.0f} deg, again: {seen}")
+        return None
+    return seen
+
+
+def _no_observation(scene: Scene, box, left: list[str]) -> None:
+    """Raise why no viewpoint served: none reached, or none showed a movable part."""
     size = f"{scene.object_name} ({' x '.join(f'{v:.2f}' for v in box.size)} m)"
     if all(why.endswith(NO_VIEW) for why in left):
         raise UnreachableError(
