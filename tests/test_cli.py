@@ -81,7 +81,7 @@ def test_demo_end_to_end(tmp_path, capsys):
     out = capsys.readouterr().out
     assert code == 0, out
     assert "simulated: moved True" in out
-    assert "moving part (proposal" in out and ("prismatic" in out or "revolute" in out)
+    assert "moving part (proposal" in out and "prismatic" in out
     assert "Chamfer distance: whole" in out and "watertight: base True" in out
     assert "PASSED: 8 of 8 checks passed" in out  # load, gravity, sweep, replay in both engines
     printed = [line.split(": ", 1)[1].strip() for line in out.splitlines()
@@ -90,8 +90,7 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert sum("model " in line for line in out.splitlines() if line.startswith("picture")) == 5  # + 2 mesh renders
     urdf = Path([line for line in out.splitlines() if line.startswith("model URDF:")][0].split(": ", 1)[1].strip())
     robot = yourdfpy.URDF.load(str(urdf), load_meshes=False, build_scene_graph=False)
-    (joint,) = robot.robot.joints  # the part the learned prior chose, and only it
-    assert joint.type in ("prismatic", "revolute") and f"moving part (proposal 0): {joint.type}" in out
+    assert [j.type for j in robot.robot.joints] == ["prismatic"]  # the drawer, as the oracle grasps it
     for path in printed:
         assert (tmp_path / "demo").as_posix() in path
         assert Path(path).is_file() and Path(path).stat().st_size > 500

@@ -377,8 +377,10 @@ class DemoConfig:
     """RGB-D views recorded along the interaction."""
     depth_noise: bool = True
     """Structured-light depth noise (off gives exact depth)."""
-    grasp: Literal["learned", "heuristic", "random", "oracle"] = "learned"
-    """Who decides where to grasp (``siam simulate --grasp``); the oracle pulls the drawer."""
+    grasp: Literal["learned", "heuristic", "random", "oracle"] = "oracle"
+    """Who decides where to grasp (``siam simulate --grasp``): the oracle pulls the drawer by its
+    handle; with ``learned`` the prior chooses (on this cabinet its door, and the self-check
+    refuses the model: docs/benchmarks.md)."""
 
     def __post_init__(self) -> None:
         check_config(self)

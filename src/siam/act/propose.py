@@ -24,6 +24,7 @@ from siam.types import GraspProposal, GraspSource, PointCloud
 DEFAULT_PRIOR_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "prior.pt"
 METHODS = ("learned", "heuristic", "random")
 Method = Literal["learned", "heuristic", "random"]
+BOUNDARY_NEIGHBOURS = 8
 _SOURCE = {"learned": GraspSource.LEARNED, "heuristic": GraspSource.HEURISTIC, "random": GraspSource.RANDOM}
 
 
@@ -31,7 +32,7 @@ _SOURCE = {"learned": GraspSource.LEARNED, "heuristic": GraspSource.HEURISTIC, "
 class ProposeConfig:
     """How grasp candidates are chosen from the pre-interaction view."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"clearance_m", "nms_m", "pregrasp_m", "top_k"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"clearance_m", "min_height_m", "nms_m", "pregrasp_m", "top_k"})
     SHARES: ClassVar[frozenset[str]] = frozenset({"min_movable", "nms_share"})
 
     weights: Path = DEFAULT_PRIOR_WEIGHTS
@@ -53,6 +54,9 @@ class ProposeConfig:
     """Free radius around the approach segment (m): the fingers' half-width."""
     floor_z: float = 0.0
     """Height of the floor in the world frame (m)."""
+    min_height_m: float = 0.05
+    """Contacts nearer the floor than this leave the fingers no room (m); the floor itself is cut
+    out of the cloud, so the free-approach check cannot see it."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -134,14 +138,19 @@ class Proposer:
                                   f"probability of a point facing the camera is {best:.2f} (at least "
                                   f"{cfg.min_movable:.2f} needed)")
         names = np.array(PRIOR_CLASSES)[out.joint_type.argmax(axis=1)]
-        score = np.where(out.movable >= cfg.min_movable, out.movable * out.grasp, 0.0)
+        # The least movable of each point's neighbours: a point near a part's edge, where the
+        # 2,048 points lie centimetres apart, may belong to the frame beside it.
+        _, nb = cKDTree(cloud.points).query(cloud.points, k=min(BOUNDARY_NEIGHBOURS, len(cloud.points)))
+        inner = out.movable[nb].min(axis=1)
+        score = np.where(inner >= cfg.min_movable, inner * out.grasp, 0.0)
         return score, out.direction, out.movable, names
 
     def _select(self, points, normals, facing, score, direction, movable, jtype, dense: np.ndarray) -> list[Candidate]:
         """Best first, at least the suppression radius apart, with a free approach."""
         radius = max(self.cfg.nms_m, self.cfg.nms_share * float(np.linalg.norm(np.ptp(points, axis=0))))
         tree = cKDTree(dense)
-        order = [i for i in np.argsort(-score, kind="stable") if facing[i] and score[i] > 0]
+        low = points[:, 2] < self.cfg.floor_z + self.cfg.min_height_m
+        order = [i for i in np.argsort(-score, kind="stable") if facing[i] and score[i] > 0 and not low[i]]
         chosen: list[Candidate] = []
         for i in order:
             if len(chosen) == self.cfg.top_k:

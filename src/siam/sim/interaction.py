@@ -17,7 +17,7 @@ from typing import ClassVar
 
 import mujoco
 import numpy as np
-from scipy.spatial import cKDTree
+import trimesh
 from scipy.spatial.transform import Rotation, Slerp
 
 from siam.config_check import check_config
@@ -260,27 +260,28 @@ def _smoothstep(tau: float) -> float:
     return 10 * tau**3 - 15 * tau**4 + 6 * tau**5
 
 
-def _surface_index(scene: Scene) -> dict[int, tuple[int, cKDTree]]:
-    """Per part: its root body and a KD-tree of surface samples in that body's frame."""
+def _surface_index(scene: Scene) -> dict[int, tuple[int, trimesh.Trimesh]]:
+    """Per part: its root body and its surface mesh in that body's frame."""
     index = {}
-    meshes = scene.part_meshes()
-    rng = np.random.default_rng(0)
-    for part, mesh in meshes.items():
+    for part, mesh in scene.part_meshes().items():
         body = scene.part_body[part]
-        pts = mesh.sample(6000, seed=rng) if len(mesh.faces) else np.asarray(mesh.vertices)
         R = scene.data.xmat[body].reshape(3, 3)
-        local = (pts - scene.data.xpos[body]) @ R
-        index[part] = (body, cKDTree(np.vstack([local, (np.asarray(mesh.vertices) - scene.data.xpos[body]) @ R])))
+        index[part] = (body, trimesh.Trimesh((np.asarray(mesh.vertices) - scene.data.xpos[body]) @ R, mesh.faces,
+                                             process=False))
     return index
 
 
 def _touching(scene: Scene, index, p_world: np.ndarray) -> tuple[int | None, float]:
+    """The part whose surface is nearest ``p_world``, and how far it is (m): exact closest points
+    (surface samples were 2-5 cm apart on a full-size cabinet's panels and walls)."""
     best, best_d = None, np.inf
-    for part, (body, tree) in index.items():
+    for part, (body, mesh) in index.items():
+        if len(mesh.faces) == 0:
+            continue
         R = scene.data.xmat[body].reshape(3, 3)
-        dist, _ = tree.query((p_world - scene.data.xpos[body]) @ R)
-        if dist < best_d:
-            best, best_d = part, float(dist)
+        _, dist, _ = mesh.nearest.on_surface([(p_world - scene.data.xpos[body]) @ R])
+        if dist[0] < best_d:
+            best, best_d = part, float(dist[0])
     return best, best_d
 
 
