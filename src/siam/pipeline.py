@@ -379,8 +379,8 @@ class DemoConfig:
     """Structured-light depth noise (off gives exact depth)."""
     grasp: Literal["learned", "heuristic", "random", "oracle"] = "oracle"
     """Who decides where to grasp (``siam simulate --grasp``): the oracle pulls the drawer by its
-    handle; with ``learned`` the prior chooses (on this cabinet its door, and the self-check
-    refuses the model: docs/benchmarks.md)."""
+    handle; with ``learned`` the prior chooses (with seed 0 the door, and the self-check refuses
+    that model)."""
 
     def __post_init__(self) -> None:
         check_config(self)
