@@ -315,19 +315,25 @@ class _LabelPaths:
         return _inside(self.folder, rel, f"gt/joints.json labels.{key}", self.problems)
 
 
-def _read_frames(folder: Path, doc: dict, problems: list[str], labels: _LabelPaths | None
-                 ) -> tuple[RGBDFrame | None, RGBDFrame | None, list[RGBDFrame]]:
-    """The pre, post and view frames of ``capture.json`` (None where one is unreadable)."""
+def _camera_fields(doc: dict, problems: list[str], where: str) -> tuple[CameraIntrinsics | None, float | None]:
+    """The intrinsics and the depth scale of a capture.json or frame.json (None where invalid)."""
     K = None
-    intr = _field(doc, "intrinsics", problems, "capture", dict)
+    intr = _field(doc, "intrinsics", problems, where, dict)
     if intr is not None:
         try:
             K = CameraIntrinsics(**{k: intr.get(k) for k in ("width", "height", "fx", "fy", "cx", "cy")})
         except (ContractError, TypeError) as exc:
             problems.append(f"intrinsics: {exc}")
-    depth_scale = _field(doc, "depth_scale_m", problems, "capture", (int, float))
+    depth_scale = _field(doc, "depth_scale_m", problems, where, (int, float))
     if depth_scale is not None and not depth_scale > 0:
         problems.append(f"depth_scale_m: expected > 0, got {depth_scale}")
+    return K, depth_scale
+
+
+def _read_frames(folder: Path, doc: dict, problems: list[str], labels: _LabelPaths | None
+                 ) -> tuple[RGBDFrame | None, RGBDFrame | None, list[RGBDFrame]]:
+    """The pre, post and view frames of ``capture.json`` (None where one is unreadable)."""
+    K, depth_scale = _camera_fields(doc, problems, "capture")
     frames = _field(doc, "frames", problems, "capture", dict) or {}
     view_entries = frames.get("views", [])
     if not isinstance(view_entries, list):
@@ -490,16 +496,7 @@ def read_frame_file(path: Path) -> RGBDFrame:
     problems: list[str] = []
     if doc.get("format") != FRAME_FORMAT:
         problems.append(f"format: expected {FRAME_FORMAT!r}, got {doc.get('format')!r}")
-    K = None
-    intr = _field(doc, "intrinsics", problems, "frame", dict)
-    if intr is not None:
-        try:
-            K = CameraIntrinsics(**{k: intr.get(k) for k in ("width", "height", "fx", "fy", "cx", "cy")})
-        except (ContractError, TypeError) as exc:
-            problems.append(f"intrinsics: {exc}")
-    scale = _field(doc, "depth_scale_m", problems, "frame", (int, float))
-    if scale is not None and not scale > 0:
-        problems.append(f"depth_scale_m: expected > 0, got {scale}")
+    K, scale = _camera_fields(doc, problems, "frame")
     frame = None
     if K is not None and scale:
         frame = _read_frame(path.parent, doc, K, scale, "frame", problems, None)
