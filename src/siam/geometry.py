@@ -94,3 +94,13 @@ def line_distance(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray
         return float(np.linalg.norm(np.cross(offset, d1)))
     # Skew or intersecting: the offset projected onto the common normal.
     return float(abs(offset @ normal) / sine)
+
+
+def motion_primitive(direction: np.ndarray, approach: np.ndarray) -> str:
+    """What a motion from a grasp is, from its direction: ``push`` (into the surface the gripper
+    approached), ``lift`` (mostly up), else ``pull``."""
+    d = np.asarray(direction, float) / max(float(np.linalg.norm(direction)), 1e-12)
+    a = np.asarray(approach, float) / max(float(np.linalg.norm(approach)), 1e-12)
+    if d @ a > 0.5:
+        return "push"
+    return "lift" if d[2] > 0.7 else "pull"

@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 from siam.act.prior import PRIOR_CLASSES, Prior, estimate_normals
 from siam.config_check import check_config
 from siam.errors import InvalidInputError, NotVisibleError
+from siam.geometry import motion_primitive
 from siam.types import GraspProposal, GraspSource, PointCloud
 
 DEFAULT_PRIOR_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "prior.pt"
@@ -77,9 +78,7 @@ class Candidate:
     @property
     def primitive(self) -> str:
         """pull, push (into the surface) or lift (mostly up), as the robot will execute it."""
-        if self.direction @ -self.normal > 0.5:
-            return "push"
-        return "lift" if self.direction[2] > 0.7 else "pull"
+        return motion_primitive(self.direction, -self.normal)
 
     def grasp(self, source: GraspSource) -> GraspProposal:
         return GraspProposal(point=self.point.copy(), approach=-self.normal, pull=self.direction.copy(),

@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from siam.config_check import check_config
 from siam.errors import InvalidInputError, NotVisibleError, UnreachableError
+from siam.geometry import motion_primitive
 from siam.sim import placement
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
 from siam.sim.robot import HOME_Q, IKSolver, shoulder_position
@@ -717,20 +718,11 @@ def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionC
     return grasped, reason, held_m
 
 
-def motion_primitive(grasp: GraspProposal) -> str:
-    """What the motion is, from its direction: ``push`` (into the surface the gripper approached),
-    ``lift`` (mostly up), else ``pull``."""
-    direction = unit(grasp.pull)
-    if direction @ unit(grasp.approach) > 0.5:
-        return "push"
-    return "lift" if direction[2] > 0.7 else "pull"
-
-
 def _attempt_record(k: int, action: str, grasp: GraspProposal, reason: str, held_m: float, run: _Runner,
                     t_start: float) -> dict:
     """One attempt as capture.json records it (times from the pre frame, s)."""
     return {"attempt": k + 1, "action": action, "grasp_source": grasp.source.value, "score": float(grasp.score),
-            "primitive": motion_primitive(grasp),
+            "primitive": motion_primitive(grasp.pull, grasp.approach),
             "grasp_point": grasp.point.tolist(), "direction": unit(grasp.pull).tolist(), "part": grasp.part,
             "stopped": reason, "held_point_moved_m": held_m, "t_end_s": float(run.d.time - t_start)}
 
