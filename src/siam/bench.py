@@ -53,7 +53,11 @@ class BenchConfig(StageConfigs):
     per_category: int = 10
     """Objects per category."""
     depth_noise: bool = True
-    """Structured-light depth noise in the simulated captures (off gives exact depth)."""
+    """Depth through a sensor model in the simulated captures (off gives exact depth)."""
+    noise: Literal["structured", "realistic"] = "structured"
+    """The depth sensor model (``siam simulate --noise``): structured, or the D435-like realistic one."""
+    pose_error: bool = False
+    """Camera poses with a hand-eye calibration and repeatability error (``siam simulate --pose-error``)."""
     keep_captures: bool = True
     """Keep every capture and model folder (else only the summary)."""
     model: bool = True
@@ -84,7 +88,9 @@ class BenchConfig(StageConfigs):
     simulating them again; their simulation times are then not re-measured."""
 
     def __post_init__(self) -> None:
-        check_config(self)
+        extra = [] if self.depth_noise or self.noise == "structured" else \
+            [f"--noise {self.noise}: a depth sensor model, but --no-depth-noise asks for exact depth; give one of them"]
+        check_config(self, extra)
 
 
 def split_categories(split: str) -> tuple[str, ...]:
@@ -258,8 +264,9 @@ def _simulation_row(cfg: BenchConfig, dst: Path, job: _Job) -> dict:
         if cfg.reuse_captures and (dst / "capture.json").is_file():
             row = _reused_row(dst, cat, seed)
         else:
-            r = simulate(SimulateConfig(out=dst, seed=seed, depth_noise=cfg.depth_noise, overwrite=True, size=cfg.size,
-                                        robot=cfg.robot, grasp=cfg.grasp, **job.source))
+            r = simulate(SimulateConfig(out=dst, seed=seed, depth_noise=cfg.depth_noise, noise=cfg.noise,
+                                        pose_error=cfg.pose_error, overwrite=True, size=cfg.size, robot=cfg.robot,
+                                        grasp=cfg.grasp, **job.source))
             row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
                    "reason": r.reason, "error": None}
         row["attempts"] = len(json.loads((dst / "capture.json").read_text()).get("attempts", [])) or 1
@@ -322,6 +329,8 @@ def _summary(cfg: BenchConfig, cats: tuple[str, ...], rows: list[dict], evals: d
         "grasp": cfg.grasp,
         "prior_weights_sha256": _weights_digest(cfg.grasp),
         "depth_noise": cfg.depth_noise,
+        "noise": cfg.noise if cfg.depth_noise else None,
+        "pose_error": cfg.pose_error,
         "overall": {
             **_simulation_stats(rows),
             "model": {g: {v: summarise([e for c, e in evals[v] if c in members]) for v in evals if evals[v]}

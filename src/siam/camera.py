@@ -44,8 +44,25 @@ def depth_window(frame: RGBDFrame, point: np.ndarray, radius_px: int) -> tuple[n
     return patch[patch > 0].astype(np.float64), float(z)
 
 
-def backproject(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:
-    """World points of every valid depth pixel, and their flat pixel indices.
+def supported_pixels(depth: np.ndarray, rel: float, min_support: int = 3) -> np.ndarray:
+    """Valid depth pixels with at least ``min_support`` of their 8 neighbours within ``rel`` of
+    their depth: a surface. A flying pixel (a depth edge's mix of foreground and background) and
+    a speckle agree with few neighbours, and are left out."""
+    h, w = depth.shape
+    padded = np.pad(depth, 1)
+    support = np.zeros(depth.shape, np.int8)
+    tol = rel * depth
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dy or dx:
+                nb = padded[1 + dy: 1 + dy + h, 1 + dx: 1 + dx + w]
+                support += (nb > 0) & (np.abs(nb - depth) <= tol)
+    return (depth > 0) & (support >= min_support)
+
+
+def backproject(frame: RGBDFrame, flying_rel: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """World points of every valid depth pixel (with ``flying_rel`` > 0: of every
+    :func:`supported_pixels` one), and their flat pixel indices.
 
     Raises:
         InvalidInputError: depth holds NaN, inf or negative values.
@@ -55,7 +72,7 @@ def backproject(frame: RGBDFrame) -> tuple[np.ndarray, np.ndarray]:
     if bad.any():
         raise InvalidInputError(f"depth: expected finite metres >= 0, got {int(bad.sum())} NaN/inf/negative pixels")
     K = frame.K
-    v, u = np.nonzero(depth > 0)
+    v, u = np.nonzero(supported_pixels(depth, flying_rel) if flying_rel > 0 else depth > 0)
     z = depth[v, u].astype(np.float64)
     cam = np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
     world = cam @ frame.T_world_cam[:3, :3].T + frame.T_world_cam[:3, 3]

@@ -33,6 +33,7 @@ from siam.artifacts import (
     write_perception,
     write_reconstruction,
 )
+from siam.camera import backproject
 from siam.capture import read_capture, read_frame_file, read_ground_truth, write_capture
 from siam.config_check import check_config
 from siam.errors import InconsistentCaptureError, InvalidInputError, NotVisibleError, format_problems
@@ -58,12 +59,13 @@ from siam.perceive import PerceiveConfig, SegmentConfig, without_trajectory
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.perceive.flow import FlowConfig
 from siam.reconstruct import ReconstructConfig
-from siam.registration import grasp_anchor
+from siam.registration import align_static, grasp_anchor
 from siam.selfcheck import Check, SelfCheckConfig, held_point_checks, replay_checks, trajectory_check
 from siam.sim.interaction import InteractionConfig, Recording, run_interaction
 from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
 from siam.sim.scene import Scene, build_scene, free_object_pose, random_object_pose
+from siam.sim.sensor import PoseError, PoseErrorConfig, RealisticDepthConfig, RealisticSensor
 from siam.types import CameraIntrinsics, Capture, CaptureMeta, GraspProposal, GroundTruth, JointEstimate, RGBDFrame
 
 ROBOT_NAMES = {"fixed": "xarm6 (pybullet_data xarm6_with_gripper)",
@@ -98,7 +100,15 @@ class SimulateConfig:
     views: int = 8
     """RGB-D views recorded along the interaction."""
     depth_noise: bool = True
-    """Structured-light depth noise (``--noise.*``; off gives exact depth)."""
+    """Depth through a sensor model (``--noise``); off gives exact depth."""
+    noise: Literal["structured", "realistic"] = "structured"
+    """The depth sensor model: ``structured``, Gaussian noise growing with depth squared, edge
+    dropout and holes (``--structured.*``); or ``realistic``, a D435-like active-stereo camera:
+    quantised disparity, stereo shadows, flying pixels, no depth on dark, shiny and grazing
+    surfaces, colour a pixel off its depth (``--realistic.*``)."""
+    pose_error: bool = False
+    """Report camera poses as a real robot knows them: a hand-eye calibration error, constant over
+    the capture, and a per-frame repeatability error (``--pose.*``)."""
     width: int = 640
     """Image width of the wrist camera (pixels)."""
     height: int = 480
@@ -121,7 +131,9 @@ class SimulateConfig:
     stands anywhere at any yaw; or fixed on the floor with the object placed facing it within
     reach, the tabletop world of earlier versions."""
     interaction: InteractionConfig = InteractionConfig()
-    noise: DepthNoiseConfig = DepthNoiseConfig()
+    structured: DepthNoiseConfig = DepthNoiseConfig()
+    realistic: RealisticDepthConfig = RealisticDepthConfig()
+    pose: PoseErrorConfig = PoseErrorConfig()
     propose: ProposeConfig = ProposeConfig()
     """How the learned, heuristic and random proposers choose their candidates."""
 
@@ -129,7 +141,9 @@ class SimulateConfig:
         return sum(x is not None for x in (self.category, self.urdf, self.mjcf))
 
     def __post_init__(self) -> None:
-        check_config(self)
+        extra = [] if self.depth_noise or self.noise == "structured" else \
+            [f"--noise {self.noise}: a depth sensor model, but --no-depth-noise asks for exact depth; give one of them"]
+        check_config(self, extra)
 
 
 @dataclass(frozen=True)
@@ -207,6 +221,24 @@ def _ground_truth(scene: Scene, result, T_world_object: np.ndarray) -> GroundTru
     return gt
 
 
+def _recording(cfg: SimulateConfig) -> Recording:
+    """What the camera records. The per-capture draws (the colour-to-depth offset, the hand-eye
+    error) come from their own generator, so switching them on leaves every other draw as it was."""
+    draws = np.random.default_rng([cfg.seed, 11])
+    sensor = None
+    if cfg.depth_noise:
+        sensor = cfg.structured if cfg.noise == "structured" else RealisticSensor.draw(cfg.realistic, draws)
+    pose = PoseError.draw(cfg.pose, draws) if cfg.pose_error else None
+    return Recording(cfg.views, sensor, pose)
+
+
+def _sensor_truth(rec: Recording) -> dict:
+    """``gt/sensor.json``: the sensor model and the pose error the capture was made with."""
+    return {"depth": None if rec.noise is None else rec.noise.describe(),
+            "pose_error": None if rec.pose is None else rec.pose.describe(),
+            "frame": "pose error: reported T_world_cam = true T_world_cam @ repeat(frame) @ hand_eye"}
+
+
 def simulate(cfg: SimulateConfig) -> SimulateResult:
     """Simulate one interaction and write the capture folder ``cfg.out`` (all or nothing).
 
@@ -237,7 +269,7 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
         _set_initial_state(scene, obj.asset)
 
         grasp_fn = _oracle_grasp_fn(obj, cfg, rng) if cfg.grasp == "oracle" else _proposing_grasp_fn(cfg, rng)
-        recording = Recording(cfg.views, cfg.noise if cfg.depth_noise else None)
+        recording = _recording(cfg)
         result, grasp = run_interaction(scene, grasp_fn, cfg.interaction, rng, recording)
         gt = _ground_truth(scene, result, T_world_object)
         meta = CaptureMeta(robot=ROBOT_NAMES[cfg.robot], object_name=obj.name, grasp_source=grasp.source,
@@ -254,6 +286,7 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
 
         def fill(folder: Path) -> None:
             write_capture(capture, folder, gt, object_files, obj.source)
+            write_json(folder / "gt" / "sensor.json", _sensor_truth(recording))
             write_config(folder, cfg, cfg.seed)
 
         out = write_atomically(cfg.out, fill, "capture", overwrite=cfg.overwrite, inputs=inputs)
@@ -455,6 +488,11 @@ class ModelConfig(StageConfigs):
     accept_inconsistent: bool = False
     """Write the model even when it does not explain its capture (the failed checks are recorded
     in model.json under ``consistency``); otherwise such a capture is an error."""
+    align_post: bool = True
+    """Lay the post frame onto the pre frame on the static scene before modeling (a few mm and
+    tenths of a degree at most, from the floor, walls and the object's body): a real robot that
+    comes back to its observation pose is off by its repeatability. The correction is recorded in
+    model.json (``post_alignment``); one beyond 2 cm or 1 degree is not applied and is reported."""
     without_trajectory: bool = False
     """Model from the clouds alone, for a robot that logs no end-effector trajectory (or to ignore
     the one it logged): no grasp-path motion hypotheses, no grasp pin, no held-point checks, no
@@ -576,12 +614,34 @@ def _read_for_model(cfg: ModelConfig, folder: Path) -> tuple[Capture, GroundTrut
     elif capture.trajectory is None:
         raise InvalidInputError(f"{folder}/capture.json: trajectory: the capture has no end-effector trajectory "
                                 "(\"trajectory\": null); pass --without-trajectory to model it from the clouds alone")
+    capture, alignment = _align_post(capture) if cfg.align_post else (capture, None)
     checks = [] if cfg.without_trajectory else _held_checks(capture, cfg.stages.selfcheck)
+    checks += [] if alignment is None else [alignment]
     # The trajectory and the pre frame stand alone; the post frame is judged after the flow, so
     # that a part that did not move is reported as such.
     _require_consistent([c for c in checks if c.name in ("trajectory", "held point, pre")], cfg, folder)
     gt = read_ground_truth(folder, load_meshes=cfg.shape) if has_gt else None  # meshes for the Chamfer distance
     return capture, gt, checks
+
+
+ALIGN_MAX_M, ALIGN_MAX_DEG = 0.02, 1.0
+
+
+def _align_post(capture: Capture) -> tuple[Capture, Check]:
+    """The capture with its post frame laid onto the pre frame on the static scene, when the
+    correction is small (see ``ModelConfig.align_post``), and a record of it."""
+    pre, _ = backproject(capture.pre)
+    post, _ = backproject(capture.post)
+    T, share = align_static(post, pre)
+    shift = float(np.linalg.norm(T[:3, 3]))
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0))))
+    applied = shift <= ALIGN_MAX_M and angle <= ALIGN_MAX_DEG
+    detail = (f"post frame moved {shift * 1000:.1f} mm and {angle:.2f} deg onto the pre frame ({share:.0%} of its "
+              f"points within 2 cm); {'applied' if applied else 'NOT applied: beyond 2 cm or 1 deg, left as recorded'}")
+    check = Check("post alignment", True, shift * 1000, ALIGN_MAX_M * 1000, "mm", detail)
+    if not applied:
+        return capture, check
+    return replace(capture, post=replace(capture.post, T_world_cam=T @ capture.post.T_world_cam)), check
 
 
 def _held_checks(capture: Capture, cfg: SelfCheckConfig) -> list[Check]:

@@ -86,3 +86,50 @@ def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, to
     out = T.copy()
     out[:3, 3] += miss
     return out
+
+
+def _voxel_points(points: np.ndarray, voxel: float) -> np.ndarray:
+    """One point per occupied voxel (the first)."""
+    _, first = np.unique(np.floor(points / voxel).astype(np.int64), axis=0, return_index=True)
+    return points[np.sort(first)]
+
+
+def _normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
+    """Unit normals from the covariance of each point's ``k`` nearest neighbours."""
+    _, idx = tree.query(points, k=k, workers=-1)
+    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
+    return vecs[:, :, 0]
+
+
+def align_static(src: np.ndarray, dst: np.ndarray, max_dist: float = 0.02, voxel: float = 0.01,
+                 iterations: int = 25) -> tuple[np.ndarray, float]:
+    """The small rigid correction that lays the scene ``src`` onto the scene ``dst`` (world
+    points of two views from about the same pose), fitted point-to-plane to the pairs closer than
+    ``max_dist``, so that what moved by more (a part) does not pull it; and the share of ``src``
+    points it fits. The static scene (floor, walls, the object's body) decides it."""
+    src, dst = _voxel_points(src, voxel), _voxel_points(dst, voxel)
+    tree = cKDTree(dst)
+    normals = _normals(dst, tree)
+    T = np.eye(4)
+    share = 0.0
+    for i in range(iterations):
+        moved = apply(T, src)
+        d, j = tree.query(moved, workers=-1)
+        keep = d < max_dist * (1.0 if i < iterations // 2 else 0.5)
+        share = float(keep.mean())
+        if keep.sum() < 50:
+            break
+        p, q, n = moved[keep], dst[j[keep]], normals[j[keep]]
+        A = np.hstack([np.cross(p, n), n])
+        x = np.linalg.lstsq(A, np.einsum("ij,ij->i", q - p, n), rcond=None)[0]
+        step = np.eye(4)
+        wx, wy, wz = x[:3]
+        step[:3, :3] = np.array([[1, -wz, wy], [wz, 1, -wx], [-wy, wx, 1]])
+        U, _, Vt = np.linalg.svd(step[:3, :3])
+        step[:3, :3] = U @ Vt
+        step[:3, 3] = x[3:]
+        T = step @ T
+        if np.linalg.norm(x) < 1e-6:
+            break
+    return T, share

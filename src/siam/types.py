@@ -271,6 +271,9 @@ class DepthCut:
     floor_z: float
     floor_margin: float
     floor_margin_z2: float = 0.0
+    flying_rel: float = 0.0
+    """Leave out depth pixels that fewer than 3 of their 8 neighbours agree with to this share of
+    their depth (flying pixels at depth edges, speckle); 0 keeps every pixel."""
 
     def keep(self, depth: np.ndarray, world_z: np.ndarray) -> np.ndarray:
         """Mask of the readings (depth along the axis, world height) that may be the object."""
@@ -279,7 +282,8 @@ class DepthCut:
 
     def __post_init__(self) -> None:
         c = _Checker("DepthCut")
-        c.require(all(np.isfinite([self.min_depth, self.max_depth, self.floor_z, self.floor_margin, self.floor_margin_z2])),
+        c.require(all(np.isfinite([self.min_depth, self.max_depth, self.floor_z, self.floor_margin, self.floor_margin_z2,
+                                     self.flying_rel])),
                   f"expected finite values, got {self}")
         c.require(0 <= self.min_depth < self.max_depth,
                   f"min_depth, max_depth: expected 0 <= min < max, got {self.min_depth}, {self.max_depth}")

@@ -49,6 +49,9 @@ class CloudConfig:
     """Blobs smaller than this share of the largest one are clutter."""
     min_points: int = 200
     """Fewer object points than this is an error (the object is not in view)."""
+    flying_rel: float = 0.02
+    """Depth pixels that fewer than 3 of their 8 neighbours agree with to this share of their depth
+    are flying pixels or speckle and are left out (here and in fusion); 0 keeps every pixel."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -56,7 +59,8 @@ class CloudConfig:
     @property
     def cut(self) -> DepthCut:
         """The depth range and floor that decide which readings are object, for other stages."""
-        return DepthCut(self.min_depth, self.max_depth, self.floor_z, self.floor_margin, self.floor_margin_z2)
+        return DepthCut(self.min_depth, self.max_depth, self.floor_z, self.floor_margin, self.floor_margin_z2,
+                        self.flying_rel)
 
 
 def _object_blobs(points: np.ndarray, voxel: float, min_share: float) -> np.ndarray:
@@ -149,7 +153,7 @@ def object_cloud(frame: RGBDFrame, cfg: CloudConfig = CloudConfig(), what: str =
         InvalidInputError: bad depth values, or fewer than ``cfg.min_points`` object points.
     """
     try:
-        world, pix = backproject(frame)
+        world, pix = backproject(frame, cfg.flying_rel)
     except InvalidInputError as exc:
         raise InvalidInputError(f"{what}: {exc}") from exc
     depth = frame.depth.ravel()[pix]

@@ -194,7 +194,7 @@ class _Frame:
 
 def _object_points(f: _Frame, box: _Box, pad: float, cut: DepthCut, gripper: np.ndarray | None,
                    radius: float) -> tuple[np.ndarray, np.ndarray]:
-    world, pix = backproject(f.frame)
+    world, pix = backproject(f.frame, cut.flying_rel)
     depth = f.frame.depth.ravel()[pix]
     keep = cut.keep(depth, world[:, 2])
     keep &= box.contains(world, pad)

@@ -24,9 +24,10 @@ from siam.config_check import check_config
 from siam.errors import InvalidInputError, NotVisibleError, UnreachableError
 from siam.geometry import motion_primitive
 from siam.sim import placement
-from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
+from siam.sim.render import DepthNoiseConfig, FrameRenderer, Sensor, opengl_to_opencv
 from siam.sim.robot import HOME_Q, IKSolver, shoulder_position
 from siam.sim.scene import Scene
+from siam.sim.sensor import PoseError
 from siam.types import EETrajectory, GraspProposal, RGBDFrame, unit
 
 GRIPPER_CLOSED = 0.85  # drive joint angle with the fingers closed
@@ -343,10 +344,12 @@ def fit_distance(K, corners: np.ndarray, center: np.ndarray, direction: np.ndarr
 
 @dataclass(frozen=True)
 class Recording:
-    """What the wrist camera records: views along the interaction, and the depth noise."""
+    """What the wrist camera records: views along the interaction, the depth model (None:
+    exact) and the error of the camera poses the robot reports (None: exact)."""
 
     views: int = 8
-    noise: DepthNoiseConfig | None = DepthNoiseConfig()
+    noise: Sensor | None = DepthNoiseConfig()
+    pose: PoseError | None = None
 
     def __post_init__(self) -> None:
         if self.views < 0:
@@ -393,7 +396,7 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
                                                        footprint, _object_box(scene, vertices), placements)
     else:
         T_cam_obs, q_obs = _go_to_observation(run, scene, ik_check)
-        pre = renderer.render(0.0, rng, rec.noise)
+        pre = renderer.render(0.0, rng, rec.noise, rec.pose)
         grasp = grasp_fn(scene, pre)
     base_obs = run.base_cmd.copy()
     states_before = {p: scene.joint_state(p) for p in scene.part_joint}
@@ -425,7 +428,7 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
         placements.append(_placement_record("post", run.ik.base_q, waited_still_s=_wait_until_still(run, renderer)))
     t_end = d.time
     states_after = {p: scene.joint_state(p) for p in scene.part_joint}
-    post = renderer.render(t_end - t_start, rng, rec.noise)
+    post = renderer.render(t_end - t_start, rng, rec.noise, rec.pose)
     # The views restore earlier states, then leave the simulation at the final state.
     views = _render_views(run, renderer, rec, rng, t_start, t_end)
     moved = attempts[-1]["held_point_moved_m"] >= cfg.min_held_motion_m
@@ -540,7 +543,7 @@ def _look_from(run: _Runner, renderer: FrameRenderer, scene: Scene, box, side: n
     for key in run.log:  # the recording starts at the pre frame
         run.log[key].clear()
     run.snapshots.clear()
-    pre = renderer.render(0.0, rng, rec.noise)
+    pre = renderer.render(0.0, rng, rec.noise, rec.pose)
     try:
         return T_cam, q, pre, grasp_fn(scene, pre)
     except NotVisibleError as exc:
@@ -907,7 +910,7 @@ def _render_views(run: _Runner, renderer: FrameRenderer, cfg: Recording, rng, t_
         d.qpos[:] = run.snapshots[i][1]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
-        frames.append(renderer.render(times[i] - t_start, rng, cfg.noise))
+        frames.append(renderer.render(times[i] - t_start, rng, cfg.noise, cfg.pose))
     d.qpos[:] = final_qpos
     mujoco.mj_forward(m, d)
     return frames

@@ -12,7 +12,8 @@ from scipy import ndimage
 from siam.config_check import check_config
 from siam.errors import SiamError
 from siam.sim.scene import Scene
-from siam.types import RGBDFrame
+from siam.sim.sensor import PoseError, RealisticSensor
+from siam.types import CameraIntrinsics, RGBDFrame
 
 MAX_DEPTH_M = 3.0  # beyond the sensor's range: invalid
 
@@ -45,6 +46,18 @@ class DepthNoiseConfig:
 
     def __post_init__(self) -> None:
         check_config(self)
+
+    def apply(self, depth: np.ndarray, rgb: np.ndarray, K: CameraIntrinsics,
+              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The noisy depth and the (unchanged) colour, as :class:`RealisticSensor` gives them."""
+        return apply_depth_noise(depth, rng, self), rgb
+
+    def describe(self) -> dict:
+        return {"model": "structured"}
+
+
+Sensor = DepthNoiseConfig | RealisticSensor
+"""A depth model: ``apply(depth, rgb, K, rng) -> (depth, rgb)``."""
 
 
 def apply_depth_noise(depth: np.ndarray, rng: np.random.Generator, cfg: DepthNoiseConfig) -> np.ndarray:
@@ -117,9 +130,11 @@ class FrameRenderer:
         depth[(depth > MAX_DEPTH_M) | ~np.isfinite(depth)] = 0.0
         return depth
 
-    def render(self, t: float, rng: np.random.Generator | None, noise: DepthNoiseConfig | None) -> RGBDFrame:
-        """RGB, depth (with ``noise``; exact when None) and ground-truth labels (robot and floor -1)
-        at the current state."""
+    def render(self, t: float, rng: np.random.Generator | None, noise: Sensor | None,
+               pose: PoseError | None = None) -> RGBDFrame:
+        """RGB, depth (through the sensor model ``noise``; exact when None), ground-truth labels
+        (robot and floor -1; they stay with the geometry) and the camera pose (as the robot reports
+        it, with ``pose`` error; exact when None) at the current state."""
         self._update()
         rgb = self._renderer.render().copy()
         self._renderer.enable_depth_rendering()
@@ -131,15 +146,16 @@ class FrameRenderer:
         seg = self._renderer.render()
         self._renderer.disable_segmentation_rendering()
         depth[(depth > MAX_DEPTH_M) | ~np.isfinite(depth)] = 0.0
+        if (noise is not None or pose is not None) and rng is None:
+            raise ValueError("render: a random generator is needed when depth noise or pose error is on")
         if noise is not None:
-            if rng is None:
-                raise ValueError("render: a random generator is needed when depth noise is on")
-            depth = apply_depth_noise(depth, rng, noise)
+            depth, rgb = noise.apply(depth, rgb, self.scene.K, rng)
+        T_world_cam = self.camera_pose() if pose is None else pose.reported(self.camera_pose(), rng)
         labels = np.full(depth.shape, -1, dtype=np.int32)
         is_geom = (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & (seg[..., 0] >= 0)
         geom_part = self.scene.body_part[self.scene.model.geom_bodyid]
         labels[is_geom] = geom_part[seg[..., 0][is_geom]]
-        return RGBDFrame(rgb=rgb, depth=depth, T_world_cam=self.camera_pose(), K=self.scene.K, t=float(t), labels=labels)
+        return RGBDFrame(rgb=rgb, depth=depth, T_world_cam=T_world_cam, K=self.scene.K, t=float(t), labels=labels)
 
     def close(self) -> None:
         self._renderer.close()
