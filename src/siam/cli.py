@@ -1,4 +1,5 @@
-"""The ``siam`` command: ``siam demo | simulate | propose | model | verify | generate | train segmenter|prior | bench``."""
+"""The ``siam`` command: ``siam demo | simulate | import rosbag|folder | propose | model | verify | generate |
+train segmenter|prior | bench``."""
 
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ from siam.cli_help import group_help, prefixed, prefixes, setting_groups, short_
 from siam.errors import ConfigError, SiamError, format_problems
 from siam.export.verify import VerifyConfig, verify
 from siam.generate import GenerateConfig, generate_pairs
+from siam.ingest.folder import FolderImportConfig, import_folder
+from siam.ingest.rosbag import RosbagImportConfig, import_rosbag
 from siam.perceive.train import TrainConfig, train_segmenter
 from siam.pipeline import (
     DemoConfig,
@@ -37,6 +40,8 @@ Command = Union[
     Annotated[BenchConfig, tyro.conf.subcommand("bench")],
 ]
 TRAINABLE = {"segmenter": TrainConfig, "prior": PriorTrainConfig}  # siam train <name>
+IMPORTERS = {"rosbag": RosbagImportConfig, "folder": FolderImportConfig}  # siam import <name>
+SUBCOMMANDS = {"train": TRAINABLE, "import": IMPORTERS}  # commands whose second word names the config
 # The short ``--help`` of the commands with many flags: the options people change.
 SHORT_HELP = {
     "model": (ModelConfig, ("out", "overwrite", "from", "reuse", "figures", "shape", "without-trajectory",
@@ -159,6 +164,15 @@ def _propose(cmd: ProposeCommandConfig) -> int:
     return 0
 
 
+def _import(cmd: RosbagImportConfig | FolderImportConfig) -> int:
+    r = import_rosbag(cmd) if isinstance(cmd, RosbagImportConfig) else import_folder(cmd)
+    times = ", ".join(f"{k} {v['t']:.3f} s ({v['how']})" for k, v in r.phases.items())
+    print(f"capture: {r.out}")
+    print(f"phases (seconds from the pre image): {times}; {r.n_views} views")
+    print(f"wall time: {r.wall_s:.1f} s")
+    return 0
+
+
 def _bench(cmd: BenchConfig) -> int:
     summary = run_bench(cmd)
     print((Path(cmd.out) / "table.md").read_text())
@@ -169,7 +183,7 @@ def _bench(cmd: BenchConfig) -> int:
 
 RUNNERS = {SimulateConfig: _simulate, DemoConfig: _demo, ModelConfig: _model, VerifyConfig: _verify,
            GenerateConfig: _generate, TrainConfig: _train, PriorTrainConfig: _train_prior, BenchConfig: _bench,
-           ProposeCommandConfig: _propose}
+           ProposeCommandConfig: _propose, RosbagImportConfig: _import, FolderImportConfig: _import}
 
 
 def _run(cmd) -> int:
@@ -202,6 +216,8 @@ def _config_message(exc: ConfigError, argv: list[str]) -> str:
     """A nested config's problems under the flags this command gives it (``--cloud.voxel``)."""
     commands = {"train": TrainConfig} | {name: cls for name, (cls, _, _) in SHORT_HELP.items()}
     top = commands.get(argv[0]) if argv else None
+    if argv[:1] == ["import"] and len(argv) > 1:
+        top = IMPORTERS[argv[1]]
     where = prefixes(top).get(exc.config_type, []) if top is not None else []
     if len(where) != 1:
         return str(exc)
@@ -213,14 +229,15 @@ def main(argv: list[str] | None = None) -> int:
     argv, answered = _help(argv)
     if answered is not None:
         return answered
-    if argv[:1] == ["train"] and (len(argv) < 2 or argv[1] not in TRAINABLE):
-        print(f"siam: error: train: expected one of {', '.join(TRAINABLE)}, got {argv[1] if len(argv) > 1 else 'nothing'}",
+    named = SUBCOMMANDS.get(argv[0]) if argv else None
+    if named is not None and (len(argv) < 2 or argv[1] not in named):
+        print(f"siam: error: {argv[0]}: expected one of {', '.join(named)}, got {argv[1] if len(argv) > 1 else 'nothing'}",
               file=sys.stderr)
         return 2
     try:
         # Parsing builds the configs, whose __post_init__ checks every value.
-        if argv[:1] == ["train"]:
-            cmd = tyro.cli(TRAINABLE[argv[1]], args=argv[2:], prog=f"siam train {argv[1]}")
+        if named is not None:
+            cmd = tyro.cli(named[argv[1]], args=argv[2:], prog=f"siam {argv[0]} {argv[1]}")
         else:
             cmd = tyro.cli(Command, args=argv)
         return _run(cmd)

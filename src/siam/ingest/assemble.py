@@ -143,3 +143,22 @@ def pair_nearest(stamps: np.ndarray, wanted: np.ndarray, tolerance_ns: int, what
         raise InvalidInputError(f"{what}: no stamp within {tolerance_ns / NS:.3f} s of {describe(i)} "
                                 f"(nearest {int(gap[i]) / NS:.3f} s away)")
     return j
+
+
+@dataclass(frozen=True)
+class ImportResult:
+    """What ``siam import`` wrote: the capture folder, its number of views, the phases (as config.json records them)."""
+
+    out: Path
+    n_views: int
+    phases: dict
+    wall_s: float
+
+
+def check_sorted(stamps: np.ndarray, topic: str) -> None:
+    """Raises InvalidInputError naming the topic when its header stamps go back in time."""
+    back = np.nonzero(np.diff(stamps) < 0)[0]
+    if len(back):
+        i = int(back[0]) + 1
+        raise InvalidInputError(f"{topic}: stamps out of order: message {i} has header stamp {int(stamps[i])} ns, "
+                                f"before the {int(stamps[i - 1])} ns of message {i - 1} (expected non-decreasing)")

@@ -81,7 +81,7 @@ def gripper_events(times_ns: np.ndarray, fraction: np.ndarray, threshold: float,
     Raises:
         InvalidInputError: the gripper never closes, or never opens after its last closing.
     """
-    closed = fraction >= threshold
+    closed = fraction > threshold
     rising = np.nonzero(~closed[:-1] & closed[1:])[0] + 1
     if len(rising) == 0:
         raise InvalidInputError(
@@ -200,7 +200,7 @@ def find_phases(image_ns: np.ndarray, camera_at: Callable[[np.ndarray], np.ndarr
         grasp, found = gripper_events(grip_ns, fraction, cfg.grasp_threshold, where)
         release = found if release is None else release
     elif release is None:
-        later = np.nonzero((grip_ns > grasp) & (fraction < cfg.grasp_threshold))[0]
+        later = np.nonzero((grip_ns > grasp) & (fraction <= cfg.grasp_threshold))[0]
         if not len(later):
             raise InvalidInputError(f"{where}: the gripper never opens after the given grasp at {grasp} ns; "
                                     "give --release-t")

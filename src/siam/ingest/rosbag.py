@@ -26,7 +26,9 @@ from siam.errors import InvalidInputError
 from siam.ingest.assemble import (
     GripperPath,
     Image,
+    ImportResult,
     build_capture,
+    check_sorted,
     describe_source,
     frame_record,
     pair_nearest,
@@ -111,14 +113,6 @@ class RosbagImportConfig:
         extra = [] if self.gripper_open != self.gripper_closed else [
             f"--gripper-open, --gripper-closed: expected two different positions, got {self.gripper_open} twice"]
         check_config(self, extra)
-
-
-@dataclass(frozen=True)
-class ImportResult:
-    out: Path
-    n_views: int
-    phases: dict
-    wall_s: float
 
 
 @dataclass
@@ -232,15 +226,6 @@ def _read_streams(reader: AnyReader, conns: dict[str, list], cfg: RosbagImportCo
     for topic, s in streams.items():
         check_sorted(np.asarray(s.stamps, np.int64), topic)
     return streams
-
-
-def check_sorted(stamps: np.ndarray, topic: str) -> None:
-    """Raises InvalidInputError naming the topic when its header stamps go back in time."""
-    back = np.nonzero(np.diff(stamps) < 0)[0]
-    if len(back):
-        i = int(back[0]) + 1
-        raise InvalidInputError(f"{topic}: stamps out of order: message {i} has header stamp {int(stamps[i])} ns, "
-                                f"before the {int(stamps[i - 1])} ns of message {i - 1} (expected non-decreasing)")
 
 
 def _intrinsics(small: _Small, streams: dict[str, _Stream], cfg: RosbagImportConfig) -> tuple[CameraIntrinsics, dict]:
