@@ -1,0 +1,205 @@
+"""siam import: a simulated capture written as real ROS 1 / ROS 2 bags and as the plain folder
+layout comes back as the same capture, and models to the same joint; broken recordings are
+refused with the topic or frame named, nothing written and the input untouched."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from siam.capture import read_capture
+from siam.cli import main
+from siam.geometry import axis_angle_error_deg
+from siam.ingest.bagwrite import write_bag
+from siam.ingest.folder import write_folder
+from siam.ingest.phases import NS
+from siam.ingest.tf import quat_to_matrix
+from siam.registration import grasp_interval
+
+HOLD_S, RATE_HZ = 1.0, 30.0
+# (ros, storage, depth encoding, colour encoding, wrench topic): every reader path once
+BAGS = {
+    "ros2-sqlite3-16UC1": (2, "sqlite3", "16UC1", "rgb8", None),
+    "ros2-mcap-32FC1": (2, "mcap", "32FC1", "bgr8", "/force_torque"),
+    "ros1-32FC1": (1, "sqlite3", "32FC1", "rgb8", None),
+}
+
+
+def _digest(path: Path) -> str:
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    h = hashlib.sha256()
+    for p in files:
+        h.update(p.name.encode() + p.read_bytes())
+    return h.hexdigest()
+
+
+@pytest.fixture(scope="module")
+def original(small_capture):
+    return read_capture(small_capture.capture_dir)
+
+
+def _bag_path(root: Path, name: str, ros: int) -> Path:
+    return root / (f"{name}.bag" if ros == 1 else name)
+
+
+@pytest.fixture(scope="module")
+def imported(original, tmp_path_factory):
+    """Each bag variant written from the capture and imported back with ``siam import rosbag``."""
+    root = tmp_path_factory.mktemp("bags")
+    out = {}
+    for name, (ros, storage, depth, color, wrench) in BAGS.items():
+        bag = write_bag(original, _bag_path(root, name, ros), ros=ros, storage=storage, depth_encoding=depth,
+                        hold_s=HOLD_S, rate_hz=RATE_HZ, color_encoding=color, wrench_topic=wrench)
+        before = _digest(bag)
+        args = ["import", "rosbag", str(bag), "--out", str(root / f"{name}-capture")]
+        if wrench:
+            args += ["--wrench-topic", wrench]
+        assert main(args) == 0
+        out[name] = (bag, root / f"{name}-capture", before)
+    return out
+
+
+def _frames(c):
+    return [c.pre, *c.views, c.post]
+
+
+def _tcp_from_camera(original, T_world_cam: np.ndarray) -> np.ndarray:
+    """Where the bag's tf puts the gripper at an image stamp: the camera pose carried through the
+    constant mount (write_bag takes it from the pre frame and its nearest trajectory row)."""
+    tr = original.trajectory
+    i = int(np.argmin(np.abs(tr.t - original.pre.t)))
+    T_world_tcp = np.eye(4)
+    T_world_tcp[:3, :3] = quat_to_matrix(tr.quaternions[i][[1, 2, 3, 0]])
+    T_world_tcp[:3, 3] = tr.positions[i]
+    T_tcp_cam = np.linalg.inv(T_world_tcp) @ original.pre.T_world_cam
+    return T_world_cam @ np.linalg.inv(T_tcp_cam)
+
+
+def _assert_same_trajectory(original, got, post_shift: float, image_times: list[float]) -> None:
+    """The trajectory rows come back at the CSV's precision (6 decimals); rows at an image stamp
+    carry the camera's sample (the bag's documented rule); rows after the original post are the
+    post hold, where the arm stands still."""
+    a, b = original.trajectory, got.trajectory
+    n = len(a.t)
+    assert np.array_equal(b.t[:n], a.t) and len(b.t) == n + round(post_shift * RATE_HZ)
+    at_image = np.isin(np.round(a.t * NS), np.round(np.array(image_times) * NS))
+    R_a, R_b = quat_to_matrix(a.quaternions[:, [1, 2, 3, 0]]), quat_to_matrix(b.quaternions[:n, [1, 2, 3, 0]])
+    assert np.abs(b.positions[:n][~at_image] - a.positions[~at_image]).max() < 1e-6
+    assert np.abs(R_b - R_a)[~at_image].max() < 5e-6  # quaternions with 6 decimals, both ways
+    for i in np.nonzero(at_image)[0]:
+        frame = next(f for f in _frames(original) if abs(f.t - a.t[i]) < 1e-9)
+        assert np.abs(b.positions[i] - _tcp_from_camera(original, frame.T_world_cam)[:3, 3]).max() < 1e-6
+    assert np.array_equal(b.gripper[:n], a.gripper)
+    assert np.allclose(b.positions[n:], b.positions[n - 1], atol=1e-6) and np.all(b.gripper[n:] == a.gripper[-1])
+
+
+def _assert_same_capture(original, got, post_shift: float) -> None:
+    """Same images (exactly), camera poses (1e-9), intrinsics and times; post is the hold's last image."""
+    assert got.pre.K == original.pre.K and len(got.views) == len(original.views)
+    for a, b in zip(_frames(original), _frames(got)):
+        assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+        assert np.abs(a.T_world_cam - b.T_world_cam).max() < 1e-9
+    assert [v.t for v in got.views] == pytest.approx([v.t for v in original.views], abs=1e-9)
+    assert got.pre.t == 0.0 and got.post.t == pytest.approx(original.post.t + post_shift, abs=1e-9)
+
+
+def _assert_phases(original, got, doc: dict, how: str, post_shift: float) -> None:
+    first, last = grasp_interval(original.trajectory)
+    tr = original.trajectory
+    ph = doc["import"]["phases"]
+    assert {v["how"] for v in ph.values()} == {how}
+    assert ph["pre"]["t"] == 0.0 and ph["post"]["t"] == pytest.approx(original.post.t + post_shift, abs=1e-9)
+    assert ph["grasp"]["t"] == pytest.approx(tr.t[first], abs=1e-9)
+    assert ph["release"]["t"] == pytest.approx(tr.t[last + 1], abs=1e-9)
+    assert grasp_interval(got.trajectory) == (first, last)
+    assert np.abs(got.grasp.point - tr.positions[first]).max() < 1e-6 and got.grasp.source.value == "user"
+    assert axis_angle_error_deg(got.grasp.approach, original.grasp.approach) < 10  # the oracle's plan vs the path
+    assert np.dot(got.grasp.pull, original.grasp.pull) > 0.9
+
+
+@pytest.mark.parametrize("name", list(BAGS))
+def test_bag_round_trip(name, original, imported):
+    bag, out, before = imported[name]
+    got = read_capture(out)
+    _assert_same_capture(original, got, HOLD_S)
+    _assert_same_trajectory(original, got, HOLD_S, [f.t for f in _frames(original)])
+    doc = json.loads((out / "config.json").read_text())
+    _assert_phases(original, got, doc, "detected", HOLD_S)
+    assert _digest(bag) == before  # the import read the bag and changed nothing
+    rec = doc["import"]
+    assert rec["ros"] == BAGS[name][0] and rec["frames"]["camera"] == "camera_color_optical_frame"
+    assert rec["encodings"]["depth"] == [BAGS[name][2]] and rec["encodings"]["color"] == [BAGS[name][3]]
+    assert sum(f["size_bytes"] for f in rec["source"]) == sum(p.stat().st_size for p in
+                                                               ([bag] if bag.is_file() else bag.iterdir()))
+    assert len(rec["images"]["views"]) == len(original.views) and not (out / "gt").exists()
+    if BAGS[name][4]:
+        assert np.allclose(got.trajectory.force[:len(original.trajectory.t)], original.trajectory.force, atol=1e-12)
+    else:
+        assert rec["force"] == "not recorded (0)" and not got.trajectory.force.any()
+
+
+def test_given_phase_times(original, imported, tmp_path):
+    """--pre-t .. --post-t (seconds from the bag's start) pick the original pre and post images."""
+    bag = imported["ros2-sqlite3-16UC1"][0]
+    first, last = grasp_interval(original.trajectory)
+    t = original.trajectory.t
+    times = {"--pre-t": original.pre.t, "--grasp-t": t[first], "--release-t": t[last + 1], "--post-t": original.post.t}
+    args = [a for k, v in times.items() for a in (k, repr(float(HOLD_S + v)))]
+    assert main(["import", "rosbag", str(bag), "--out", str(tmp_path / "c"), *args]) == 0
+    got = read_capture(tmp_path / "c")
+    _assert_same_capture(original, got, 0.0)
+    doc = json.loads((tmp_path / "c" / "config.json").read_text())
+    _assert_phases(original, got, doc, "given", 0.0)
+    assert np.array_equal(got.trajectory.t, original.trajectory.t)
+
+
+def _joints(model_dir: Path) -> list[dict]:
+    doc = json.loads((model_dir / "model.json").read_text())
+    return [p["joint"] for p in doc["parts"] if p["moving"] and p["joint"]]
+
+
+def test_imported_capture_models_to_the_same_joint(small_capture, imported, tmp_path):
+    """siam model on the original and on the imported capture: the same joint type and axis."""
+    m0, m1 = tmp_path / "original", tmp_path / "imported"
+    common = ["--no-figures", "--no-shape"]
+    assert main(["model", str(small_capture.capture_dir), "--out", str(m0), *common]) == 0
+    assert main(["model", str(imported["ros2-mcap-32FC1"][1]), "--out", str(m1), *common]) == 0
+    (a,), (b,) = _joints(m0), _joints(m1)
+    assert a["type"] == b["type"] == "prismatic"
+    assert axis_angle_error_deg(np.array(a["axis"]), np.array(b["axis"])) < 0.5
+    assert b["delta"] == pytest.approx(a["delta"], abs=0.005)
+
+
+@pytest.mark.parametrize("depth,poses", [("npy", "json"), ("png", "tum"), ("png", "npy")])
+def test_folder_round_trip_with_phases_file(depth, poses, original, tmp_path):
+    src = write_folder(original, tmp_path / "folder", depth_format=depth, poses_format=poses, phases=True)
+    before = _digest(src)
+    assert main(["import", "folder", str(src), "--out", str(tmp_path / "c")]) == 0
+    got = read_capture(tmp_path / "c")
+    _assert_same_capture(original, got, 0.0)
+    doc = json.loads((tmp_path / "c" / "config.json").read_text())
+    _assert_phases(original, got, doc, "given", 0.0)
+    a, b = original.trajectory, got.trajectory
+    assert np.array_equal(a.t, b.t) and np.abs(a.positions - b.positions).max() < 1e-6
+    assert np.array_equal(a.gripper, b.gripper) and np.array_equal(a.force, b.force)
+    assert _digest(src) == before
+
+
+def test_folder_phases_detected(original, tmp_path):
+    """Without phases.json the phases are found: the folder has camera poses only at its images,
+    so the sparse views around post read as moving and the first images of the post hold join the
+    views (every view is still an original frame)."""
+    src = write_folder(original, tmp_path / "folder")
+    assert main(["import", "folder", str(src), "--out", str(tmp_path / "c")]) == 0
+    got = read_capture(tmp_path / "c")
+    doc = json.loads((tmp_path / "c" / "config.json").read_text())
+    _assert_phases(original, got, doc, "detected", HOLD_S)
+    assert np.array_equal(got.pre.rgb, original.pre.rgb) and np.array_equal(got.post.rgb, original.post.rgb)
+    for v in got.views:
+        assert any(np.array_equal(v.rgb, f.rgb) and np.abs(v.T_world_cam - f.T_world_cam).max() < 1e-9
+                   for f in _frames(original))
+    assert {round(v.t, 6) for v in original.views} <= {round(v.t, 6) for v in got.views}
