@@ -196,7 +196,8 @@ def realistic_depth(depth: np.ndarray, rgb: np.ndarray, K: CameraIntrinsics, rng
     lost = edge & ~flying & (rng.random(depth.shape) < cfg.edge_dropout)
     luma = _luma(rgb)
     dark = rng.random(depth.shape) < cfg.dark_dropout * np.clip((cfg.dark_luma - luma) / cfg.dark_luma, 0.0, 1.0)
-    bad = shadow | lost | dark | (luma >= cfg.saturated_luma) | (_normal_angle_deg(exact, K) > cfg.grazing_deg)
+    grazing = ~edge & (_normal_angle_deg(exact, K) > cfg.grazing_deg)  # an edge's own pixels fly or drop above
+    bad = shadow | lost | dark | grazing | (luma >= cfg.saturated_luma)
     bad |= ndimage.binary_dilation(_holes(depth.shape, rng, cfg) & valid, iterations=1)
     out[~valid | bad | (out < cfg.min_depth_m) | (out > cfg.max_depth_m)] = 0.0
     return out
