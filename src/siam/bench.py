@@ -58,6 +58,8 @@ class BenchConfig(StageConfigs):
     """The depth sensor model (``siam simulate --noise``): structured, or the D435-like realistic one."""
     pose_error: bool = False
     """Camera poses with a hand-eye calibration and repeatability error (``siam simulate --pose-error``)."""
+    align_post: bool = True
+    """Model with the post frame laid onto the pre frame (``siam model --align-post``)."""
     keep_captures: bool = True
     """Keep every capture and model folder (else only the summary)."""
     model: bool = True
@@ -360,7 +362,8 @@ def _variant_config(cfg: BenchConfig, flags: dict, capture: Path, out: Path, sha
     flags = dict(flags)
     if "kinematics" in flags:
         stages = replace(stages, kinematics=replace(stages.kinematics, **flags.pop("kinematics")))
-    return ModelConfig(capture=capture, out=out, figures=False, overwrite=True, shape=shape, **vars(stages), **flags)
+    return ModelConfig(capture=capture, out=out, figures=False, overwrite=True, shape=shape, align_post=cfg.align_post,
+                       **vars(stages), **flags)
 
 
 def _verify_row(urdf: Path) -> VerifyScore:
