@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,7 @@ import pytest
 from siam.capture import read_capture
 from siam.cli import main
 from siam.geometry import axis_angle_error_deg
-from siam.ingest.bagwrite import write_bag
+from siam.ingest.bagwrite import TOPICS, bag_messages, write_bag, write_messages
 from siam.ingest.folder import write_folder
 from siam.ingest.phases import NS
 from siam.ingest.tf import quat_to_matrix
@@ -203,3 +204,161 @@ def test_folder_phases_detected(original, tmp_path):
         assert any(np.array_equal(v.rgb, f.rgb) and np.abs(v.T_world_cam - f.T_world_cam).max() < 1e-9
                    for f in _frames(original))
     assert {round(v.t, 6) for v in original.views} <= {round(v.t, 6) for v in got.views}
+
+
+# --- bad inputs: exit 2, the problem named, nothing written, the input unchanged ----------------
+
+
+def _drop(topic: str):
+    return lambda msgs: [m for m in msgs if m.topic != topic]
+
+
+def _crop_depth(msgs):
+    for m in msgs:
+        if m.topic == TOPICS["depth"]:
+            m.msg = replace(m.msg, height=100, data=m.msg.data[: 100 * m.msg.step].copy())
+    return msgs
+
+
+def _never_close(msgs):
+    for m in msgs:
+        if m.topic == TOPICS["joints"]:
+            m.msg = replace(m.msg, position=np.zeros(1))
+    return msgs
+
+
+def _swap_stamps(topic: str, i: int):
+    def change(msgs):
+        mine = [m for m in msgs if m.topic == topic]
+        a, b = mine[i].msg, mine[i + 1].msg
+        if topic == "/tf":
+            ta, tb = a.transforms[0], b.transforms[0]
+            a.transforms[0], b.transforms[0] = replace(ta, header=tb.header), replace(tb, header=ta.header)
+        else:
+            mine[i].msg, mine[i + 1].msg = replace(a, header=b.header), replace(b, header=a.header)
+        return msgs
+    return change
+
+
+def _encoding(enc: str):
+    def change(msgs):
+        for m in msgs:
+            if m.topic == TOPICS["color"]:
+                m.msg = replace(m.msg, encoding=enc)
+        return msgs
+    return change
+
+
+BROKEN = {
+    "missing topic": (_drop(TOPICS["joints"]), ["topic /joint_states", "is not in the bag", "/camera/color/image_raw ("]),
+    "no tf path": (_drop("/tf_static"), ["no tf path", "'camera_color_optical_frame'", "'link_base'", "link_eef"]),
+    "image sizes": (_crop_depth, [TOPICS["depth"], "160x100", "160x120", TOPICS["info"]]),
+    "gripper never closes": (_never_close, ["/joint_states drive_joint", "never closes"]),
+    "unsorted images": (_swap_stamps(TOPICS["color"], 5), [TOPICS["color"], "stamps out of order", "message 6"]),
+    "unsorted tf": (_swap_stamps("/tf", 40), ["/tf", "stamps out of order", "'link_base' -> 'link_eef'"]),
+    "encoding": (_encoding("mono8"), [TOPICS["color"], "unsupported encoding 'mono8'", "rgb8"]),
+}
+
+
+def _refused(args: list[str], source: Path, out: Path, capsys, needles: list[str]) -> str:
+    before = _digest(source)
+    assert main([*args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    for needle in needles:
+        assert needle in err, (needle, err)
+    assert not out.exists() and not any(p.name.startswith(f".{out.name}.") for p in out.parent.iterdir())
+    assert _digest(source) == before
+    return err
+
+
+@pytest.mark.parametrize("case", list(BROKEN))
+def test_broken_bag_is_refused(case, original, tmp_path, capsys):
+    change, needles = BROKEN[case]
+    bag = write_messages(change(bag_messages(original, hold_s=0.5)), tmp_path / "bag")
+    _refused(["import", "rosbag", str(bag)], bag, tmp_path / "capture", capsys, needles)
+
+
+def test_not_a_bag_is_refused(tmp_path, capsys):
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"not a bag at all\n" * 10)
+    _refused(["import", "rosbag", str(junk)], junk, tmp_path / "c", capsys, [str(junk), "not a readable bag"])
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    (folder / "data.db3").write_bytes(b"SQLite format 3\0" + b"\0" * 100)
+    _refused(["import", "rosbag", str(folder)], folder, tmp_path / "c", capsys, ["metadata.yaml", "not a bag"])
+    _refused(["import", "rosbag", str(folder / "data.db3")], folder, tmp_path / "c", capsys, ["not a readable bag"])
+    text = tmp_path / "notes.txt"
+    text.write_text("hello")
+    _refused(["import", "rosbag", str(text)], text, tmp_path / "c", capsys, ["not a bag", ".txt"])
+
+
+def test_wrong_message_type_and_missing_joint(imported, tmp_path, capsys):
+    bag = imported["ros1-32FC1"][0]
+    _refused(["import", "rosbag", str(bag), "--joint-topic", "/tf"], bag, tmp_path / "c", capsys,
+             ["topic /tf: expected sensor_msgs/msg/JointState, got tf2_msgs/msg/TFMessage"])
+    _refused(["import", "rosbag", str(bag), "--gripper-joint", "finger_joint"], bag, tmp_path / "c", capsys,
+             ["'finger_joint'", "drive_joint"])
+    _refused(["import", "rosbag", str(bag), "--gripper-frame", "tool0"], bag, tmp_path / "c", capsys,
+             ["'tool0'", "--gripper-frame", "'link_base'"])
+
+
+def test_existing_out_is_refused_unless_overwrite(imported, tmp_path, capsys):
+    bag, done, _ = imported["ros2-sqlite3-16UC1"]
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "mine.txt").write_text("keep")
+    assert main(["import", "rosbag", str(bag), "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err and (out / "mine.txt").read_text() == "keep"
+    assert main(["import", "rosbag", str(bag), "--out", str(out), "--overwrite"]) == 2
+    assert (out / "mine.txt").read_text() == "keep"
+    assert main(["import", "rosbag", str(bag), "--out", str(done), "--overwrite"]) == 0
+    assert main(["import", "rosbag", str(bag), "--out", str(bag)]) == 2  # never into the input
+
+
+def test_import_needs_a_known_name(capsys):
+    assert main(["import"]) == 2
+    assert "import: expected one of rosbag, folder, got nothing" in capsys.readouterr().err
+    assert main(["import", "zip"]) == 2
+    assert "got zip" in capsys.readouterr().err
+
+
+def _break_folder(name: str, src: Path) -> None:
+    if name == "missing trajectory":
+        (src / "trajectory.csv").unlink()
+    elif name == "depth size":
+        from PIL import Image as PILImage
+        PILImage.fromarray(np.zeros((100, 160), np.uint16)).save(src / "depth" / "view_000.png")
+    elif name == "unsorted images":
+        lines = (src / "images.csv").read_text().splitlines()
+        lines[3], lines[4] = lines[4], lines[3]
+        (src / "images.csv").write_text("\n".join(lines) + "\n")
+    elif name == "gripper never closes":
+        lines = (src / "trajectory.csv").read_text().splitlines()
+        rows = [r.split(",") for r in lines[1:]]
+        (src / "trajectory.csv").write_text("\n".join([lines[0]] + [",".join(r[:8] + ["0.0"] + r[9:]) for r in rows]))
+
+
+FOLDER_BROKEN = {
+    "missing trajectory": ["trajectory.csv", "file is missing"],
+    "depth size": ["depth/view_000.png", "160x100", "160x120"],
+    "unsorted images": ["images.csv", "stamps out of order"],
+    "gripper never closes": ["trajectory.csv gripper", "never closes"],
+}
+
+
+@pytest.mark.parametrize("case", list(FOLDER_BROKEN))
+def test_broken_folder_is_refused(case, original, tmp_path, capsys):
+    src = write_folder(original, tmp_path / "folder", hold_s=0.5)
+    _break_folder(case, src)
+    _refused(["import", "folder", str(src)], src, tmp_path / "c", capsys, FOLDER_BROKEN[case])
+
+
+@pytest.mark.parametrize("name", ["rosbag", "folder"])
+def test_every_import_flag_has_its_own_help(name):
+    from siam.cli import IMPORTERS
+    from siam.cli_help import options
+
+    rows = options(IMPORTERS[name])
+    assert rows and [r[0] for r in rows if not r[3]] == []
+    docs = [r[3] for r in rows]
+    assert not {d for d in docs if docs.count(d) > 1}

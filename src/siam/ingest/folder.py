@@ -280,7 +280,7 @@ def import_folder(cfg: FolderImportConfig) -> ImportResult:
         return camera.lookup("world", "camera", t)
 
     phases, pre, post, post_first = find_phases(image_ns, camera_at, traj_ns, fraction, _given(folder), cfg.phases,
-                                                str(folder))
+                                                str(folder), "trajectory.csv gripper")
     chosen = [pre, *choose_views(image_ns, pre + 1, post_first, cfg.views), post]
     images = [Image(*_read_pixels(folder, rgbs[i], depths[i], scale), poses[i], int(image_ns[i])) for i in chosen]
     path = GripperPath(traj_ns, traj_poses, fraction, force)

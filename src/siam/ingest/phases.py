@@ -190,19 +190,20 @@ def _nearest(stamps: np.ndarray, t_ns: int, what: str, where: str, tolerance_ns:
 
 
 def find_phases(image_ns: np.ndarray, camera_at: Callable[[np.ndarray], np.ndarray], grip_ns: np.ndarray,
-                fraction: np.ndarray, given: dict[str, int | None], cfg: PhaseConfig, where: str
+                fraction: np.ndarray, given: dict[str, int | None], cfg: PhaseConfig, where: str, gripper: str
                 ) -> tuple[Phases, int, int, int]:
     """The phases of a recording, with the indices of the pre image, the post image and the image
     that ends the views. ``given`` holds the stamps (ns) the user gave for pre, grasp, release and
-    post (None: find it); a given pre or post is the image nearest to it (within 0.5 s)."""
+    post (None: find it); a given pre or post is the image nearest to it (within 0.5 s).
+    ``gripper`` names where the gripper state comes from, for the messages."""
     grasp, release = given.get("grasp"), given.get("release")
     if grasp is None:
-        grasp, found = gripper_events(grip_ns, fraction, cfg.grasp_threshold, where)
+        grasp, found = gripper_events(grip_ns, fraction, cfg.grasp_threshold, f"{where}: {gripper}")
         release = found if release is None else release
     elif release is None:
         later = np.nonzero((grip_ns > grasp) & (fraction <= cfg.grasp_threshold))[0]
         if not len(later):
-            raise InvalidInputError(f"{where}: the gripper never opens after the given grasp at {grasp} ns; "
+            raise InvalidInputError(f"{where}: {gripper}: the gripper never opens after the given grasp at {grasp} ns; "
                                     "give --release-t")
         release = int(grip_ns[later[0]])
     if not grasp < release:

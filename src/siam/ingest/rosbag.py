@@ -363,7 +363,8 @@ def _choose(reader: AnyReader, cfg: RosbagImportConfig, small: _Small, streams: 
         return small.tf.lookup(cfg.base_frame, camera_frame, t)
 
     phases, pre, post, post_first = find_phases(image_ns, camera_at, grip_ns, fraction,
-                                                _given(cfg, reader.start_time), cfg.phases, str(cfg.bag))
+                                                _given(cfg, reader.start_time), cfg.phases, str(cfg.bag),
+                                                f"{cfg.joint_topic} {cfg.gripper_joint}")
     return phases, [pre, *choose_views(image_ns, pre + 1, post_first, cfg.views), post]
 
 
