@@ -204,8 +204,12 @@ def _read_small(reader: AnyReader, conns: dict[str, list], cfg: RosbagImportConf
         elif conn.topic == cfg.joint_topic:
             small.joint_names.update(msg.name)
             if cfg.gripper_joint in msg.name:
+                i = list(msg.name).index(cfg.gripper_joint)
+                if i >= len(msg.position):
+                    raise InvalidInputError(f"{conn.topic}: message at {stamp_ns(msg.header)} ns names {len(msg.name)} "
+                                            f"joints but holds {len(msg.position)} positions")
                 small.joint_ns.append(stamp_ns(msg.header))
-                small.joint_pos.append(float(msg.position[list(msg.name).index(cfg.gripper_joint)]))
+                small.joint_pos.append(float(msg.position[i]))
         else:
             f = msg.wrench.force
             small.wrench_ns.append(stamp_ns(msg.header))
@@ -299,15 +303,19 @@ def _pixels(msg, topic: str, dtype, channels: int) -> np.ndarray:
 
 
 def _read_images(reader: AnyReader, conns: dict[str, list], cfg: RosbagImportConfig,
-                 wanted: dict[str, set[int]], log_range: tuple[int, int]) -> dict[tuple[str, int], np.ndarray]:
-    """The pixels of the wanted images (by topic and header stamp)."""
+                 wanted: list[tuple[str, int, int]]) -> dict[tuple[str, int], np.ndarray]:
+    """The pixels of the wanted images (topic, header stamp, log time), each read at its log time
+    alone (the storages index messages by time)."""
     out: dict[tuple[str, int], np.ndarray] = {}
-    for conn, _, raw in reader.messages(connections=conns["color"] + conns["depth"], start=log_range[0],
-                                        stop=log_range[1] + 1):
-        msg = reader.deserialize(raw, conn.msgtype)
-        key = (conn.topic, stamp_ns(msg.header))
-        if key[1] in wanted[conn.topic] and key not in out:
-            out[key] = decode_color(msg, conn.topic) if conn.topic == cfg.color_topic else decode_depth(msg, conn.topic)
+    by_topic = {cfg.color_topic: conns["color"], cfg.depth_topic: conns["depth"]}
+    for topic, stamp, log_ns in wanted:
+        if (topic, stamp) in out:
+            continue
+        for conn, _, raw in reader.messages(connections=by_topic[topic], start=log_ns, stop=log_ns + 1):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if stamp_ns(msg.header) == stamp:
+                out[(topic, stamp)] = decode_color(msg, topic) if topic == cfg.color_topic else decode_depth(msg, topic)
+                break
     return out
 
 
@@ -353,6 +361,22 @@ def _given(cfg: RosbagImportConfig, start_ns: int) -> dict[str, int | None]:
     return {k: None if v is None else start_ns + int(round(v * NS)) for k, v in times.items()}
 
 
+def _posed(stream: _Stream, tf: TfBuffer, cfg: RosbagImportConfig, camera_frame: str) -> tuple[_Stream, int]:
+    """The colour images that tf gives a camera pose (a recording's first images may come before
+    its first transform), and how many were left out.
+
+    Raises:
+        InvalidInputError: no colour image has a camera pose.
+    """
+    lo, hi = tf.time_range(cfg.base_frame, camera_frame)
+    keep = [i for i, t in enumerate(stream.stamps) if lo <= t <= hi]
+    if not keep:
+        raise InvalidInputError(f"{cfg.color_topic}: no image lies in the time range of the tf path from "
+                                f"{camera_frame!r} to {cfg.base_frame!r} ({lo} .. {hi} ns)")
+    kept = _Stream([stream.stamps[i] for i in keep], [stream.log_ns[i] for i in keep], stream.shape, stream.frame_ids)
+    return kept, len(stream.stamps) - len(keep)
+
+
 def _choose(reader: AnyReader, cfg: RosbagImportConfig, small: _Small, streams: dict[str, _Stream],
             camera_frame: str):
     """The phases and the chosen images' indices: pre, the views, post."""
@@ -376,9 +400,9 @@ def _images(reader: AnyReader, conns: dict[str, list], cfg: RosbagImportConfig, 
     depth_all = np.asarray(depth.stamps, np.int64)
     d = pair_nearest(depth_all, color_ns, int(cfg.pair_tolerance_s * NS), cfg.depth_topic,
                      lambda i: f"the colour image at {int(color_ns[i])} ns (--pair-tolerance-s)")
-    logs = [color.log_ns[i] for i in chosen] + [depth.log_ns[i] for i in d]
-    pixels = _read_images(reader, conns, cfg, {cfg.color_topic: set(color_ns.tolist()),
-                                               cfg.depth_topic: set(depth_all[d].tolist())}, (min(logs), max(logs)))
+    wanted = [(cfg.color_topic, int(color.stamps[i]), color.log_ns[i]) for i in chosen]
+    wanted += [(cfg.depth_topic, int(depth.stamps[j]), depth.log_ns[j]) for j in d]
+    pixels = _read_images(reader, conns, cfg, wanted)
     poses = small.tf.lookup(cfg.base_frame, camera_frame, color_ns)
     return [Image(pixels[(cfg.color_topic, int(c))], pixels[(cfg.depth_topic, int(depth_all[j]))], T, int(c))
             for c, j, T in zip(color_ns, d, poses)]
@@ -392,6 +416,7 @@ def _read_bag(reader: AnyReader, cfg: RosbagImportConfig):
     K, camera_doc = _intrinsics(small, streams, cfg)
     camera_frame = (cfg.camera_frame or next(iter(streams[cfg.color_topic].frame_ids))).lstrip("/")
     _check_frames(small.tf, cfg, camera_frame)
+    streams[cfg.color_topic], n_unposed = _posed(streams[cfg.color_topic], small.tf, cfg, camera_frame)
     phases, chosen = _choose(reader, cfg, small, streams, camera_frame)
     images = _images(reader, conns, cfg, small, streams, chosen, camera_frame)
     path = _gripper_path(small, cfg, phases.pre_ns, phases.post_ns)
@@ -404,7 +429,8 @@ def _read_bag(reader: AnyReader, cfg: RosbagImportConfig):
                    "joint_states": cfg.joint_topic, "wrench": cfg.wrench_topic,
                    "tf": sorted({c.topic for c in conns["tf"]})},
         "messages": {"color": len(streams[cfg.color_topic].stamps), "depth": len(streams[cfg.depth_topic].stamps),
-                     "gripper_states": len(small.joint_ns), "tf_repeated_samples_ignored": small.tf.repeated_samples},
+                     "gripper_states": len(small.joint_ns), "tf_repeated_samples_ignored": small.tf.repeated_samples,
+                     "color_without_camera_pose_ignored": n_unposed},
         "encodings": {"color": sorted(e for *_, e in streams[cfg.color_topic].shape),
                       "depth": sorted(e for *_, e in streams[cfg.depth_topic].shape)},
         "frames": {"base (world)": cfg.base_frame, "gripper": cfg.gripper_frame, "camera": camera_frame,

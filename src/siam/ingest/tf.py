@@ -154,6 +154,19 @@ class TfBuffer:
                 raise InvalidInputError(f"/tf: the frames above {frame!r} form a loop: {' -> '.join(chain)}")
         return chain
 
+    def time_range(self, target: str, source: str) -> tuple[int, int]:
+        """The times (ns) at which ``T_target_source`` can be read: within every dynamic edge's
+        samples on the path (plus the tolerance); all times when the path is static."""
+        up_source, up_target = self._chain(source), self._chain(target)
+        common = next((f for f in up_source if f in up_target), None)
+        path = up_source[: up_source.index(common)] + up_target[: up_target.index(common)] if common else []
+        lo, hi = -(2**62), 2**62
+        for child in path:
+            edge = self._edges[child]
+            if not edge.static:
+                lo, hi = max(lo, edge.stamps[0] - self.tolerance_ns), min(hi, edge.stamps[-1] + self.tolerance_ns)
+        return lo, hi
+
     def has_path(self, target: str, source: str) -> bool:
         return bool(set(self._chain(target)) & set(self._chain(source)))
 
