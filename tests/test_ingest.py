@@ -362,3 +362,35 @@ def test_every_import_flag_has_its_own_help(name):
     assert rows and [r[0] for r in rows if not r[3]] == []
     docs = [r[3] for r in rows]
     assert not {d for d in docs if docs.count(d) > 1}
+
+
+# --- the tf buffer ------------------------------------------------------------------------------
+
+
+def _rot_z(deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    return np.array([0.0, 0.0, np.sin(a / 2), np.cos(a / 2)])  # x y z w
+
+
+def test_tf_buffer_interpolates_and_chains():
+    from siam.errors import InvalidInputError
+    from siam.ingest.tf import TfBuffer
+
+    tf = TfBuffer(tolerance_ns=10)
+    tf.add("base", "eef", 0, (0, 0, 0), _rot_z(0), False, "/tf")
+    tf.add("base", "eef", 1000, (1, 0, 0), _rot_z(90), False, "/tf")
+    tf.add("eef", "cam", 0, (0, 1, 0), _rot_z(0), True, "/tf_static")
+    T = tf.lookup("base", "cam", [500])[0]
+    c, s = np.cos(np.radians(45)), np.sin(np.radians(45))
+    assert np.allclose(T[:3, :3], [[c, -s, 0], [s, c, 0], [0, 0, 1]], atol=1e-12)  # slerp halfway: 45 degrees
+    assert np.allclose(T[:3, 3], [0.5 - s, c, 0], atol=1e-12)  # eef halfway, cam 1 m along its rotated y
+    assert np.allclose(tf.lookup("cam", "base", [500])[0], np.linalg.inv(T), atol=1e-12)
+    assert np.allclose(tf.lookup("base", "eef", [1005])[0][:3, 3], [1, 0, 0])  # within the tolerance: the last sample
+    with pytest.raises(InvalidInputError, match="edge 'base' -> 'eef' has samples from 0 to 1000 ns"):
+        tf.lookup("base", "cam", [1011])
+    with pytest.raises(InvalidInputError, match="no tf path from frame 'cam' to frame 'world'"):
+        tf.lookup("world", "cam", [0])
+    with pytest.raises(InvalidInputError, match="frame 'cam' has two parents, 'eef' and 'base'"):
+        tf.add("base", "cam", 0, (0, 0, 0), _rot_z(0), True, "/tf_static")
+    with pytest.raises(InvalidInputError, match="stamps out of order"):
+        tf.add("base", "eef", 999, (0, 0, 0), _rot_z(0), False, "/tf")

@@ -213,12 +213,12 @@ def _poses(folder: Path, stamps: np.ndarray) -> np.ndarray:
                                     f"({stamps[i] / NS}); expected one pose per image, in order")
         T = pose_matrices(data[:, 1:4], data[:, 4:8])
     else:
+        doc = None if path.suffix == ".npy" else _json(path)
         try:
-            raw = np.load(path, allow_pickle=False) if path.suffix == ".npy" else \
-                np.asarray(_json(path).get("T_world_cam") if isinstance(_json(path), dict) else None, dtype=np.float64)
+            T = np.asarray(np.load(path, allow_pickle=False) if doc is None else
+                           (doc.get("T_world_cam") if isinstance(doc, dict) else None), dtype=np.float64)
         except (OSError, ValueError, TypeError) as exc:
             raise InvalidInputError(f"{path}: expected N x 4 x 4 camera-to-world matrices ({exc})") from exc
-        T = np.asarray(raw, dtype=np.float64)
         if T.ndim != 3 or T.shape[1:] != (4, 4):
             raise InvalidInputError(f"{path}: expected N x 4 x 4 camera-to-world matrices (T_world_cam), got shape "
                                     f"{T.shape}")
