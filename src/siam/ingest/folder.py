@@ -20,7 +20,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 import tyro
@@ -66,7 +66,7 @@ class FolderImportConfig:
     phases: PhaseConfig = field(default_factory=PhaseConfig)
     """How the phases are found when phases.json does not give them."""
 
-    POSITIVE = frozenset({"views"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"views"})
 
     def __post_init__(self) -> None:
         check_config(self)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -49,9 +50,9 @@ class PhaseConfig:
     pull_m: float = 0.01
     """The grasp's pull direction: the gripper's travel over this distance after it closed."""
 
-    POSITIVE = frozenset({"still_mm", "still_deg", "still_window_s", "same_pose_mm", "same_pose_deg", "approach_m",
-                          "pull_m"})
-    SHARES = frozenset({"grasp_threshold"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"still_mm", "still_deg", "still_window_s", "same_pose_mm",
+                                                    "same_pose_deg", "approach_m", "pull_m"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"grasp_threshold"})
 
     def __post_init__(self) -> None:
         check_config(self)

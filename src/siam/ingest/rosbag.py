@@ -14,6 +14,7 @@ import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import tyro
@@ -106,8 +107,9 @@ class RosbagImportConfig:
     phases: PhaseConfig = field(default_factory=PhaseConfig)
     """How the phases are found when not given."""
 
-    POSITIVE = frozenset({"views", "pair_tolerance_s"})
-    SIGNED = frozenset({"gripper_open", "gripper_closed", "pre_t", "grasp_t", "release_t", "post_t"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"views", "pair_tolerance_s"})
+    SIGNED: ClassVar[frozenset[str]] = frozenset({"gripper_open", "gripper_closed", "pre_t", "grasp_t", "release_t",
+                                                  "post_t"})
 
     def __post_init__(self) -> None:
         extra = [] if self.gripper_open != self.gripper_closed else [
@@ -337,10 +339,14 @@ def _gripper_path(small: _Small, cfg: RosbagImportConfig, lo_ns: int, hi_ns: int
     stamps, fraction = stamps[keep], fraction[keep]
     force = np.zeros(len(stamps))
     if cfg.wrench_topic is not None:
-        check_sorted(np.asarray(small.wrench_ns, np.int64), cfg.wrench_topic)
-        if not small.wrench_ns:
-            raise InvalidInputError(f"{cfg.wrench_topic}: no geometry_msgs/WrenchStamped message in the bag")
-        force = np.interp(stamps, np.asarray(small.wrench_ns, np.int64), np.asarray(small.wrench))
+        wrench_ns = np.asarray(small.wrench_ns, np.int64)
+        check_sorted(wrench_ns, cfg.wrench_topic)
+        tol = int(cfg.tf_tolerance_s * NS)
+        if not len(wrench_ns) or len(stamps) and (stamps[0] < wrench_ns[0] - tol or stamps[-1] > wrench_ns[-1] + tol):
+            got = f"{wrench_ns[0]} .. {wrench_ns[-1]} ns" if len(wrench_ns) else "no messages"
+            raise InvalidInputError(f"{cfg.wrench_topic}: expected wrenches over the trajectory, {stamps[0]} .. "
+                                    f"{stamps[-1]} ns (within --tf-tolerance-s), got {got}")
+        force = np.interp(stamps, wrench_ns, np.asarray(small.wrench))
     poses = small.tf.lookup(cfg.base_frame, cfg.gripper_frame, stamps) if len(stamps) else np.zeros((0, 4, 4))
     return GripperPath(stamps, poses, fraction, force)
 
