@@ -338,7 +338,19 @@ def _break_folder(name: str, src: Path) -> None:
         (src / "trajectory.csv").write_text("\n".join([lines[0]] + [",".join(r[:8] + ["0.0"] + r[9:]) for r in rows]))
 
 
+    elif name == "poses count":
+        lines = (src / "poses.txt").read_text().splitlines()
+        (src / "poses.txt").write_text("\n".join(lines[:-1]) + "\n")
+    elif name == "poses time":
+        lines = (src / "poses.txt").read_text().splitlines()
+        t, *rest = lines[5].split()
+        lines[5] = " ".join([repr(float(t) + 0.01), *rest])
+        (src / "poses.txt").write_text("\n".join(lines) + "\n")
+
+
 FOLDER_BROKEN = {
+    "poses count": ["poses.txt", "expected one pose per row of images.csv"],
+    "poses time": ["poses.txt", "pose 5", "is not that of images.csv row 5"],
     "missing trajectory": ["trajectory.csv", "file is missing"],
     "depth size": ["depth/view_000.png", "160x100", "160x120"],
     "unsorted images": ["images.csv", "stamps out of order"],
@@ -394,3 +406,29 @@ def test_tf_buffer_interpolates_and_chains():
         tf.add("base", "cam", 0, (0, 0, 0), _rot_z(0), True, "/tf_static")
     with pytest.raises(InvalidInputError, match="stamps out of order"):
         tf.add("base", "eef", 999, (0, 0, 0), _rot_z(0), False, "/tf")
+
+
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8", "bgra8"])
+def test_colour_encodings_decode_to_rgb(encoding):
+    from siam.ingest.bagwrite import _Builder
+    from siam.ingest.rosbag import decode_color
+
+    rgb = np.random.default_rng(0).integers(0, 256, (4, 5, 3), dtype=np.uint8)
+    order = [0, 1, 2] if encoding.startswith("rgb") else [2, 1, 0]
+    pixels = rgb[..., order]
+    if encoding.endswith("a8"):
+        pixels = np.concatenate([pixels, np.full((4, 5, 1), 7, np.uint8)], axis=2)
+    msg = _Builder(2).image(0, pixels, encoding)
+    assert np.array_equal(decode_color(msg, "/c"), rgb)
+
+
+def test_big_endian_and_invalid_depth():
+    from siam.ingest.bagwrite import _Builder
+    from siam.ingest.rosbag import decode_depth
+
+    mm = np.array([[0, 1, 1500], [65535, 2, 3]], dtype=">u2")
+    msg = replace(_Builder(1).image(0, mm, "16UC1"), is_bigendian=1)
+    assert np.array_equal(decode_depth(msg, "/d"), mm.astype(np.float32) * np.float32(0.001))
+    metres = np.array([[np.nan, -1.0, 0.5], [np.inf, 0.0, 2.0]], dtype="<f4")
+    assert np.array_equal(decode_depth(_Builder(2).image(0, metres, "32FC1"), "/d"),
+                          np.array([[0, 0, 0.5], [0, 0, 2.0]], np.float32))

@@ -209,8 +209,8 @@ def _poses(folder: Path, stamps: np.ndarray) -> np.ndarray:
         data = _numbers(path, rows, ["t", "tx", "ty", "tz", "qx", "qy", "qz", "qw"])
         if len(data) == len(stamps) and np.any(np.abs(np.round(data[:, 0] * NS) - stamps) > NS // 1000):
             i = int(np.argmax(np.abs(np.round(data[:, 0] * NS) - stamps)))
-            raise InvalidInputError(f"{path}: line {i + 1}: time {data[i, 0]} is not that of images.csv row {i + 1} "
-                                    f"({stamps[i] / NS}); expected one pose per image, in order")
+            raise InvalidInputError(f"{path}: pose {i + 1} (comments left out): time {data[i, 0]} is not that of "
+                                    f"images.csv row {i + 1} ({stamps[i] / NS}); expected one pose per image, in order")
         T = pose_matrices(data[:, 1:4], data[:, 4:8])
     else:
         doc = None if path.suffix == ".npy" else _json(path)
