@@ -155,10 +155,12 @@ class ImportResult:
     wall_s: float
 
 
-def check_sorted(stamps: np.ndarray, topic: str) -> None:
-    """Raises InvalidInputError naming the topic when its header stamps go back in time."""
+def check_sorted(stamps: np.ndarray, topic: str, item: str = "message") -> None:
+    """Raises InvalidInputError naming the topic (or file) when its stamps go back in time;
+    ``item`` names its entries (messages, counted from 0; rows, from 1)."""
     back = np.nonzero(np.diff(stamps) < 0)[0]
     if len(back):
         i = int(back[0]) + 1
-        raise InvalidInputError(f"{topic}: stamps out of order: message {i} has header stamp {int(stamps[i])} ns, "
-                                f"before the {int(stamps[i - 1])} ns of message {i - 1} (expected non-decreasing)")
+        k = i + (item == "row")
+        raise InvalidInputError(f"{topic}: stamps out of order: {item} {k} has stamp {int(stamps[i])} ns, before the "
+                                f"{int(stamps[i - 1])} ns of {item} {k - 1} (expected non-decreasing)")

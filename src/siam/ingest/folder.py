@@ -142,7 +142,7 @@ def _images_table(folder: Path, K: CameraIntrinsics, scale: float | None) -> tup
     except (ValueError, IndexError) as exc:
         raise InvalidInputError(f"{path}: every row must be t,rgb,depth ({exc})") from exc
     stamps = np.round(t * NS).astype(np.int64)
-    check_sorted(stamps, str(path))
+    check_sorted(stamps, str(path), "row")
     rgbs, depths = [r[1] for r in rows], [r[2] for r in rows]
     for rel in sorted(set(rgbs)):
         problems += _image_problems(folder, rel, K, "rgb")
@@ -233,7 +233,7 @@ def _trajectory(folder: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     columns, rows = _csv_rows(path, TRAJECTORY_COLUMNS, ("force",))
     data = _numbers(path, rows, columns)
     stamps = np.round(data[:, 0] * NS).astype(np.int64)
-    check_sorted(stamps, str(path))
+    check_sorted(stamps, str(path), "row")
     q_xyzw = data[:, [5, 6, 7, 4]]
     if np.any(np.abs(np.linalg.norm(q_xyzw, axis=1) - 1) > 1e-3):
         raise InvalidInputError(f"{path}: qw,qx,qy,qz: expected unit quaternions (within 1e-3)")

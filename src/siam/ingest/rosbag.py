@@ -466,6 +466,10 @@ def import_rosbag(cfg: RosbagImportConfig) -> ImportResult:
             capture, record = _read_bag(reader, cfg)
     except READ_ERRORS as exc:
         raise InvalidInputError(f"{cfg.bag}: not a readable bag ({type(exc).__name__}: {str(exc)[:300]})") from exc
+    except InvalidInputError as exc:
+        if str(exc).startswith(str(cfg.bag)):
+            raise
+        raise InvalidInputError(f"{cfg.bag}: {exc}") from exc  # every problem named with the bag it is in
     record["source"] = describe_source(files)
     out = write_import(capture, cfg.out, cfg.overwrite, [Path(cfg.bag)], cfg, record)
     return ImportResult(out, len(capture.views), record["phases"], time.perf_counter() - t_start)
