@@ -432,3 +432,16 @@ def test_big_endian_and_invalid_depth():
     metres = np.array([[np.nan, -1.0, 0.5], [np.inf, 0.0, 2.0]], dtype="<f4")
     assert np.array_equal(decode_depth(_Builder(2).image(0, metres, "32FC1"), "/d"),
                           np.array([[0, 0, 0.5], [0, 0, 2.0]], np.float32))
+
+
+def test_export_bag_command(small_capture, original, tmp_path, capsys):
+    """siam export-bag writes a new bag (never over an existing path) that imports back."""
+    bag = tmp_path / "exported.bag"
+    assert main(["export-bag", str(small_capture.capture_dir), "--out", str(bag), "--ros", "1"]) == 0
+    before = _digest(bag)
+    assert main(["export-bag", str(small_capture.capture_dir), "--out", str(bag), "--ros", "1"]) == 2
+    assert "exists already" in capsys.readouterr().err and _digest(bag) == before
+    assert main(["export-bag", str(small_capture.capture_dir), "--out", str(tmp_path / "b2"), "--ros", "1"]) == 2
+    assert not (tmp_path / "b2").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["exported.bag"]
+    assert main(["import", "rosbag", str(bag), "--out", str(tmp_path / "c")]) == 0
+    _assert_same_capture(original, read_capture(tmp_path / "c"), HOLD_S)

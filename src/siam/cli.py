@@ -1,5 +1,5 @@
-"""The ``siam`` command: ``siam demo | simulate | import rosbag|folder | propose | model | verify | generate |
-train segmenter|prior | bench``."""
+"""The ``siam`` command: ``siam demo | simulate | import rosbag|folder | export-bag | propose | model | verify |
+generate | train segmenter|prior | bench``."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from siam.cli_help import group_help, prefixed, prefixes, setting_groups, short_
 from siam.errors import ConfigError, SiamError, format_problems
 from siam.export.verify import VerifyConfig, verify
 from siam.generate import GenerateConfig, generate_pairs
+from siam.ingest.bagwrite import ExportBagConfig, export_bag
 from siam.ingest.folder import FolderImportConfig, import_folder
 from siam.ingest.rosbag import RosbagImportConfig, import_rosbag
 from siam.perceive.train import TrainConfig, train_segmenter
@@ -38,6 +39,7 @@ Command = Union[
     Annotated[VerifyConfig, tyro.conf.subcommand("verify")],
     Annotated[GenerateConfig, tyro.conf.subcommand("generate")],
     Annotated[BenchConfig, tyro.conf.subcommand("bench")],
+    Annotated[ExportBagConfig, tyro.conf.subcommand("export-bag")],
 ]
 TRAINABLE = {"segmenter": TrainConfig, "prior": PriorTrainConfig}  # siam train <name>
 IMPORTERS = {"rosbag": RosbagImportConfig, "folder": FolderImportConfig}  # siam import <name>
@@ -173,6 +175,11 @@ def _import(cmd: RosbagImportConfig | FolderImportConfig) -> int:
     return 0
 
 
+def _export_bag(cmd: ExportBagConfig) -> int:
+    print(f"bag: {export_bag(cmd)}")
+    return 0
+
+
 def _bench(cmd: BenchConfig) -> int:
     summary = run_bench(cmd)
     print((Path(cmd.out) / "table.md").read_text())
@@ -183,7 +190,8 @@ def _bench(cmd: BenchConfig) -> int:
 
 RUNNERS = {SimulateConfig: _simulate, DemoConfig: _demo, ModelConfig: _model, VerifyConfig: _verify,
            GenerateConfig: _generate, TrainConfig: _train, PriorTrainConfig: _train_prior, BenchConfig: _bench,
-           ProposeCommandConfig: _propose, RosbagImportConfig: _import, FolderImportConfig: _import}
+           ProposeCommandConfig: _propose, RosbagImportConfig: _import, FolderImportConfig: _import,
+           ExportBagConfig: _export_bag}
 
 
 def _run(cmd) -> int:

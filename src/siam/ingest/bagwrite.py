@@ -20,15 +20,20 @@ looks; the gripper state is published at those stamps too. Header stamps are the
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
+import tyro
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 
+from siam.capture import read_capture
+from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.ingest.phases import NS
 from siam.ingest.tf import matrix_to_quat, quat_to_matrix, ros_typestore
@@ -214,3 +219,55 @@ def write_bag(capture: Capture, path: Path, ros: Literal[1, 2] = 2, storage: Lit
     topics, frames and timing); ``storage`` applies to ROS 2. Returns ``path``."""
     messages = bag_messages(capture, ros, depth_encoding, hold_s, rate_hz, color_encoding, wrench_topic)
     return write_messages(messages, path, ros, storage)
+
+
+@dataclass(frozen=True)
+class ExportBagConfig:
+    """Write a capture folder as a ROS bag, as an xArm with a wrist RealSense records one (docs/import.md)."""
+
+    capture: tyro.conf.Positional[Path]
+    """Capture folder to read (only read)."""
+    out: Path
+    """The bag to create: a ROS 2 bag folder, or a ROS 1 .bag file; an existing path is never replaced."""
+    ros: Literal[1, 2] = 2
+    """ROS version of the bag."""
+    storage: Literal["sqlite3", "mcap"] = "sqlite3"
+    """ROS 2 storage format."""
+    depth_encoding: Literal["16UC1", "32FC1"] = "16UC1"
+    """Depth images in millimetres (16UC1) or metres with NaN for no reading (32FC1)."""
+    hold_s: float = 1.0
+    """Seconds the pre frame is repeated before it, and the post frame after it."""
+    rate_hz: float = 30.0
+    """Image rate of those repetitions."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"rate_hz"})
+
+    def __post_init__(self) -> None:
+        is_bag_file = Path(self.out).suffix == ".bag"
+        extra = [] if is_bag_file == (self.ros == 1) else [
+            f"--out: a ROS 1 bag is a .bag file and a ROS 2 bag a folder without that suffix; got {self.out} "
+            f"with --ros {self.ros}"]
+        check_config(self, extra)
+
+
+def export_bag(cfg: ExportBagConfig) -> Path:
+    """``siam export-bag``: the capture written as a new bag at ``cfg.out``, all or nothing (built
+    in a temporary folder beside it, then renamed into place).
+
+    Raises:
+        InvalidInputError: ``--out`` exists, or the capture is invalid or has no trajectory.
+    """
+    out = Path(cfg.out)
+    if out.exists():
+        raise InvalidInputError(f"--out {out}: exists already; export-bag writes a new bag and never replaces one")
+    capture = read_capture(cfg.capture)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        write_bag(capture, tmp / out.name, cfg.ros, cfg.storage, cfg.depth_encoding, cfg.hold_s, cfg.rate_hz)
+        if out.exists():
+            raise InvalidInputError(f"--out {out}: appeared while the bag was written; it is left as it is")
+        (tmp / out.name).rename(out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return out
