@@ -338,6 +338,9 @@ def _break_folder(name: str, src: Path) -> None:
         (src / "trajectory.csv").write_text("\n".join([lines[0]] + [",".join(r[:8] + ["0.0"] + r[9:]) for r in rows]))
 
 
+    elif name == "short row":
+        with open(src / "images.csv", "a") as f:
+            f.write("99.0,rgb/post.png\n")
     elif name == "poses count":
         lines = (src / "poses.txt").read_text().splitlines()
         (src / "poses.txt").write_text("\n".join(lines[:-1]) + "\n")
@@ -349,6 +352,7 @@ def _break_folder(name: str, src: Path) -> None:
 
 
 FOLDER_BROKEN = {
+    "short row": ["images.csv", "expected 3 fields t,rgb,depth, got 2"],
     "poses count": ["poses.txt", "expected one pose per row of images.csv"],
     "poses time": ["poses.txt", "pose 5", "is not that of images.csv row 5"],
     "missing trajectory": ["trajectory.csv", "file is missing"],

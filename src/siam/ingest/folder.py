@@ -137,6 +137,9 @@ def _images_table(folder: Path, K: CameraIntrinsics, scale: float | None) -> tup
     path = folder / "images.csv"
     _, rows = _csv_rows(path, ("t", "rgb", "depth"))
     problems: list[str] = []
+    short = [i + 2 for i, r in enumerate(rows) if len(r) != 3]
+    if short:
+        raise InvalidInputError(f"{path}: line {short[0]}: expected 3 fields t,rgb,depth, got {len(rows[short[0] - 2])}")
     try:
         t = np.array([float(r[0]) for r in rows])
     except (ValueError, IndexError) as exc:
