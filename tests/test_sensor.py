@@ -118,7 +118,8 @@ def _scene_points(rng) -> np.ndarray:
     floor = np.c_[rng.uniform(0.5, 2.5, 6000), rng.uniform(-1, 1, 6000), np.zeros(6000)]
     wall = np.c_[np.full(4000, 2.5), rng.uniform(-1, 1, 4000), rng.uniform(0, 1.5, 4000)]
     box = np.c_[np.full(3000, 1.5), rng.uniform(-0.3, 0.3, 3000), rng.uniform(0, 0.8, 3000)]
-    return np.vstack([floor, wall, box])
+    side = np.c_[rng.uniform(1.5, 2.0, 1500), np.full(1500, 0.3), rng.uniform(0, 0.8, 1500)]
+    return np.vstack([floor, wall, box, side])
 
 
 def test_align_static_recovers_a_small_pose_error_despite_a_moved_part():
@@ -131,10 +132,12 @@ def test_align_static_recovers_a_small_pose_error_despite_a_moved_part():
     T[:3, 3] = [0.004, -0.003, 0.002]
     src = (np.vstack([pts, swung]) - T[:3, 3]) @ T[:3, :3]  # inverse of T applied
     src += rng.normal(0, 0.001, src.shape)
-    est, share = align_static(src, np.vstack([pts, door]))
+    est, share, conditioning = align_static(src, np.vstack([pts, door]))
     np.testing.assert_allclose(est[:3, :3], T[:3, :3], atol=2e-4)
     np.testing.assert_allclose(est[:3, 3], T[:3, 3], atol=1.5e-3)
-    assert share > 0.6
+    assert share > 0.6 and conditioning > 0.02
+    floor = pts[pts[:, 2] == 0]
+    assert align_static(floor + [0.003, 0, 0], floor)[2] < 1e-3  # a floor alone can slide
 
 
 def test_backproject_with_the_filter_drops_isolated_readings():

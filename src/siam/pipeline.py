@@ -624,24 +624,31 @@ def _read_for_model(cfg: ModelConfig, folder: Path) -> tuple[Capture, GroundTrut
     return capture, gt, checks
 
 
-ALIGN_MAX_M, ALIGN_MAX_DEG = 0.02, 1.0
+ALIGN_MAX_M, ALIGN_MAX_DEG, ALIGN_MIN_CONDITIONING = 0.01, 1.0, 0.02
 
 
 def _align_post(capture: Capture) -> tuple[Capture, Check]:
     """The capture with its post frame laid onto the pre frame on the static scene, when the
-    correction is small (see ``ModelConfig.align_post``), and a record of it."""
+    correction is small and the scene pins it down (see ``ModelConfig.align_post``), and a record
+    of it."""
     pre, _ = backproject(capture.pre)
     post, _ = backproject(capture.post)
-    T, share = align_static(post, pre)
-    shift = float(np.linalg.norm(T[:3, 3]))
+    T, share, conditioning = align_static(post, pre)
+    T_post = T @ capture.post.T_world_cam
+    moved = float(np.linalg.norm(T_post[:3, 3] - capture.post.T_world_cam[:3, 3]))
     angle = float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0))))
-    applied = shift <= ALIGN_MAX_M and angle <= ALIGN_MAX_DEG
-    detail = (f"post frame moved {shift * 1000:.1f} mm and {angle:.2f} deg onto the pre frame ({share:.0%} of its "
-              f"points within 2 cm); {'applied' if applied else 'NOT applied: beyond 2 cm or 1 deg, left as recorded'}")
-    check = Check("post alignment", True, shift * 1000, ALIGN_MAX_M * 1000, "mm", detail)
+    applied = moved <= ALIGN_MAX_M and angle <= ALIGN_MAX_DEG and conditioning >= ALIGN_MIN_CONDITIONING
+    why = "applied" if applied else (
+        "NOT applied: the scene does not pin it down (it could slide)" if conditioning < ALIGN_MIN_CONDITIONING
+        else f"NOT applied: beyond {ALIGN_MAX_M * 1000:.0f} mm or {ALIGN_MAX_DEG:g} deg")
+    detail = (f"post camera moved {moved * 1000:.1f} mm and turned {angle:.2f} deg onto the pre frame ({share:.0%} of "
+              f"its points within 2 cm, conditioning {conditioning:.3f}); {why}, left as recorded" if not applied else
+              f"post camera moved {moved * 1000:.1f} mm and turned {angle:.2f} deg onto the pre frame ({share:.0%} of "
+              f"its points within 2 cm, conditioning {conditioning:.3f}); applied")
+    check = Check("post alignment", True, moved * 1000, ALIGN_MAX_M * 1000, "mm", detail)
     if not applied:
         return capture, check
-    return replace(capture, post=replace(capture.post, T_world_cam=T @ capture.post.T_world_cam)), check
+    return replace(capture, post=replace(capture.post, T_world_cam=T_post)), check
 
 
 def _held_checks(capture: Capture, cfg: SelfCheckConfig) -> list[Check]:

@@ -102,34 +102,50 @@ def _normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
     return vecs[:, :, 0]
 
 
+def _plane_step(p: np.ndarray, q: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The linearised point-to-plane step (a rigid transform) for pairs ``p -> q`` with normals
+    ``n``, and the 6x6 normal matrix of the fit (rotation first, its columns over the points' RMS
+    radius, so that both halves are in metres)."""
+    A = np.hstack([np.cross(p, n), n])
+    radius = max(float(np.sqrt((p ** 2).sum(axis=1).mean())), 1e-6)
+    scaled = A * np.r_[np.full(3, 1.0 / radius), np.ones(3)]
+    H = A.T @ A
+    x = np.linalg.solve(H + 1e-12 * np.eye(6), A.T @ np.einsum("ij,ij->i", q - p, n))
+    wx, wy, wz = x[:3]
+    U, _, Vt = np.linalg.svd(np.array([[1, -wz, wy], [wz, 1, -wx], [-wy, wx, 1]]))
+    step = np.eye(4)
+    step[:3, :3] = U @ Vt
+    step[:3, 3] = x[3:]
+    return step, scaled.T @ scaled
+
+
 def align_static(src: np.ndarray, dst: np.ndarray, max_dist: float = 0.02, voxel: float = 0.01,
-                 iterations: int = 25) -> tuple[np.ndarray, float]:
+                 iterations: int = 25) -> tuple[np.ndarray, float, float]:
     """The small rigid correction that lays the scene ``src`` onto the scene ``dst`` (world
     points of two views from about the same pose), fitted point-to-plane to the pairs closer than
-    ``max_dist``, so that what moved by more (a part) does not pull it; and the share of ``src``
-    points it fits. The static scene (floor, walls, the object's body) decides it."""
-    src, dst = _voxel_points(src, voxel), _voxel_points(dst, voxel)
+    ``max_dist``, so that what moved by more (a part) does not pull it; the share of ``src``
+    points it fits; and how well the pairs constrain it (the smallest over the largest eigenvalue
+    of the fit's normal matrix, about the points' centre: near 0 when the scene can slide, such as
+    a floor alone). The static scene (floor, walls, the object's body) decides it."""
+    centre = src.mean(axis=0)
+    src, dst = _voxel_points(src - centre, voxel), _voxel_points(dst - centre, voxel)
     tree = cKDTree(dst)
     normals = _normals(dst, tree)
-    T = np.eye(4)
-    share = 0.0
+    T, share, conditioning = np.eye(4), 0.0, 0.0
     for i in range(iterations):
         moved = apply(T, src)
         d, j = tree.query(moved, workers=-1)
         keep = d < max_dist * (1.0 if i < iterations // 2 else 0.5)
         share = float(keep.mean())
         if keep.sum() < 50:
+            conditioning = 0.0
             break
-        p, q, n = moved[keep], dst[j[keep]], normals[j[keep]]
-        A = np.hstack([np.cross(p, n), n])
-        x = np.linalg.lstsq(A, np.einsum("ij,ij->i", q - p, n), rcond=None)[0]
-        step = np.eye(4)
-        wx, wy, wz = x[:3]
-        step[:3, :3] = np.array([[1, -wz, wy], [wz, 1, -wx], [-wy, wx, 1]])
-        U, _, Vt = np.linalg.svd(step[:3, :3])
-        step[:3, :3] = U @ Vt
-        step[:3, 3] = x[3:]
+        step, H = _plane_step(moved[keep], dst[j[keep]], normals[j[keep]])
+        eig = np.linalg.eigvalsh(H / keep.sum())
+        conditioning = float(eig[0] / max(eig[-1], 1e-18))
         T = step @ T
-        if np.linalg.norm(x) < 1e-6:
+        if np.linalg.norm(step[:3, 3]) < 1e-6 and np.abs(step[:3, :3] - np.eye(3)).max() < 1e-7:
             break
-    return T, share
+    shift = np.eye(4)
+    shift[:3, 3] = centre
+    return shift @ T @ np.linalg.inv(shift), share, conditioning

@@ -69,7 +69,7 @@ class RealisticDepthConfig:
     n_holes_max: int = 3
     """At most this many textureless holes per image."""
     hole_radius_px: tuple[int, int] = (3, 10)
-    """Range of a hole's radius (pixels)."""
+    """Range of a textureless hole's radius (pixels)."""
     misregistration_px: float = 1.0
     """The colour image is off its depth by up to this many pixels in x and in y (per capture)."""
 
