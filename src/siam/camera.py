@@ -77,3 +77,16 @@ def backproject(frame: RGBDFrame, flying_rel: float = 0.0) -> tuple[np.ndarray, 
     cam = np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
     world = cam @ frame.T_world_cam[:3, :3].T + frame.T_world_cam[:3, 3]
     return world, v * K.width + u
+
+
+def depth_noise_level(a: RGBDFrame, b: RGBDFrame, min_depth: float = 0.5, changed_m: float = 0.1) -> float | None:
+    """The depth sensor's noise in two frames from one camera pose, as ``sigma / depth**2`` (m
+    per m^2): a robust spread (median absolute difference, for Gaussian noise) of the readings
+    of pixels both measured, relative to depth squared. Pixels more than ``changed_m`` apart
+    changed (a part moved) and do not count; None with under 1,000 pixels to judge from."""
+    both = (a.depth > min_depth) & (b.depth > min_depth)
+    z, d = a.depth[both], np.abs(a.depth[both] - b.depth[both])
+    same = d < changed_m
+    if same.sum() < 1000:
+        return None
+    return float(np.median(d[same] / z[same] ** 2) * 1.4826 / np.sqrt(2.0))

@@ -33,7 +33,7 @@ from siam.artifacts import (
     write_perception,
     write_reconstruction,
 )
-from siam.camera import backproject
+from siam.camera import backproject, depth_noise_level
 from siam.capture import read_capture, read_frame_file, read_ground_truth, write_capture
 from siam.config_check import check_config
 from siam.errors import InconsistentCaptureError, InvalidInputError, NotVisibleError, format_problems
@@ -488,6 +488,12 @@ class ModelConfig(StageConfigs):
     accept_inconsistent: bool = False
     """Write the model even when it does not explain its capture (the failed checks are recorded
     in model.json under ``consistency``); otherwise such a capture is an error."""
+    noise_aware: bool = True
+    """Scale the tolerances that grow with depth squared (the floor margin, the carving margin, the
+    replay check's surface tolerance) to the depth noise measured in this capture, where it is
+    above the level they were set for (sigma = 2 mm x depth^2): the pre and post frames, from one
+    camera pose, agree on the static scene to within the sensor's noise. Recorded in model.json
+    (``depth noise``)."""
     align_post: bool = True
     """Lay the post frame onto the pre frame on the static scene before modeling (a few mm and
     tenths of a degree at most, from the floor, walls and the object's body): a real robot that
@@ -554,6 +560,8 @@ def model(cfg: ModelConfig) -> ModelResult:
         _check_reuse(cfg, folder, reuse)
     t = time.perf_counter()
     capture, gt, checks = _read_for_model(cfg, folder)
+    cfg, noise = _noise_aware(cfg, capture)
+    checks.append(noise)
     timing = {"read": time.perf_counter() - t}
     what = str(folder)
 
@@ -622,6 +630,30 @@ def _read_for_model(cfg: ModelConfig, folder: Path) -> tuple[Capture, GroundTrut
     _require_consistent([c for c in checks if c.name in ("trajectory", "held point, pre")], cfg, folder)
     gt = read_ground_truth(folder, load_meshes=cfg.shape) if has_gt else None  # meshes for the Chamfer distance
     return capture, gt, checks
+
+
+NOISE_REFERENCE_Z2 = 0.002
+"""The depth noise (sigma / depth^2, m per m^2) the default depth-squared tolerances were set for."""
+
+
+def _noise_aware(cfg: ModelConfig, capture: Capture) -> tuple[ModelConfig, Check]:
+    """``cfg`` with its depth-squared tolerances scaled to the noise measured in ``capture`` (see
+    ``ModelConfig.noise_aware``), and a record of it."""
+    level = depth_noise_level(capture.pre, capture.post)
+    scale = 1.0 if level is None or not cfg.noise_aware else max(1.0, level / NOISE_REFERENCE_Z2)
+    measured = "not measured (under 1,000 pixels both frames read)" if level is None else \
+        f"sigma = {level * 1000:.2f} mm x depth^2 between the pre and post frames"
+    detail = f"depth noise {measured}; depth-squared tolerances x {scale:.2f}" + ("" if cfg.noise_aware else
+                                                                                  " (--no-noise-aware)")
+    check = Check("depth noise", True, None if level is None else level * 1000, NOISE_REFERENCE_Z2 * 1000,
+                  "mm/m^2", detail)
+    if scale == 1.0:
+        return cfg, check
+    scaled = replace(cfg, cloud=replace(cfg.cloud, floor_margin_z2=cfg.cloud.floor_margin_z2 * scale),
+                     reconstruct=replace(cfg.reconstruct,
+                                         carve_margin_per_m2=cfg.reconstruct.carve_margin_per_m2 * scale),
+                     selfcheck=replace(cfg.selfcheck, replay_surface_z2=cfg.selfcheck.replay_surface_z2 * scale))
+    return scaled, check
 
 
 ALIGN_MAX_M, ALIGN_MAX_DEG, ALIGN_MIN_CONDITIONING = 0.01, 1.0, 0.02

@@ -171,12 +171,15 @@ def replay_checks(pre_points: np.ndarray, part_of: np.ndarray, motions: dict[int
     """
     predicted = pre_points.copy()
     arrived = np.zeros(len(post_points), bool)
+    _, z_post = observed_depth(pre, post_points)
+    near = np.maximum(cfg.replay_surface_m, cfg.replay_surface_z2 * z_post ** 2)  # two readings of one surface
     for part, T in motions.items():
         mine = part_of == part
         predicted[mine] = apply(T, pre_points[mine])
         if mine.any():
             back = apply(np.linalg.inv(T), post_points)
-            arrived |= cKDTree(pre_points[mine]).query(back, distance_upper_bound=cfg.replay_surface_m)[0] < np.inf
+            d = cKDTree(pre_points[mine]).query(back, distance_upper_bound=float(near.max()))[0]
+            arrived |= d <= near
     checks = []
     for name, share, n_past, n_read, frame, tolerance in (
             ("replay, pre to post", *_seen_past_share(predicted, post, cfg.replay_surface_m, cfg.replay_surface_z2), "post",
