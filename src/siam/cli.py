@@ -49,9 +49,9 @@ SHORT_HELP = {
     "model": (ModelConfig, ("out", "overwrite", "from", "reuse", "figures", "shape", "without-trajectory",
                             "accept-inconsistent", "segment.weights", "cloud.floor-z"), ("capture",)),
     "simulate": (SimulateConfig, ("out", "category", "urdf", "mjcf", "grasp", "part", "seed", "views", "depth-noise",
-                                  "overwrite"), ()),
+                                  "noise", "pose-error", "overwrite"), ()),
     "bench": (BenchConfig, ("out", "split", "per-category", "grasp", "isolation", "trajectoryless", "ablation", "verify",
-                            "reuse-captures", "depth-noise"), ()),
+                            "reuse-captures", "depth-noise", "noise", "pose-error"), ()),
 }
 
 
@@ -238,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
     if answered is not None:
         return answered
     named = SUBCOMMANDS.get(argv[0]) if argv else None
+    if named is not None and len(argv) > 1 and argv[1] in ("-h", "--help"):
+        print(f"usage: siam {argv[0]} {{{','.join(named)}}} [OPTIONS]  (siam {argv[0]} NAME --help for its options)")
+        return 0
     if named is not None and (len(argv) < 2 or argv[1] not in named):
         print(f"siam: error: {argv[0]}: expected one of {', '.join(named)}, got {argv[1] if len(argv) > 1 else 'nothing'}",
               file=sys.stderr)
