@@ -177,3 +177,21 @@ def test_a_sensor_model_with_exact_depth_is_refused(tmp_path, capsys):
     assert main(["simulate", "--category", "box", "--noise", "realistic", "--no-depth-noise",
                  "--out", str(tmp_path / "c")]) == 2
     assert "--no-depth-noise" in capsys.readouterr().err and not (tmp_path / "c").exists()
+
+
+def test_floor_heights_follow_the_floor_the_frame_shows_not_a_tilted_world():
+    from siam.camera import floor_heights
+
+    rng = np.random.default_rng(0)
+    floor = np.c_[rng.uniform(0.5, 3.0, 8000), rng.uniform(-1.5, 1.5, 8000), np.zeros(8000)]
+    box = np.c_[rng.uniform(1.4, 1.8, 3000), rng.uniform(-0.3, 0.3, 3000), rng.uniform(0.0, 0.8, 3000)]
+    pts = np.vstack([floor, box])
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec([0.0, np.radians(0.4), 0.0]).as_matrix()  # a hand-eye error tilts the world
+    T[:3, 3] = [0.0, 0.0, 0.004]
+    seen = pts @ T[:3, :3].T + T[:3, 3]
+    assert np.abs(seen[:8000, 2]).max() > 0.015  # in world z, the far floor reads 2 cm high
+    h = floor_heights(seen, 0.0)
+    assert np.abs(h[:8000]).max() < 0.002 and np.abs(h[8000:] - box[:, 2]).max() < 0.002
+    steep = pts @ Rotation.from_rotvec([0.0, np.radians(5.0), 0.0]).as_matrix().T
+    np.testing.assert_array_equal(floor_heights(steep, 0.0), steep[:, 2])  # no floor within 2 degrees: world z

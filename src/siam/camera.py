@@ -90,3 +90,33 @@ def depth_noise_level(a: RGBDFrame, b: RGBDFrame, min_depth: float = 0.5, change
     if same.sum() < 1000:
         return None
     return float(np.median(d[same] / z[same] ** 2) * 1.4826 / np.sqrt(2.0))
+
+
+FLOOR_BAND_M = 0.06
+"""Readings within this of the floor height are fitted as the floor plane (:func:`floor_heights`)."""
+FLOOR_MAX_TILT_DEG = 2.0
+"""A fitted floor tilted more than this from level is not the floor: heights stay world z."""
+
+
+def floor_heights(world: np.ndarray, floor_z: float, band: float = FLOOR_BAND_M) -> np.ndarray:
+    """Each world point's height above the floor the frame itself shows, plus ``floor_z``: the
+    plane fitted (least squares, trimmed three times to the readings within 3 robust spreads) to
+    the readings within ``band`` of ``floor_z``. A camera pose a few tenths of a degree off (a
+    robot's hand-eye calibration) tilts the world's floor by centimetres at a few metres; the
+    frame's own floor does not tilt. World z where under 500 readings are near the floor, or the
+    fit is tilted beyond ``FLOOR_MAX_TILT_DEG`` or lies more than ``band`` / 2 from ``floor_z``."""
+    near = np.abs(world[:, 2] - floor_z) < band
+    if near.sum() < 500:
+        return world[:, 2]
+    pts = world[near]
+    A = np.c_[pts[:, :2], np.ones(len(pts))]
+    keep = np.ones(len(pts), bool)
+    for _ in range(3):
+        coef = np.linalg.lstsq(A[keep], pts[keep, 2], rcond=None)[0]
+        r = pts[:, 2] - A @ coef
+        keep = np.abs(r) < max(3 * 1.4826 * np.median(np.abs(r[keep])), 1e-4)
+    tilt = np.degrees(np.arctan(np.hypot(coef[0], coef[1])))
+    centre = np.r_[world[near, :2].mean(axis=0), 1.0] @ coef
+    if tilt > FLOOR_MAX_TILT_DEG or abs(centre - floor_z) > band / 2:
+        return world[:, 2]
+    return world[:, 2] - (world[:, :2] @ coef[:2] + coef[2]) + floor_z

@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 from scipy import ndimage
 
-from siam.camera import backproject
+from siam.camera import backproject, floor_heights
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.types import DepthCut, PointCloud, RGBDFrame
@@ -157,7 +157,7 @@ def object_cloud(frame: RGBDFrame, cfg: CloudConfig = CloudConfig(), what: str =
     except InvalidInputError as exc:
         raise InvalidInputError(f"{what}: {exc}") from exc
     depth = frame.depth.ravel()[pix]
-    keep = cfg.cut.keep(depth, world[:, 2])
+    keep = cfg.cut.keep(depth, floor_heights(world, cfg.floor_z))
     world, pix = world[keep], pix[keep]
     if len(world) < cfg.min_points:
         raise InvalidInputError(

@@ -24,7 +24,7 @@ from scipy import ndimage
 from scipy.spatial import ConvexHull, cKDTree
 
 from siam.artifacts import Reconstruction
-from siam.camera import backproject, observed_depth
+from siam.camera import backproject, floor_heights, observed_depth
 from siam.config_check import check_config
 from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform
@@ -196,7 +196,7 @@ def _object_points(f: _Frame, box: _Box, pad: float, cut: DepthCut, gripper: np.
                    radius: float) -> tuple[np.ndarray, np.ndarray]:
     world, pix = backproject(f.frame, cut.flying_rel)
     depth = f.frame.depth.ravel()[pix]
-    keep = cut.keep(depth, world[:, 2])
+    keep = cut.keep(depth, floor_heights(world, cut.floor_z))
     keep &= box.contains(world, pad)
     if gripper is not None:
         keep &= np.linalg.norm(world - gripper, axis=1) > radius
