@@ -44,14 +44,21 @@ def depth_window(frame: RGBDFrame, point: np.ndarray, radius_px: int) -> tuple[n
     return patch[patch > 0].astype(np.float64), float(z)
 
 
-def supported_pixels(depth: np.ndarray, rel: float, min_support: int = 3) -> np.ndarray:
+STEEPEST_SURFACE_DEG = 80.0
+"""A surface this oblique to the view ray still counts as one (:func:`supported_pixels`)."""
+
+
+def supported_pixels(depth: np.ndarray, rel: float, fx: float | None = None, min_support: int = 3) -> np.ndarray:
     """Valid depth pixels with at least ``min_support`` of their 8 neighbours within ``rel`` of
-    their depth: a surface. A flying pixel (a depth edge's mix of foreground and background) and
-    a speckle agree with few neighbours, and are left out."""
+    their depth (or, with the focal length ``fx`` in pixels, within the step between neighbours of
+    a surface ``STEEPEST_SURFACE_DEG`` oblique, where larger: at a low resolution a pixel spans
+    more): a surface. A flying pixel (a depth edge's mix of foreground and background) and a
+    speckle agree with few neighbours, and are left out."""
     h, w = depth.shape
     padded = np.pad(depth, 1)
     support = np.zeros(depth.shape, np.int8)
-    tol = rel * depth
+    steep = 0.0 if fx is None else np.tan(np.radians(STEEPEST_SURFACE_DEG)) / fx
+    tol = max(rel, steep) * depth
     for dy in (-1, 0, 1):
         for dx in (-1, 0, 1):
             if dy or dx:
@@ -72,7 +79,7 @@ def backproject(frame: RGBDFrame, flying_rel: float = 0.0) -> tuple[np.ndarray, 
     if bad.any():
         raise InvalidInputError(f"depth: expected finite metres >= 0, got {int(bad.sum())} NaN/inf/negative pixels")
     K = frame.K
-    v, u = np.nonzero(supported_pixels(depth, flying_rel) if flying_rel > 0 else depth > 0)
+    v, u = np.nonzero(supported_pixels(depth, flying_rel, frame.K.fx) if flying_rel > 0 else depth > 0)
     z = depth[v, u].astype(np.float64)
     cam = np.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], axis=1)
     world = cam @ frame.T_world_cam[:3, :3].T + frame.T_world_cam[:3, 3]

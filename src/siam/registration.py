@@ -96,7 +96,7 @@ def _voxel_points(points: np.ndarray, voxel: float) -> np.ndarray:
 
 def _normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
     """Unit normals from the covariance of each point's ``k`` nearest neighbours."""
-    _, idx = tree.query(points, k=k, workers=-1)
+    _, idx = tree.query(points, k=k)
     nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
     _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
     return vecs[:, :, 0]
@@ -134,8 +134,9 @@ def align_static(src: np.ndarray, dst: np.ndarray, max_dist: float = 0.02, voxel
     T, share, conditioning = np.eye(4), 0.0, 0.0
     for i in range(iterations):
         moved = apply(T, src)
-        d, j = tree.query(moved, workers=-1)
-        keep = d < max_dist * (1.0 if i < iterations // 2 else 0.5)
+        gate = max_dist * (1.0 if i < iterations // 2 else 0.5)
+        d, j = tree.query(moved, distance_upper_bound=gate)
+        keep = d < gate
         share = float(keep.mean())
         if keep.sum() < 50:
             conditioning = 0.0
