@@ -180,7 +180,8 @@ CASES: dict[str, tuple[Callable[[Ctx], list[str]], list[str]]] = {
     "trajectory time reversed": (lambda c: M + [str(c.write("ee_trajectory.csv", "\n".join(
         _trajectory_rows(c)[:1] + _trajectory_rows(c)[1:][::-1])))], ["non-decreasing"]),
     # --- frames that do not belong to this capture
-    "post random depth": (lambda c: M + [str(_random_depth(c, "post"))], ["does not explain", "replay"]),
+    # Random depth is no surface: the flying-pixel filter leaves too few object points in it.
+    "post random depth": (lambda c: M + [str(_random_depth(c, "post"))], ["post", "object points"]),
     "post from another pose": (lambda c: M + [str(_view_as_post(c))], ["does not explain"]),
     # --- model options
     "weights random bytes": (lambda c: M + [str(c.cap), "--segment.weights",
@@ -329,5 +330,6 @@ def test_without_trajectory_models_a_capture_that_has_none(small_capture, tmp_pa
     assert code == 0, capsys.readouterr().err
     doc = json.loads((out / "model.json").read_text())
     assert doc["consistency"]["trajectory"].startswith("ignored")
-    assert [c["check"] for c in doc["consistency"]["checks"]] == ["replay, pre to post", "replay, post to pre"]
+    assert [c["check"] for c in doc["consistency"]["checks"]] == ["post alignment", "depth noise", "replay, pre to post",
+                                                                   "replay, post to pre"]
     assert any(p["joint"] for p in doc["parts"])

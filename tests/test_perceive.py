@@ -163,8 +163,9 @@ def test_a_part_moving_straight_at_the_camera_is_seen_moving():
     on_front = (x > 0.595) & (np.abs(y) < 0.175) & (z > 0.055) & (z < 0.345)
     assert est.moving[on_front].mean() > 0.9
     # Off the front, only the rim bordering it may look moved: the pulled front, nearer the
-    # camera, covers a band of it in the post view.
-    near_front = (np.abs(y) < 0.18 + 0.015) & (z > 0.05 - 0.015) & (z < 0.35 + 0.015)
+    # camera, covers it in the post view but for a one-pixel sliver of the 2 cm side walls,
+    # which the flying-pixel filter drops (a pixel no neighbour agrees with).
+    near_front = (np.abs(y) < 0.2 + 0.002) & (z > 0.05 - 0.015) & (z < 0.35 + 0.015)
     assert not (est.moving & ~on_front & ~near_front).any()
 
 

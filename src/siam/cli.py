@@ -48,10 +48,10 @@ SUBCOMMANDS = {"train": TRAINABLE, "import": IMPORTERS}  # commands whose second
 SHORT_HELP = {
     "model": (ModelConfig, ("out", "overwrite", "from", "reuse", "figures", "shape", "without-trajectory",
                             "accept-inconsistent", "segment.weights", "cloud.floor-z"), ("capture",)),
-    "simulate": (SimulateConfig, ("out", "category", "urdf", "mjcf", "grasp", "part", "seed", "views", "depth-noise",
-                                  "noise", "pose-error", "overwrite"), ()),
-    "bench": (BenchConfig, ("out", "split", "per-category", "grasp", "isolation", "trajectoryless", "ablation", "verify",
-                            "reuse-captures", "depth-noise", "noise", "pose-error"), ()),
+    "simulate": (SimulateConfig, ("out", "category", "urdf", "mjcf", "grasp", "part", "seed", "noise", "pose-error",
+                                  "overwrite"), ()),
+    "bench": (BenchConfig, ("out", "split", "per-category", "grasp", "isolation", "trajectoryless", "verify",
+                            "reuse-captures", "noise", "pose-error"), ()),
 }
 
 
