@@ -72,10 +72,13 @@ def test_dark_saturated_and_grazing_surfaces_give_no_depth():
     depth = np.full((480, 640), 1.0, np.float32)
     rgb = GREY.copy()
     rgb[:, :160] = 0  # black
-    rgb[:, 160:240] = 255  # a specular highlight
+    rgb[200:280, 300:340] = 255  # saturated, facing the camera (within 12 deg of the rays): a specular highlight
     out = realistic_depth(depth, rgb, K, np.random.default_rng(2), QUIET)
-    assert (out[:, :160] == 0).mean() > 0.8 and np.all(out[:, 160:240] == 0) and np.all(out[5:-5, 280:600] > 0)
+    assert (out[:, :160] == 0).mean() > 0.8 and np.all(out[200:280, 300:340] == 0) and np.all(out[5:-5, 400:600] > 0)
     v, u = np.mgrid[0:480, 0:640]
+    oblique = (1.0 + 0.002 * (u - K.cx)).astype(np.float32)  # about 27 degrees: a white panel is read
+    white = np.full((480, 640, 3), 255, np.uint8)
+    assert (realistic_depth(oblique, white, K, np.random.default_rng(2), QUIET)[5:-5, 5:-5] > 0).mean() > 0.99
     # A surface almost along the view rays: 2 cm deeper per pixel, 2% of the depth and under the
     # edge step, so not an edge; more than 80 degrees from the rays where its depth is under 1.35 m.
     grazing = (1.0 + 0.02 * (u - K.cx)).astype(np.float32)

@@ -9,8 +9,8 @@ follows how a stereo depth camera makes its image, so that its failures look lik
 - the right imager does not see what a nearer surface hides from it: an invalid shadow band
   left of every foreground edge, as wide as the disparity jump;
 - pixels on a depth edge mix foreground and background ("flying pixels") or are lost;
-- dark (little texture and IR return), saturated (specular highlight) and grazing surfaces give
-  no depth, and a few textureless patches are holes;
+- dark (little texture and IR return), grazing, and saturated surfaces facing the camera (the
+  projector's specular reflection) give no depth, and a few textureless patches are holes;
 - the depth is registered to colour through a calibration a pixel off: the colour image is
   shifted against depth and labels (which stay with the geometry) by a per-capture offset.
 
@@ -63,7 +63,10 @@ class RealisticDepthConfig:
     dark_dropout: float = 0.9
     """Dropout probability of a black pixel."""
     saturated_luma: float = 0.97
-    """At or above this luminance a pixel is a specular highlight: no depth."""
+    """At or above this luminance, on a surface facing the camera within ``specular_deg``, a pixel
+    is the projector's specular reflection: no depth (a white surface seen obliquely is read)."""
+    specular_deg: float = 12.0
+    """The cone about the view ray within which a saturated surface reflects the projector."""
     grazing_deg: float = 80.0
     """Surfaces seen more obliquely than this (angle between the view ray and the normal) give no depth."""
     n_holes_max: int = 3
@@ -196,8 +199,10 @@ def realistic_depth(depth: np.ndarray, rgb: np.ndarray, K: CameraIntrinsics, rng
     lost = edge & ~flying & (rng.random(depth.shape) < cfg.edge_dropout)
     luma = _luma(rgb)
     dark = rng.random(depth.shape) < cfg.dark_dropout * np.clip((cfg.dark_luma - luma) / cfg.dark_luma, 0.0, 1.0)
-    grazing = ~edge & (_normal_angle_deg(exact, K) > cfg.grazing_deg)  # an edge's own pixels fly or drop above
-    bad = shadow | lost | dark | grazing | (luma >= cfg.saturated_luma)
+    angle = _normal_angle_deg(exact, K)
+    grazing = ~edge & (angle > cfg.grazing_deg)  # an edge's own pixels fly or drop above
+    specular = (luma >= cfg.saturated_luma) & (angle < cfg.specular_deg)
+    bad = shadow | lost | dark | grazing | specular
     bad |= ndimage.binary_dilation(_holes(depth.shape, rng, cfg) & valid, iterations=1)
     out[~valid | bad | (out < cfg.min_depth_m) | (out > cfg.max_depth_m)] = 0.0
     return out
