@@ -498,7 +498,8 @@ class ModelConfig(StageConfigs):
     """Lay the post frame onto the pre frame on the static scene before modeling (a few mm and
     tenths of a degree at most, from the floor, walls and the object's body): a real robot that
     comes back to its observation pose is off by its repeatability. The correction is recorded in
-    model.json (``post_alignment``); one beyond 2 cm or 1 degree is not applied and is reported."""
+    model.json (the ``post alignment`` record); one beyond 1 cm or 1 degree, or where the scene
+    does not pin it down (a small object on a bare floor could slide), is not applied and says so."""
     without_trajectory: bool = False
     """Model from the clouds alone, for a robot that logs no end-effector trajectory (or to ignore
     the one it logged): no grasp-path motion hypotheses, no grasp pin, no held-point checks, no
@@ -661,24 +662,24 @@ ALIGN_MAX_M, ALIGN_MAX_DEG, ALIGN_MIN_CONDITIONING = 0.01, 1.0, 0.02
 
 def _align_post(capture: Capture) -> tuple[Capture, Check]:
     """The capture with its post frame laid onto the pre frame on the static scene, when the
-    correction is small and the scene pins it down (see ``ModelConfig.align_post``), and a record
-    of it."""
+    correction is small, the scene pins it down and the post camera stays where the pre camera
+    was (see ``ModelConfig.align_post``), and a record of it."""
     pre, _ = backproject(capture.pre)
     post, _ = backproject(capture.post)
     T, share, conditioning = align_static(post, pre)
     T_post = T @ capture.post.T_world_cam
     moved = float(np.linalg.norm(T_post[:3, 3] - capture.post.T_world_cam[:3, 3]))
     angle = float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0))))
-    applied = moved <= ALIGN_MAX_M and angle <= ALIGN_MAX_DEG and conditioning >= ALIGN_MIN_CONDITIONING
-    why = "applied" if applied else (
-        "NOT applied: the scene does not pin it down (it could slide)" if conditioning < ALIGN_MIN_CONDITIONING
-        else f"NOT applied: beyond {ALIGN_MAX_M * 1000:.0f} mm or {ALIGN_MAX_DEG:g} deg")
+    apart = float(np.linalg.norm(T_post[:3, 3] - capture.pre.T_world_cam[:3, 3]))
+    refusals = [why for bad, why in (
+        (conditioning < ALIGN_MIN_CONDITIONING, "the scene does not pin it down (it could slide)"),
+        (moved > ALIGN_MAX_M or angle > ALIGN_MAX_DEG, f"beyond {ALIGN_MAX_M * 1000:.0f} mm or {ALIGN_MAX_DEG:g} deg"),
+        (apart >= 0.01, "it would put the post camera 1 cm or more from the pre camera")) if bad]
+    outcome = "applied" if not refusals else f"NOT applied ({'; '.join(refusals)}): left as recorded"
     detail = (f"post camera moved {moved * 1000:.1f} mm and turned {angle:.2f} deg onto the pre frame ({share:.0%} of "
-              f"its points within 2 cm, conditioning {conditioning:.3f}); {why}, left as recorded" if not applied else
-              f"post camera moved {moved * 1000:.1f} mm and turned {angle:.2f} deg onto the pre frame ({share:.0%} of "
-              f"its points within 2 cm, conditioning {conditioning:.3f}); applied")
+              f"its points within 2 cm, conditioning {conditioning:.3f}); {outcome}")
     check = Check("post alignment", True, moved * 1000, ALIGN_MAX_M * 1000, "mm", detail)
-    if not applied:
+    if refusals:
         return capture, check
     return replace(capture, post=replace(capture.post, T_world_cam=T_post)), check
 
