@@ -1,6 +1,7 @@
 """URDF export of an analytic cabinet (carcass, drawer, door) and its simulation check."""
 
 import importlib
+import json
 import shutil
 
 import numpy as np
@@ -381,6 +382,25 @@ def test_replay_of_a_shifted_view_fails(model_copy, replay_spec):
     rows = [r for r in report.rows if r.check == "replay"]
     assert not report.passed and all(not r.passed and r.value > 30.0 for r in rows), report.table()
     assert all(r.passed for r in report.rows if r.check != "replay")
+
+
+def test_the_replay_tolerance_allows_for_the_depth_noise_the_model_measured(tmp_path, replay_spec):
+    from dataclasses import replace
+
+    from siam.export.verify import _replay_tolerance
+
+    write_replay(tmp_path, replace(replay_spec, depth_noise_z2=0.005))
+    got = read_replay(tmp_path)
+    assert got.depth_noise_z2 == 0.005
+    z2 = np.mean(apply(np.linalg.inv(got.T_world_cam), got.observed)[:, 2] ** 2)
+    tolerance, why = _replay_tolerance(got, VerifyConfig(urdf=tmp_path / "x.urdf"))
+    assert tolerance == pytest.approx(15.0 + 1000 * 0.8 * 0.003 * z2) and "depth noise" in why
+    assert _replay_tolerance(got, VerifyConfig(urdf=tmp_path / "x.urdf", noise_aware=False))[0] == 15.0
+    assert _replay_tolerance(replace(got, depth_noise_z2=0.001), VerifyConfig(urdf=tmp_path / "x.urdf"))[0] == 15.0
+    doc = json.loads((tmp_path / "replay.json").read_text())
+    (tmp_path / "replay.json").write_text(json.dumps({**doc, "depth_noise_z2": "loud"}))
+    with pytest.raises(InvalidInputError, match="depth_noise_z2"):
+        read_replay(tmp_path)
 
 
 def test_a_carcass_colliding_as_its_hull_blocks_the_drawer(model_copy):

@@ -86,6 +86,11 @@ def backproject(frame: RGBDFrame, flying_rel: float = 0.0) -> tuple[np.ndarray, 
     return world, v * K.width + u
 
 
+DEPTH_NOISE_REFERENCE_Z2 = 0.002
+"""The depth noise (sigma / depth^2, m per m^2) the default depth-squared tolerances were set for
+(the structured sensor model: sigma = 0.5 mm + 1.5 mm x depth^2)."""
+
+
 def depth_noise_level(a: RGBDFrame, b: RGBDFrame, min_depth: float = 0.5, changed_m: float = 0.1) -> float | None:
     """The depth sensor's noise in two frames from one camera pose, as ``sigma / depth**2`` (m
     per m^2): a robust spread (median absolute difference, for Gaussian noise) of the readings

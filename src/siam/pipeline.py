@@ -33,7 +33,7 @@ from siam.artifacts import (
     write_perception,
     write_reconstruction,
 )
-from siam.camera import backproject, depth_noise_level
+from siam.camera import DEPTH_NOISE_REFERENCE_Z2, backproject, depth_noise_level
 from siam.capture import read_capture, read_frame_file, read_ground_truth, write_capture
 from siam.config_check import check_config
 from siam.errors import InconsistentCaptureError, InvalidInputError, NotVisibleError, format_problems
@@ -633,20 +633,16 @@ def _read_for_model(cfg: ModelConfig, folder: Path) -> tuple[Capture, GroundTrut
     return capture, gt, checks
 
 
-NOISE_REFERENCE_Z2 = 0.002
-"""The depth noise (sigma / depth^2, m per m^2) the default depth-squared tolerances were set for."""
-
-
 def _noise_aware(cfg: ModelConfig, capture: Capture) -> tuple[ModelConfig, Check]:
     """``cfg`` with its depth-squared tolerances scaled to the noise measured in ``capture`` (see
     ``ModelConfig.noise_aware``), and a record of it."""
     level = depth_noise_level(capture.pre, capture.post)
-    scale = 1.0 if level is None or not cfg.noise_aware else max(1.0, level / NOISE_REFERENCE_Z2)
+    scale = 1.0 if level is None or not cfg.noise_aware else max(1.0, level / DEPTH_NOISE_REFERENCE_Z2)
     measured = "not measured (under 1,000 pixels both frames read)" if level is None else \
         f"sigma = {level * 1000:.2f} mm x depth^2 between the pre and post frames"
     detail = f"depth noise {measured}; depth-squared tolerances x {scale:.2f}" + ("" if cfg.noise_aware else
                                                                                   " (--no-noise-aware)")
-    check = Check("depth noise", True, None if level is None else level * 1000, NOISE_REFERENCE_Z2 * 1000,
+    check = Check("depth noise", True, None if level is None else level * 1000, DEPTH_NOISE_REFERENCE_Z2 * 1000,
                   "mm/m^2", detail)
     if scale == 1.0:
         return cfg, check
@@ -755,8 +751,10 @@ class _ModelFolder:
 
     def _export(self, dst: Path) -> ExportResult:
         t = time.perf_counter()
+        noise = next((c.value for c in self.checks if c.name == "depth noise"), None) if self.cfg.noise_aware else None
         result = export.run(self.recon, self.kin, self.capture.post, self.perception.dense_post, dst,
-                            self.cfg.stages.export, what=str(self.cfg.capture))
+                            self.cfg.stages.export, what=str(self.cfg.capture),
+                            depth_noise_z2=None if noise is None else noise / 1000)
         self.timing["export"] = time.perf_counter() - t
         self.timing["reconstruction_export"] = self.timing["reconstruction"] + self.timing["export"]
         self.urdf = result.urdf

@@ -15,12 +15,13 @@ from siam.types import RGBDFrame
 
 
 def run(reconstruction: Reconstruction, kinematics: KinematicModel, post: RGBDFrame, observed: np.ndarray,
-        folder: Path, cfg: ExportConfig, what: str = "model") -> ExportResult:
+        folder: Path, cfg: ExportConfig, what: str = "model", depth_noise_z2: float | None = None) -> ExportResult:
     """Write ``folder/object.urdf``, its meshes and ``replay.json``.
 
     Args:
         post: the post-interaction frame, the view the replay re-renders.
         observed: the dense post-interaction object cloud the replay is scored against.
+        depth_noise_z2: the capture's measured depth noise (sigma / depth^2), for the replay's tolerance.
 
     Raises:
         EstimationError: the reconstruction has no static base.
@@ -33,5 +34,5 @@ def run(reconstruction: Reconstruction, kinematics: KinematicModel, post: RGBDFr
     result = export_urdf(reconstruction.parts[0], movable, folder, reconstruction.T_world_base, cfg)
     write_replay(folder, ReplaySpec(K=post.K, T_world_cam=post.T_world_cam, T_world_base=reconstruction.T_world_base,
                                     joint_states={result.joint_names[p.name]: p.joint.delta for p in movable},
-                                    observed=observed))
+                                    observed=observed, depth_noise_z2=depth_noise_z2))
     return result

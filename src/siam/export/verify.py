@@ -27,8 +27,10 @@ import numpy as np
 import trimesh
 import tyro
 
+from siam.camera import DEPTH_NOISE_REFERENCE_Z2
 from siam.config_check import config_problems, flag
 from siam.errors import InvalidInputError, ObjectFormatError, UnknownNameError, format_problems
+from siam.geometry import apply
 from siam.outputs import write_json
 from siam.raycast import camera_rays, mesh_scene
 from siam.types import CameraIntrinsics
@@ -57,6 +59,8 @@ class ReplaySpec:
     """URDF joint name -> joint state at the post-interaction frame (rad or m)."""
     observed: np.ndarray
     """M x 3 observed post-interaction object points, world frame, metres."""
+    depth_noise_z2: float | None = None
+    """The depth noise ``siam model`` measured in the capture (sigma / depth^2, m per m^2), or None."""
 
 
 def write_replay(folder: Path, spec: ReplaySpec) -> None:
@@ -77,6 +81,8 @@ def write_replay(folder: Path, spec: ReplaySpec) -> None:
         "joint_states": {k: float(v) for k, v in spec.joint_states.items()},
         "observed_points": REPLAY_POINTS_NAME,
     }
+    if spec.depth_noise_z2 is not None:
+        doc["depth_noise_z2"] = float(spec.depth_noise_z2)
     write_json(folder / REPLAY_NAME, doc)
 
 
@@ -119,10 +125,14 @@ def read_replay(folder: Path) -> ReplaySpec | None:
         observed = _parse(problems, "observed_points", f"a readable .npy file, {fname!r}",
                           lambda: np.load(path.parent / fname, allow_pickle=False), fname)
     problems += _replay_problems(K, T_world_cam, T_world_base, states, observed)
+    noise = doc.get("depth_noise_z2")  # optional: older models have none
+    if noise is not None and (isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise < 1):
+        problems.append(f"depth_noise_z2: expected a number in [0, 1) (m per m^2), got {noise!r}")
     if problems:
         raise InvalidInputError(format_problems(str(path), problems))
     return ReplaySpec(K=K, T_world_cam=T_world_cam, T_world_base=T_world_base,
-                      joint_states={k: float(v) for k, v in states.items()}, observed=observed.astype(np.float64))
+                      joint_states={k: float(v) for k, v in states.items()}, observed=observed.astype(np.float64),
+                      depth_noise_z2=None if noise is None else float(noise))
 
 
 def _parse(problems: list[str], name: str, expected: str, read, got):
@@ -174,7 +184,11 @@ class VerifyConfig:
     sweep_s: float = 3.0
     """Simulated seconds to drive each joint from its lower to its upper limit and back."""
     replay_tolerance_mm: float = 15.0
-    """Pass threshold of the replay Chamfer distance, millimetres."""
+    """Pass threshold of the replay Chamfer distance, millimetres, for a sensor as noisy as the one
+    the tolerances were set for (sigma = 2 mm x depth^2)."""
+    noise_aware: bool = True
+    """Where ``replay.json`` says the capture's depth was noisier, allow for it: the tolerance grows
+    by the mean distance that noise adds, 0.8 x (sigma - the reference) at the observed points."""
     engines: tuple[str, ...] = ("mujoco", "pybullet")
     """Simulators to check in."""
     timestep_s: float = 0.002
@@ -864,9 +878,22 @@ def _check_replay(engine: str, sim: _Sim, model: _Model, replay: ReplaySpec | No
     to_model = cKDTree(rendered).query(replay.observed)[0].mean()
     to_observed = cKDTree(replay.observed).query(rendered)[0].mean()
     chamfer_mm = 1000.0 * (to_model + to_observed) / 2
-    return CheckRow(engine, "replay", bool(chamfer_mm <= cfg.replay_tolerance_mm), float(chamfer_mm), "mm",
+    tolerance, why = _replay_tolerance(replay, cfg)
+    return CheckRow(engine, "replay", bool(chamfer_mm <= tolerance), float(chamfer_mm), "mm",
                     f"observed->model {1000 * to_model:.1f} mm, model->observed {1000 * to_observed:.1f} mm, "
-                    f"{len(replay.observed)} vs {len(rendered)} points, tolerance {cfg.replay_tolerance_mm} mm")
+                    f"{len(replay.observed)} vs {len(rendered)} points, tolerance {tolerance:.1f} mm{why}")
+
+
+def _replay_tolerance(replay: ReplaySpec, cfg: VerifyConfig) -> tuple[float, str]:
+    """The replay's pass threshold (mm) for the capture's depth noise, and what it allowed for."""
+    extra = 0.0 if replay.depth_noise_z2 is None or not cfg.noise_aware else \
+        max(0.0, replay.depth_noise_z2 - DEPTH_NOISE_REFERENCE_Z2)
+    if extra == 0.0:
+        return cfg.replay_tolerance_mm, ""
+    cam = apply(np.linalg.inv(replay.T_world_cam), replay.observed)
+    added_mm = 1000.0 * 0.8 * extra * float(np.mean(cam[:, 2] ** 2))  # E|N(0, s)| = 0.8 s
+    return cfg.replay_tolerance_mm + added_mm, (f" ({cfg.replay_tolerance_mm:g} + {added_mm:.1f} for depth noise of "
+                                                f"{1000 * replay.depth_noise_z2:.2f} mm x depth^2)")
 
 
 def _raycast_points(meshes: list[trimesh.Trimesh], K: CameraIntrinsics, T_world_cam: np.ndarray) -> np.ndarray:
