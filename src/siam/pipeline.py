@@ -223,7 +223,8 @@ def _ground_truth(scene: Scene, result, T_world_object: np.ndarray) -> GroundTru
 
 def _recording(cfg: SimulateConfig) -> Recording:
     """What the camera records. The per-capture draws (the colour-to-depth offset, the hand-eye
-    error) come from their own generator, so switching them on leaves every other draw as it was."""
+    error) come from their own generator; the per-frame ones (depth noise, repeatability) from the
+    interaction's, so another sensor model also changes the later draws of the interaction."""
     draws = np.random.default_rng([cfg.seed, 11])
     sensor = None
     if cfg.depth_noise:
