@@ -104,3 +104,20 @@ def motion_primitive(direction: np.ndarray, approach: np.ndarray) -> str:
     if d @ a > 0.5:
         return "push"
     return "lift" if d[2] > 0.7 else "pull"
+
+
+def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
+    """Rotation angle (degrees) of rotation matrices ``R`` (..., 3, 3)."""
+    return np.degrees(np.arccos(np.clip((np.trace(R, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)))
+
+
+def voxel_downsample(points: np.ndarray, voxel: float, origin: np.ndarray | None = None) -> np.ndarray:
+    """Indices of one measured point per occupied voxel (the first), so attributes stay exact; the
+    grid starts at ``origin`` (default: the points' lower corner)."""
+    origin = points.min(axis=0) if origin is None else np.asarray(origin, float)
+    keys = np.floor((points - origin) / voxel).astype(np.int64)
+    keys -= keys.min(axis=0)
+    dims = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+    _, first = np.unique(flat, return_index=True)
+    return np.sort(first)

@@ -41,7 +41,7 @@ from siam.evaluate.figures import capture_figures, mesh_figures, model_figures
 from siam.evaluate.report import ObjectEval
 from siam.evaluate.scores import ShapeScores
 from siam.export import ExportConfig, ExportResult, VerifyConfig, verify
-from siam.geometry import joint_transform
+from siam.geometry import joint_transform, rotation_angle_deg
 from siam.kinematics import GraspHint, KinematicsConfig
 from siam.objects import generate
 from siam.objects.asset import Asset, write_urdf
@@ -666,7 +666,7 @@ def _align_post(capture: Capture) -> tuple[Capture, Check]:
     T, share, conditioning = align_static(post, pre)
     T_post = T @ capture.post.T_world_cam
     moved = float(np.linalg.norm(T_post[:3, 3] - capture.post.T_world_cam[:3, 3]))
-    angle = float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0))))
+    angle = float(rotation_angle_deg(T[:3, :3]))
     apart = float(np.linalg.norm(T_post[:3, 3] - capture.pre.T_world_cam[:3, 3]))
     refusals = [why for bad, why in (
         (conditioning < ALIGN_MIN_CONDITIONING, "the scene does not pin it down (it could slide)"),

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from siam.geometry import apply, kabsch
+from siam.geometry import apply, kabsch, voxel_downsample
 from siam.types import EETrajectory
 
 
@@ -88,12 +88,6 @@ def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, to
     return out
 
 
-def _voxel_points(points: np.ndarray, voxel: float) -> np.ndarray:
-    """One point per occupied voxel (the first)."""
-    _, first = np.unique(np.floor(points / voxel).astype(np.int64), axis=0, return_index=True)
-    return points[np.sort(first)]
-
-
 def _normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
     """Unit normals from the covariance of each point's ``k`` nearest neighbours."""
     _, idx = tree.query(points, k=k)
@@ -128,7 +122,8 @@ def align_static(src: np.ndarray, dst: np.ndarray, max_dist: float = 0.02, voxel
     of the fit's normal matrix, about the points' centre: near 0 when the scene can slide, such as
     a floor alone). The static scene (floor, walls, the object's body) decides it."""
     centre = src.mean(axis=0)
-    src, dst = _voxel_points(src - centre, voxel), _voxel_points(dst - centre, voxel)
+    src, dst = src - centre, dst - centre
+    src, dst = src[voxel_downsample(src, voxel, np.zeros(3))], dst[voxel_downsample(dst, voxel, np.zeros(3))]
     tree = cKDTree(dst)
     normals = _normals(dst, tree)
     T, share, conditioning = np.eye(4), 0.0, 0.0

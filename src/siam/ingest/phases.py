@@ -24,6 +24,7 @@ import numpy as np
 
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
+from siam.geometry import rotation_angle_deg
 
 NS = 1_000_000_000
 
@@ -97,14 +98,10 @@ def gripper_events(times_ns: np.ndarray, fraction: np.ndarray, threshold: float,
     return int(times_ns[close]), int(times_ns[close + opened[0]])
 
 
-def _angle_deg(R: np.ndarray) -> np.ndarray:
-    return np.degrees(np.arccos(np.clip((np.trace(R, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)))
-
-
 def pose_change(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance (mm) and rotation angle (degrees) between poses ``A`` and ``B`` (N x 4 x 4)."""
     mm = 1000 * np.linalg.norm(A[:, :3, 3] - B[:, :3, 3], axis=-1)
-    return mm, _angle_deg(np.swapaxes(A[:, :3, :3], -1, -2) @ B[:, :3, :3])
+    return mm, rotation_angle_deg(np.swapaxes(A[:, :3, :3], -1, -2) @ B[:, :3, :3])
 
 
 def still_images(image_ns: np.ndarray, camera_at: Callable[[np.ndarray], np.ndarray], cfg: PhaseConfig) -> np.ndarray:

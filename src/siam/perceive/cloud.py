@@ -17,6 +17,7 @@ from scipy import ndimage
 from siam.camera import backproject, floor_heights
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
+from siam.geometry import voxel_downsample
 from siam.types import DepthCut, PointCloud, RGBDFrame
 
 
@@ -80,15 +81,6 @@ def _object_blobs(points: np.ndarray, voxel: float, min_share: float) -> np.ndar
     sizes = np.bincount(point_comp, minlength=n + 1)
     sizes[0] = 0
     return sizes[point_comp] >= min_share * sizes.max()
-
-
-def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Indices of one measured point per occupied voxel (the first), so attributes stay exact."""
-    keys = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64)
-    dims = keys.max(axis=0) + 1
-    flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
-    _, first = np.unique(flat, return_index=True)
-    return np.sort(first)
 
 
 def farthest_point_sample(points: np.ndarray, n: int) -> np.ndarray:
