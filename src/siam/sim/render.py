@@ -12,7 +12,7 @@ from scipy import ndimage
 from siam.config_check import check_config
 from siam.errors import SiamError
 from siam.sim.scene import Scene
-from siam.sim.sensor import PoseError, RealisticSensor
+from siam.sim.sensor import PoseError, RealisticSensor, random_holes
 from siam.types import CameraIntrinsics, RGBDFrame
 
 MAX_DEPTH_M = 3.0  # beyond the sensor's range: invalid
@@ -74,13 +74,7 @@ def apply_depth_noise(depth: np.ndarray, rng: np.random.Generator, cfg: DepthNoi
         pad[axis] = (1, 0)
         jump = np.maximum(jump, np.pad(d, pad))
     drop = (jump > cfg.edge_jump) & (rng.random(depth.shape) < cfg.edge_dropout)
-    holes = np.zeros(depth.shape, dtype=bool)
-    h, w = depth.shape
-    yy, xx = np.mgrid[0:h, 0:w]
-    for _ in range(int(rng.integers(0, cfg.n_holes_max + 1))):
-        cy, cx = rng.integers(0, h), rng.integers(0, w)
-        ry, rx = rng.integers(*cfg.hole_radius_px, size=2)
-        holes |= ((yy - cy) / ry) ** 2 + ((xx - cx) / rx) ** 2 <= 1.0
+    holes = random_holes(depth.shape, rng, cfg.n_holes_max, cfg.hole_radius_px)
     holes = ndimage.binary_dilation(holes & valid, iterations=1)
     noisy[~valid | drop | holes | (noisy > MAX_DEPTH_M)] = 0.0
     return np.clip(noisy, 0.0, None).astype(np.float32)

@@ -158,13 +158,16 @@ def _normal_angle_deg(depth: np.ndarray, K: CameraIntrinsics) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
 
 
-def _holes(shape: tuple[int, int], rng: np.random.Generator, cfg: RealisticDepthConfig) -> np.ndarray:
+def random_holes(shape: tuple[int, int], rng: np.random.Generator, n_max: int,
+                 radius_px: tuple[int, int]) -> np.ndarray:
+    """Up to ``n_max`` elliptical holes (radii in ``radius_px``) at random places: where a
+    sensor finds nothing to match. Both depth models draw them this way."""
     h, w = shape
     yy, xx = np.mgrid[0:h, 0:w]
     holes = np.zeros(shape, dtype=bool)
-    for _ in range(int(rng.integers(0, cfg.n_holes_max + 1))):
+    for _ in range(int(rng.integers(0, n_max + 1))):
         cy, cx = rng.integers(0, h), rng.integers(0, w)
-        ry, rx = rng.integers(*cfg.hole_radius_px, size=2)
+        ry, rx = rng.integers(*radius_px, size=2)
         holes |= ((yy - cy) / ry) ** 2 + ((xx - cx) / rx) ** 2 <= 1.0
     return holes
 
@@ -203,7 +206,8 @@ def realistic_depth(depth: np.ndarray, rgb: np.ndarray, K: CameraIntrinsics, rng
     grazing = ~edge & (angle > cfg.grazing_deg)  # an edge's own pixels fly or drop above
     specular = (luma >= cfg.saturated_luma) & (angle < cfg.specular_deg)
     bad = shadow | lost | dark | grazing | specular
-    bad |= ndimage.binary_dilation(_holes(depth.shape, rng, cfg) & valid, iterations=1)
+    bad |= ndimage.binary_dilation(random_holes(depth.shape, rng, cfg.n_holes_max, cfg.hole_radius_px) & valid,
+                                   iterations=1)
     out[~valid | bad | (out < cfg.min_depth_m) | (out > cfg.max_depth_m)] = 0.0
     return out
 
