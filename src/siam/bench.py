@@ -30,7 +30,7 @@ from siam.export.verify import VerifyConfig, verify
 from siam.objects import CATEGORIES, SEEN, UNSEEN
 from siam.objects.external_set import CONVENTIONS, write_external_set
 from siam.outputs import config_doc, prepare_run_folder, write_config, write_json, write_marker
-from siam.pipeline import ModelConfig, SimulateConfig, StageConfigs, model, simulate, stage_configs
+from siam.pipeline import ModelConfig, SimulateConfig, StageConfigs, model, sensor_problems, simulate, stage_configs
 
 TEST_SEED_BASE = 1_000_000  # test seeds: disjoint from training seeds, which start at 0
 SUCCESS_FRACTION = 0.05  # an interaction succeeds when the part moved >= 5% of its range
@@ -90,9 +90,7 @@ class BenchConfig(StageConfigs):
     simulating them again; their simulation times are then not re-measured."""
 
     def __post_init__(self) -> None:
-        extra = [] if self.depth_noise or self.noise == "structured" else \
-            [f"--noise {self.noise}: a depth sensor model, but --no-depth-noise asks for exact depth; give one of them"]
-        check_config(self, extra)
+        check_config(self, sensor_problems(self.depth_noise, self.noise))
 
 
 def split_categories(split: str) -> tuple[str, ...]:

@@ -66,7 +66,16 @@ from siam.sim.oracle import handle_grasp, surface_grasp
 from siam.sim.render import DepthNoiseConfig
 from siam.sim.scene import Scene, build_scene, free_object_pose, random_object_pose
 from siam.sim.sensor import PoseError, PoseErrorConfig, RealisticDepthConfig, RealisticSensor
-from siam.types import CameraIntrinsics, Capture, CaptureMeta, GraspProposal, GroundTruth, JointEstimate, RGBDFrame
+from siam.types import (
+    SAME_CAMERA_M,
+    CameraIntrinsics,
+    Capture,
+    CaptureMeta,
+    GraspProposal,
+    GroundTruth,
+    JointEstimate,
+    RGBDFrame,
+)
 
 ROBOT_NAMES = {"fixed": "xarm6 (pybullet_data xarm6_with_gripper)",
                "mobile": "xarm6 (pybullet_data xarm6_with_gripper) on a mobile base with a torso lift"}
@@ -141,9 +150,13 @@ class SimulateConfig:
         return sum(x is not None for x in (self.category, self.urdf, self.mjcf))
 
     def __post_init__(self) -> None:
-        extra = [] if self.depth_noise or self.noise == "structured" else \
-            [f"--noise {self.noise}: a depth sensor model, but --no-depth-noise asks for exact depth; give one of them"]
-        check_config(self, extra)
+        check_config(self, sensor_problems(self.depth_noise, self.noise))
+
+
+def sensor_problems(depth_noise: bool, noise: str) -> list[str]:
+    """What contradicts in the depth settings of ``siam simulate`` and ``siam bench``."""
+    return [] if depth_noise or noise == "structured" else \
+        [f"--noise {noise}: a depth sensor model, but --no-depth-noise asks for exact depth; give one of them"]
 
 
 @dataclass(frozen=True)
@@ -671,7 +684,8 @@ def _align_post(capture: Capture) -> tuple[Capture, Check]:
     refusals = [why for bad, why in (
         (conditioning < ALIGN_MIN_CONDITIONING, "the scene does not pin it down (it could slide)"),
         (moved > ALIGN_MAX_M or angle > ALIGN_MAX_DEG, f"beyond {ALIGN_MAX_M * 1000:.0f} mm or {ALIGN_MAX_DEG:g} deg"),
-        (apart >= 0.01, "it would put the post camera 1 cm or more from the pre camera")) if bad]
+        (apart >= SAME_CAMERA_M, f"it would put the post camera {SAME_CAMERA_M * 100:g} cm or more from the pre camera"))
+        if bad]
     outcome = "applied" if not refusals else f"NOT applied ({'; '.join(refusals)}): left as recorded"
     detail = (f"post camera moved {moved * 1000:.1f} mm and turned {angle:.2f} deg onto the pre frame ({share:.0%} of "
               f"its points within 2 cm, conditioning {conditioning:.3f}); {outcome}")

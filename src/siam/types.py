@@ -217,6 +217,10 @@ class EETrajectory:
         c.done()
 
 
+SAME_CAMERA_M = 0.01
+"""A capture's post camera is where its pre camera was, to within this (m)."""
+
+
 @dataclass(frozen=True)
 class CaptureMeta:
     """What a robot knows about one capture (no ground truth)."""
@@ -253,7 +257,8 @@ class Capture:
         c = _Checker("Capture")
         c.require(self.pre.K == self.post.K, f"post.K: expected the intrinsics of pre {self.pre.K}, got {self.post.K}")
         moved = np.linalg.norm(self.pre.T_world_cam[:3, 3] - self.post.T_world_cam[:3, 3])
-        c.require(moved < 0.01, f"post.T_world_cam: expected the pre camera pose (within 1 cm), got {moved:.4f} m away")
+        c.require(moved < SAME_CAMERA_M, f"post.T_world_cam: expected the pre camera pose (within "
+                  f"{SAME_CAMERA_M * 100:g} cm), got {moved:.4f} m away")
         for i, view in enumerate(self.views):
             c.require(view.K == self.pre.K, f"views[{i}].K: expected the intrinsics of pre, got {view.K}")
         c.done()
