@@ -88,8 +88,9 @@ def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, to
     return out
 
 
-def _normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
-    """Unit normals from the covariance of each point's ``k`` nearest neighbours."""
+def pca_normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
+    """Unit normals (unoriented) from the covariance of each point's ``k`` nearest neighbours
+    (``tree``: a KD-tree of ``points``)."""
     _, idx = tree.query(points, k=k)
     nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
     _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
@@ -125,7 +126,7 @@ def align_static(src: np.ndarray, dst: np.ndarray, max_dist: float = 0.02, voxel
     src, dst = src - centre, dst - centre
     src, dst = src[voxel_downsample(src, voxel, np.zeros(3))], dst[voxel_downsample(dst, voxel, np.zeros(3))]
     tree = cKDTree(dst)
-    normals = _normals(dst, tree)
+    normals = pca_normals(dst, tree)
     T, share, conditioning = np.eye(4), 0.0, 0.0
     for i in range(iterations):
         moved = apply(T, src)

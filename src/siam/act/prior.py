@@ -24,6 +24,7 @@ from torch.nn import functional as F
 
 from siam.errors import InvalidInputError
 from siam.pointnet import UNetTrunk
+from siam.registration import pca_normals
 
 PRIOR_CLASSES = ("static", "revolute", "prismatic")
 IN_CHANNELS = 14  # xyz 3, rgb 3, normal 3, to-camera 3, height 1, size 1
@@ -42,11 +43,7 @@ class PriorNetConfig:
 
 def estimate_normals(points: np.ndarray, eye: np.ndarray, k: int = NORMAL_NEIGHBOURS) -> np.ndarray:
     """Unit normals of a cloud from the PCA of each point's ``k`` neighbours, turned towards ``eye``."""
-    k = min(k, len(points))
-    _, idx = cKDTree(points).query(points, k=k)
-    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", nb, nb)
-    normals = np.linalg.eigh(cov)[1][:, :, 0]
+    normals = pca_normals(points, cKDTree(points), min(k, len(points)))
     to_eye = eye[None] - points
     normals *= np.where(np.einsum("ni,ni->n", normals, to_eye) < 0, -1.0, 1.0)[:, None]
     return normals / np.linalg.norm(normals, axis=1, keepdims=True).clip(1e-9)
