@@ -114,6 +114,8 @@ def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
 def voxel_downsample(points: np.ndarray, voxel: float, origin: np.ndarray | None = None) -> np.ndarray:
     """Indices of one measured point per occupied voxel (the first), so attributes stay exact; the
     grid starts at ``origin`` (default: the points' lower corner)."""
+    if len(points) == 0:
+        return np.zeros(0, np.int64)
     origin = points.min(axis=0) if origin is None else np.asarray(origin, float)
     keys = np.floor((points - origin) / voxel).astype(np.int64)
     keys -= keys.min(axis=0)
