@@ -184,12 +184,18 @@ def test_prior_views_do_not_depend_on_the_workers_and_train(tmp_path):
     from siam.act.train import PriorTrainConfig, train_prior
     from siam.generate import GenerateConfig, generate_pairs
 
-    one = generate_pairs(GenerateConfig(out=tmp_path / "one", split="prior", n=6, pairs_per_object=3, width=160,
-                                        height=120, size="tabletop"))
-    two = generate_pairs(GenerateConfig(out=tmp_path / "two", split="prior", n=6, pairs_per_object=3, width=160,
-                                        height=120, size="tabletop", workers=2))
+    small = GenerateConfig(out=tmp_path / "one", split="prior", n=6, pairs_per_object=3, width=160, height=120,
+                           size="tabletop", workers=0)
+    one = generate_pairs(small)
+    two = generate_pairs(replace(small, out=tmp_path / "two", workers=2))
     a, b = np.load(one / "views.npz"), np.load(two / "views.npz")
     assert all(np.array_equal(a[k], b[k]) for k in a.files) and len(a["points"]) == 6
+    # A larger dataset in the same folder keeps the objects rendered and adds the next ones.
+    before = {p.name: p.stat().st_mtime_ns for p in (one / "objects").glob("[!.]*.json")}
+    generate_pairs(replace(small, n=9))
+    c = np.load(one / "views.npz")
+    assert len(c["points"]) == 9 and np.array_equal(c["points"][:6], a["points"])
+    assert all((one / "objects" / n).stat().st_mtime_ns == t for n, t in before.items())
     movable = a["movable"] > 0
     assert movable.any() and (~movable).any()
     assert np.allclose(np.linalg.norm(a["direction"][movable], axis=1), 1.0, atol=1e-4)

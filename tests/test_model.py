@@ -96,7 +96,8 @@ def test_generate_and_train_tiny(tmp_path):
     from siam.perceive.train import TrainConfig, train_segmenter
     from siam.types import SceneFlow
 
-    data = generate_pairs(GenerateConfig(out=tmp_path / "pairs", n=3, pairs_per_object=3, width=160, height=120))
+    data = generate_pairs(GenerateConfig(out=tmp_path / "pairs", n=3, pairs_per_object=3, width=160, height=120,
+                                               workers=0))
     with np.load(data / "pairs.npz") as z:
         assert z["points"].shape == (3, 2048, 3) and z["semantic"].max() > 0
         assert (np.linalg.norm(z["flow"], axis=2) > 0).sum(axis=1).min() >= 20

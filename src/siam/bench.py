@@ -12,25 +12,34 @@ import json
 import platform
 import shutil
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar, Literal
 
 import numpy as np
-from tqdm import tqdm
 
 from siam.act import DEFAULT_PRIOR_WEIGHTS
 from siam.capture import read_ground_truth
 from siam.config_check import check_config
 from siam.errors import InvalidInputError, SiamError, UnknownNameError
 from siam.evaluate import metrics as M
+from siam.evaluate.bench_figures import write_bench_figures
 from siam.evaluate.report import ObjectEval
 from siam.evaluate.scores import VerifyScore, finite_or_none
 from siam.export.verify import VerifyConfig, verify
 from siam.objects import CATEGORIES, SEEN, UNSEEN
 from siam.objects.external_set import CONVENTIONS, write_external_set
-from siam.outputs import config_doc, prepare_run_folder, write_config, write_json, write_marker
+from siam.outputs import (
+    add_to_marker,
+    config_doc,
+    git_commit,
+    prepare_run_folder,
+    write_config,
+    write_json,
+    write_marker,
+)
 from siam.pipeline import ModelConfig, SimulateConfig, StageConfigs, model, sensor_problems, simulate, stage_configs
+from siam.tasks import RunSummary, Task, default_workers, run_tasks
 
 TEST_SEED_BASE = 1_000_000  # test seeds: disjoint from training seeds, which start at 0
 SUCCESS_FRACTION = 0.05  # an interaction succeeds when the part moved >= 5% of its range
@@ -46,8 +55,9 @@ class BenchConfig(StageConfigs):
     out: Path = Path("bench/main")
     """Benchmark folder: captures/, summary.json, table.md."""
     split: str = "all"
-    """seen, unseen or all procedural categories, or external: files in other people's
-    conventions (siam.objects.external_set), each object modelled with --external-seeds seeds."""
+    """seen, unseen or all procedural categories, some of them comma-separated (``box,laptop``), or
+    external: files in other people's conventions (siam.objects.external_set), each object
+    modelled with --external-seeds seeds."""
     external_seeds: int = 1
     """Seeds (placements) per object of the external split."""
     per_category: int = 10
@@ -88,16 +98,30 @@ class BenchConfig(StageConfigs):
     reuse_captures: bool = False
     """Model the captures already in out/captures (an earlier run with the same seeds) instead of
     simulating them again; their simulation times are then not re-measured."""
+    workers: int = field(default_factory=default_workers)
+    """Worker processes of the local dask cluster (on 127.0.0.1), one object each at a time; 0 runs
+    every object in this process, without dask. Results do not depend on it."""
+    scheduler: str | None = None
+    """Address of an existing dask scheduler (``tcp://host:8786``) to run the objects on instead of a
+    local cluster; its workers must see this run folder."""
+    fresh: bool = False
+    """Recompute every object, replacing the results in ``out/objects`` (default: a re-run keeps the
+    objects already done with the same settings and computes only the missing and failed ones)."""
 
     def __post_init__(self) -> None:
         check_config(self, sensor_problems(self.depth_noise, self.noise))
 
 
 def split_categories(split: str) -> tuple[str, ...]:
+    """The columns of ``--split``: a split's categories, or the procedural categories listed."""
     splits = {"seen": SEEN, "unseen": UNSEEN, "all": tuple(CATEGORIES), "external": CONVENTIONS}
-    if split not in splits:
-        raise UnknownNameError(f"split: expected one of {', '.join(splits)}; got {split!r}")
-    return splits[split]
+    if split in splits:
+        return splits[split]
+    names = [n.strip() for n in split.split(",") if n.strip()]
+    if not names or any(n not in CATEGORIES for n in names) or len(set(names)) != len(names):
+        raise UnknownNameError(f"split: expected one of {', '.join(splits)}, or distinct categories from "
+                               f"{', '.join(CATEGORIES)}, comma-separated; got {split!r}")
+    return tuple(names)
 
 
 @dataclass(frozen=True)
@@ -176,7 +200,10 @@ def run_bench(cfg: BenchConfig) -> dict:
     return combined
 
 
-IGNORED_FOR_REUSE = ("out", "reuse_runs", "reuse_captures", "keep_captures")
+# Settings that change where and how a run goes, not its per-object results.
+IGNORED_FOR_REUSE = ("out", "reuse_runs", "reuse_captures", "keep_captures", "workers", "scheduler", "fresh")
+# ... and those that only choose which objects run: a larger run keeps the objects done.
+WHICH_OBJECTS = ("split", "per_category", "external_seeds")
 
 
 def _weights_digest(source: str) -> str | None:
@@ -233,26 +260,82 @@ def format_grasp_table(combined: dict) -> list[str]:
 
 
 def _run_one(cfg: BenchConfig) -> dict:
-    """One grasp source's benchmark run into ``cfg.out``."""
+    """One grasp source's benchmark run into ``cfg.out``: one task per object (resumable, see
+    :mod:`siam.tasks`), then the summary, table and plots from the per-object results alone."""
     cats = split_categories(cfg.split)
     out = prepare_run_folder(Path(cfg.out), kind="bench")
     (out / "captures").mkdir(exist_ok=True)
-    rows = []
-    evals: dict[str, list] = {v: [] for v in VARIANTS}
-    for job in tqdm(_jobs(cfg, out), desc="simulate + model", unit="object"):
-        dst = out / "captures" / job.name
-        row = _simulation_row(cfg, dst, job)
-        if cfg.model and row["error"] is None:
-            row["model"] = _model_variants(cfg, dst, out, job.name, job.category, evals)
-        rows.append(row)
-        if not cfg.keep_captures:
-            shutil.rmtree(dst, ignore_errors=True)
-            shutil.rmtree(out / "models", ignore_errors=True)
-    summary = _summary(cfg, cats, rows, evals)
+    jobs = _jobs(cfg, out)
+    run = run_tasks([Task(job.name, bench_object, (cfg, job, out)) for job in jobs], out / "objects", run_key(cfg),
+                    workers=cfg.workers, scheduler=cfg.scheduler, desc="simulate + model", fresh=cfg.fresh,
+                    log=_run_log(out))
+    summary = summary_from_records(cfg, cats, jobs, run.records)
+    summary["run"] = _run_account(cfg, run)
     write_json(out / "summary.json", summary)
     (out / "table.md").write_text(format_table(summary))
+    write_bench_figures(summary, out / "plots")
     write_config(out, cfg, None)
     write_marker(out, "bench")
+    return summary
+
+
+def run_key(cfg: BenchConfig) -> dict:
+    """The settings that decide an object's result: the configuration without where and how it
+    runs, and the digests of the weights it uses."""
+    doc = {k: v for k, v in config_doc(cfg).items() if k not in IGNORED_FOR_REUSE + WHICH_OBJECTS}
+    weights = cfg.segment.weights_file
+    doc["segmenter_weights_sha256"] = hashlib.sha256(weights.read_bytes()).hexdigest() if weights.is_file() else None
+    doc["prior_weights_sha256"] = _weights_digest(cfg.grasp)
+    return doc
+
+
+def _run_log(out: Path):
+    """A log function: the line to the terminal and appended to ``out/run.log``."""
+    def log(line: str) -> None:
+        print(line, flush=True)
+        with open(out / "run.log", "a") as f:
+            f.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {line}\n")
+        add_to_marker(out, "bench", ["run.log"])
+    return log
+
+
+def _run_account(cfg: BenchConfig, run: RunSummary) -> dict:
+    return {"workers": cfg.workers, "scheduler": cfg.scheduler, "kept_from_earlier_runs": run.reused,
+            "computed": run.computed, "failed_tasks": run.failed, "wall_s": run.wall_s,
+            "dask_startup_s": run.startup_s, "addresses": run.addresses}
+
+
+def bench_object(cfg: BenchConfig, job: _Job, out: Path) -> dict:
+    """Simulate and model one object: its row and every variant's evaluation (None where the model
+    failed). The one function that runs an object, in this process and on a dask worker."""
+    dst = out / "captures" / job.name
+    row = _simulation_row(cfg, dst, job)
+    row["git_commit"] = git_commit()
+    evals = {}
+    if cfg.model and row["error"] is None:
+        row["model"], evals = _model_variants(cfg, dst, out, job.name)
+    if not cfg.keep_captures:
+        shutil.rmtree(dst, ignore_errors=True)
+        for variant in evals:
+            shutil.rmtree(out / "models" / variant / job.name, ignore_errors=True)
+    return {"row": row, "evals": {v: None if e is None else e.to_json() for v, e in evals.items()}}
+
+
+def summary_from_records(cfg: BenchConfig, cats: tuple[str, ...], jobs: list[_Job], records: dict[str, dict]) -> dict:
+    """``summary.json`` from the per-object records (a failed task is a failed object)."""
+    rows, evals = [], {v: [] for v in VARIANTS}
+    for job in jobs:
+        rec = records[job.name]
+        if rec["status"] != "done":
+            rows.append({"category": job.category, "seed": job.seed, "name": job.name, "wall_s": None, "moved": False,
+                         "fraction": None, "reason": "", "error": f"task failed: {rec['error']}", "success": False,
+                         "first_attempt_success": False, "task_failed": True})
+            continue
+        rows.append(rec["result"]["row"])
+        for variant, doc in rec["result"]["evals"].items():
+            evals[variant].append((job.category, None if doc is None else ObjectEval.from_json(doc)))
+    summary = _summary(cfg, cats, rows, evals)
+    summary["git_commits"] = sorted({r["git_commit"] for r in rows if r.get("git_commit")})
     return summary
 
 
@@ -279,12 +362,12 @@ def _simulation_row(cfg: BenchConfig, dst: Path, job: _Job) -> dict:
     return row
 
 
-def _model_variants(cfg: BenchConfig, capture: Path, out: Path, name: str, cat: str, evals: dict[str, list]) -> dict:
-    """Model one capture with every variant asked for; their metrics (or errors) by variant, the
-    evaluations appended to ``evals``."""
+def _model_variants(cfg: BenchConfig, capture: Path, out: Path, name: str) -> tuple[dict, dict]:
+    """Model one capture with every variant asked for: their metrics (or errors) and their
+    evaluations (None where the model failed), by variant."""
     variants = ["siam"] + (list(ISOLATION) if cfg.isolation else []) \
         + (list(ROBUSTNESS) if cfg.trajectoryless else []) + (list(ABLATION) if cfg.ablation else [])
-    results = {}
+    results, evals = {}, {}
     for variant in variants:
         try:
             res = model(_variant_config(cfg, VARIANTS[variant], capture, out / "models" / variant / name,
@@ -292,12 +375,12 @@ def _model_variants(cfg: BenchConfig, capture: Path, out: Path, name: str, cat: 
             evaluation = res.evaluation
             if variant == "siam" and cfg.verify and res.urdf is not None:
                 evaluation = replace(evaluation, metrics=replace(evaluation.metrics, verify=_verify_row(res.urdf)))
-            evals[variant].append((cat, evaluation))
+            evals[variant] = evaluation
             results[variant] = evaluation.metrics.to_json()
         except SiamError as exc:
-            evals[variant].append((cat, None))
+            evals[variant] = None
             results[variant] = {"error": f"{type(exc).__name__}: {exc}"}
-    return results
+    return results, evals
 
 
 def _simulation_stats(rows: list[dict]) -> dict:

@@ -16,27 +16,26 @@ faces that open towards the camera, more the farther from the hinge; on a slidin
 
 from __future__ import annotations
 
-import multiprocessing
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar, Literal
 
 import mujoco
 import numpy as np
-from tqdm import tqdm
 
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.geometry import apply, joint_transform
 from siam.objects.asset import write_urdf
 from siam.objects.registry import SEEN, generate
-from siam.outputs import check_output_folder, write_atomically, write_config, write_json
+from siam.outputs import config_doc, prepare_run_folder, write_config, write_json, write_marker
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.sim.interaction import fit_distance, look_at_camera
 from siam.sim.oracle import opening_direction
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
 from siam.sim.scene import build_scene, free_object_pose, random_object_pose
+from siam.tasks import Task, default_workers, run_tasks
 from siam.types import CameraIntrinsics, JointType
 
 TRAIN_SEED_BASE = 0  # test seeds start at 1_000_000 (siam.bench.TEST_SEED_BASE)
@@ -47,7 +46,7 @@ SEMANTIC = {None: 0, JointType.REVOLUTE: 1, JointType.PRISMATIC: 2}
 class GenerateConfig:
     """``siam generate``: render training pairs for the segmentation network."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "n", "pairs_per_object", "width", "workers"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "n", "pairs_per_object", "width"})
 
     out: Path
     """Output folder (pairs.npz and config.json)."""
@@ -68,9 +67,13 @@ class GenerateConfig:
     """Object size: tabletop (what the shipped segmenter was trained on), real dimensions, or
     mixed (every other object real)."""
     overwrite: bool = False
-    """Replace an existing dataset folder (only once the new one is complete)."""
-    workers: int = 1
-    """Processes rendering objects at once (--split prior; the views do not depend on it)."""
+    """Recompute every object of an existing dataset folder, replacing its results as they are
+    recomputed (default: a re-run keeps the objects already rendered with the same settings)."""
+    workers: int = field(default_factory=default_workers)
+    """Worker processes of the local dask cluster (on 127.0.0.1), one object each at a time; 0
+    renders in this process, without dask. The dataset does not depend on it."""
+    scheduler: str | None = None
+    """Address of an existing dask scheduler to render the objects on instead of a local cluster."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -170,39 +173,89 @@ def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics
     return pairs
 
 
+PAIR_KEYS = ("points", "flow", "labels", "semantic", "moved_part", "category", "seed")
+VIEW_KEYS = ("points", "colors", "eye", "movable", "jtype", "direction", "grasp", "category", "seed")
+# Settings that change where and how a dataset is made, or how much of it: not an object's result.
+NOT_IN_KEY = ("out", "n", "overwrite", "workers", "scheduler")
+
+
+def _object_size(cfg: GenerateConfig, k: int) -> str:
+    if cfg.size != "mixed":
+        return cfg.size
+    return ("tabletop" if k % 4 == 3 else "real") if cfg.split == "prior" else ("real" if k % 2 else "tabletop")
+
+
+def _seed_base(split: str) -> int:
+    return 500_000 if split == "val" else TRAIN_SEED_BASE
+
+
+def _pair_object_job(category: str, seed: int, n_pairs: int, width: int, height: int, depth_noise: bool,
+                     size: str) -> dict:
+    """One object's segmentation pairs, from its own generator (any worker may take it)."""
+    K = CameraIntrinsics.realsense_like(width, height)
+    noise = DepthNoiseConfig() if depth_noise else None
+    with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp:
+        pairs = _pairs_of_object(category, seed, n_pairs, K, noise, np.random.default_rng([seed, 11]), Path(tmp), size)
+    return {"items": pairs}
+
+
 def generate_pairs(cfg: GenerateConfig) -> Path:
-    """Render ``cfg.n`` training pairs into ``cfg.out/pairs.npz`` (all or nothing)."""
+    """Render ``cfg.n`` training pairs into ``cfg.out/pairs.npz`` (views into ``views.npz`` for
+    ``--split prior``), one object per task (:mod:`siam.tasks`: resumable, on dask workers).
+
+    Objects are taken in seed order and their items in order until ``n``: the dataset depends on
+    neither the workers nor on earlier, interrupted runs, and a larger ``n`` reuses every object
+    already rendered. The data file appears only once complete.
+
+    Raises:
+        InvalidInputError: a bad count, an output folder that is not a dataset, or an object that
+            failed (named, with its error; a re-run computes it again).
+    """
     if cfg.n < 1 or cfg.pairs_per_object < 1:
         raise InvalidInputError(f"generate: expected n >= 1 and pairs_per_object >= 1, got {cfg.n}, {cfg.pairs_per_object}")
-    check_output_folder(cfg.out, cfg.overwrite, kind="dataset")
-    if cfg.split == "prior":
-        return generate_prior_views(cfg)
-    K = CameraIntrinsics.realsense_like(cfg.width, cfg.height)
-    noise = DepthNoiseConfig() if cfg.depth_noise else None
-    seed0 = TRAIN_SEED_BASE if cfg.split == "train" else 500_000
-    rng = np.random.default_rng(seed0)
-    pairs: list[dict] = []
-    with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp, tqdm(total=cfg.n, desc="pairs", unit="pair") as bar:
-        k = 0
-        while len(pairs) < cfg.n:
-            category = SEEN[k % len(SEEN)]
-            size = cfg.size if cfg.size != "mixed" else ("real" if k % 2 else "tabletop")
-            new = _pairs_of_object(category, seed0 + k, min(cfg.pairs_per_object, cfg.n - len(pairs)), K, noise, rng,
-                                   Path(tmp), size)
-            pairs.extend(new)
-            bar.update(len(new))
-            k += 1
+    data_file = "views.npz" if cfg.split == "prior" else "pairs.npz"
+    _refuse_an_earlier_format(Path(cfg.out), data_file, cfg.overwrite)
+    out = prepare_run_folder(Path(cfg.out), kind="dataset")
+    key = {k: v for k, v in config_doc(cfg).items() if k not in NOT_IN_KEY}
+    fn = _prior_object_job if cfg.split == "prior" else _pair_object_job
+    items, k, fresh = [], 0, cfg.overwrite
+    while len(items) < cfg.n:  # rounds of about the objects still needed, in seed order
+        chunk = int(np.ceil((cfg.n - len(items)) / cfg.pairs_per_object)) + max(cfg.workers, 1)
+        tasks = [Task(f"object_{i:06d}", fn, (SEEN[i % len(SEEN)], _seed_base(cfg.split) + i, cfg.pairs_per_object,
+                                               cfg.width, cfg.height, cfg.depth_noise, _object_size(cfg, i)))
+                 for i in range(k, k + chunk)]
+        run = run_tasks(tasks, out / "objects", key, workers=cfg.workers, scheduler=cfg.scheduler,
+                        desc="objects", fresh=fresh)
+        failed = [(name, r["error"]) for name, r in run.records.items() if r["status"] != "done"]
+        if failed:
+            raise InvalidInputError(f"generate: {len(failed)} objects failed, e.g. {failed[0][0]}: {failed[0][1]} "
+                                    f"(records in {out / 'objects'}); run the same command again to retry them")
+        for name in [t.name for t in tasks]:
+            items.extend(run.records[name]["result"]["items"][: cfg.n - len(items)])
+        k, fresh = k + chunk, False  # --overwrite recomputes an object once, not in every round
+    _write_dataset(cfg, out, data_file, items)
+    return out
 
-    def fill(folder: Path) -> None:
-        arrays = {key: np.stack([p[key] for p in pairs]) for key in ("points", "flow", "labels", "semantic")}
-        arrays["moved_part"] = np.array([p["moved_part"] for p in pairs])
-        arrays["category"] = np.array([p["category"] for p in pairs])
-        arrays["seed"] = np.array([p["seed"] for p in pairs])
-        np.savez_compressed(folder / "pairs.npz", **arrays)
-        write_config(folder, cfg, seed0)
-        write_json(folder / "README.json", {"pairs": len(pairs), "split": cfg.split})
 
-    return write_atomically(cfg.out, fill, "dataset", overwrite=cfg.overwrite)
+def _refuse_an_earlier_format(out: Path, data_file: str, overwrite: bool) -> None:
+    """A finished dataset without per-object results (an earlier siam) is replaced only with --overwrite."""
+    if (out / data_file).is_file() and not (out / "objects").is_dir() and not overwrite:
+        raise InvalidInputError(f"{out}: a finished dataset without per-object results is there; "
+                                "use --overwrite to replace it, or another --out")
+
+
+def _write_dataset(cfg: GenerateConfig, out: Path, data_file: str, items: list[dict]) -> None:
+    """The data file (through a temporary sibling, so a reader sees it whole or not at all), config, README."""
+    keys = VIEW_KEYS if cfg.split == "prior" else PAIR_KEYS
+    arrays = {key: np.stack([np.asarray(v[key]) for v in items]) for key in keys}
+    tmp = out / f".{data_file}.partial"
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    tmp.replace(out / data_file)
+    write_config(out, cfg, _seed_base(cfg.split))
+    write_json(out / "README.json", {("views" if cfg.split == "prior" else "pairs"): len(items), "split": cfg.split,
+                                     "objects": len({int(s) for s in arrays["seed"]})})
+    write_marker(out, "dataset")
 
 
 # --- interaction-prior views ------------------------------------------------------------------
@@ -309,43 +362,13 @@ def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntr
     return views
 
 
-def _prior_object_job(job: tuple) -> list[dict]:
-    """One object's views, with its own generator (objects are independent: any worker may take it)."""
-    category, seed, n_views, width, height, depth_noise, size = job
+def _prior_object_job(category: str, seed: int, n_views: int, width: int, height: int, depth_noise: bool,
+                      size: str) -> dict:
+    """One object's prior views, from its own generator (any worker may take it)."""
     K = CameraIntrinsics.realsense_like(width, height)
     noise = DepthNoiseConfig() if depth_noise else None
     with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp:
         views = _prior_views_of_object(category, seed, n_views, K, noise, np.random.default_rng([seed, 7]), Path(tmp),
                                        size)
     # The network's levels are prefixes of a 2,048-point FPS sample: a view with fewer is left out.
-    return [v for v in views if len(v["points"]) == CloudConfig().n_points]
-
-
-def generate_prior_views(cfg: GenerateConfig) -> Path:
-    """Render ``cfg.n`` interaction-prior views into ``cfg.out/views.npz`` (all or nothing), one
-    object per task on ``cfg.workers`` processes; the result does not depend on their number."""
-    views: list[dict] = []
-
-    def job(k: int) -> tuple:
-        size = cfg.size if cfg.size != "mixed" else ("tabletop" if k % 4 == 3 else "real")
-        return SEEN[k % len(SEEN)], TRAIN_SEED_BASE + k, cfg.pairs_per_object, cfg.width, cfg.height, \
-            cfg.depth_noise, size
-
-    k = 0
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(cfg.workers) as pool, tqdm(total=cfg.n, desc="views", unit="view") as bar:
-        while len(views) < cfg.n:  # in chunks of about the objects still needed, in seed order
-            chunk = int(np.ceil((cfg.n - len(views)) / cfg.pairs_per_object)) + cfg.workers
-            for new in pool.imap(_prior_object_job, [job(i) for i in range(k, k + chunk)]):
-                new = new[: cfg.n - len(views)]
-                views.extend(new)
-                bar.update(len(new))
-            k += chunk
-
-    def fill(folder: Path) -> None:
-        keys = ("points", "colors", "eye", "movable", "jtype", "direction", "grasp", "category", "seed")
-        np.savez_compressed(folder / "views.npz", **{key: np.stack([v[key] for v in views]) for key in keys})
-        write_config(folder, cfg, TRAIN_SEED_BASE)
-        write_json(folder / "README.json", {"views": len(views), "split": cfg.split})
-
-    return write_atomically(cfg.out, fill, "dataset", overwrite=cfg.overwrite)
+    return {"items": [v for v in views if len(v["points"]) == CloudConfig().n_points]}

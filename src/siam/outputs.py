@@ -107,6 +107,15 @@ def write_marker(folder: Path, kind: str) -> None:
                                        "files": _files_below(Path(folder))})
 
 
+def add_to_marker(folder: Path, kind: str, names: Iterable[str]) -> None:
+    """Mark ``folder`` as siam's (kind ``kind``) with ``names`` (paths relative to it) added to the
+    files its marker lists: for a folder that grows file by file over a long run."""
+    marker = _read_marker(Path(folder))
+    files = set(marker["files"] if marker else []) | set(names)
+    write_json(Path(folder) / MARKER, {"format": MARKER_FORMAT, "format_version": MARKER_VERSION,
+                                       "kind": marker["kind"] if marker else kind, "files": sorted(files)})
+
+
 def _read_marker(folder: Path) -> dict | None:
     path = folder / MARKER
     if not path.is_file():

@@ -32,6 +32,34 @@ class ObjectEval:
     gt_moved: list[tuple[np.ndarray, str]]
     metrics: ObjectMetrics
 
+    def to_json(self) -> dict:
+        """A JSON document whose masks are numpy bool arrays (K x N); :meth:`from_json` reads it back."""
+        n = next((len(m) for group in (self.predictions_all, self.gt_all) for m, *_ in group), 0)
+
+        def masks(items):
+            return np.array([m for m, *_ in items], bool).reshape(len(items), n)
+
+        def preds(items):
+            return {"masks": masks(items), "semantic": [s for _, s, _ in items], "scores": [float(c) for *_, c in items]}
+
+        def gts(items):
+            return {"masks": masks(items), "semantic": [s for _, s in items]}
+
+        return {"n_points": n, "predictions_all": preds(self.predictions_all),
+                "predictions_moved": preds(self.predictions_moved), "gt_all": gts(self.gt_all),
+                "gt_moved": gts(self.gt_moved), "metrics": self.metrics.to_json()}
+
+    @classmethod
+    def from_json(cls, doc: dict) -> ObjectEval:
+        def preds(d):
+            return [(np.asarray(m, bool), s, float(c)) for m, s, c in zip(d["masks"], d["semantic"], d["scores"])]
+
+        def gts(d):
+            return [(np.asarray(m, bool), s) for m, s in zip(d["masks"], d["semantic"])]
+
+        return cls(preds(doc["predictions_all"]), preds(doc["predictions_moved"]), gts(doc["gt_all"]),
+                   gts(doc["gt_moved"]), ObjectMetrics.from_json(doc["metrics"]))
+
 
 def evaluate_object(labels: np.ndarray, gt: GroundTruth, proposals: PartProposals, moving: np.ndarray,
                     joints: dict[int, JointEstimate], flow_pred: np.ndarray, flow_true: np.ndarray,
