@@ -50,8 +50,8 @@ SHORT_HELP = {
                             "accept-inconsistent", "segment.weights", "cloud.floor-z"), ("capture",)),
     "simulate": (SimulateConfig, ("out", "category", "urdf", "mjcf", "grasp", "part", "seed", "noise", "pose-error",
                                   "overwrite"), ()),
-    "bench": (BenchConfig, ("out", "split", "per-category", "grasp", "isolation", "trajectoryless", "verify",
-                            "reuse-captures", "noise", "pose-error"), ()),
+    "bench": (BenchConfig, ("out", "split", "per-category", "grasp", "workers", "fresh", "isolation", "verify",
+                            "noise", "pose-error"), ()),
 }
 
 
@@ -185,6 +185,9 @@ def _bench(cmd: BenchConfig) -> int:
     print((Path(cmd.out) / "table.md").read_text())
     name = "grasp_sources.json" if "grasp_sources" in summary else "summary.json"
     print(f"summary: {Path(cmd.out) / name}")
+    plots = sorted(Path(cmd.out).glob("plots/*.png")) + sorted(Path(cmd.out).glob("*/plots/*.png"))
+    if plots:
+        print(f"plots: {', '.join(str(p) for p in plots)}")
     return 0 if summary["overall"]["errors"] == 0 else 1
 
 

@@ -33,8 +33,9 @@ from siam.outputs import config_doc, prepare_run_folder, write_config, write_jso
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.sim.interaction import fit_distance, look_at_camera
 from siam.sim.oracle import opening_direction
-from siam.sim.render import DepthNoiseConfig, FrameRenderer, opengl_to_opencv
+from siam.sim.render import DepthNoiseConfig, FrameRenderer, Sensor, opengl_to_opencv
 from siam.sim.scene import build_scene, free_object_pose, random_object_pose
+from siam.sim.sensor import RealisticDepthConfig, RealisticSensor
 from siam.tasks import Task, default_workers, run_tasks
 from siam.types import CameraIntrinsics, JointType
 
@@ -62,7 +63,10 @@ class GenerateConfig:
     height: int = 480
     """Image height (pixels)."""
     depth_noise: bool = True
-    """Structured-light depth noise (off gives exact depth)."""
+    """Depth through a sensor model (off gives exact depth)."""
+    noise: Literal["structured", "realistic"] = "structured"
+    """The depth sensor model, as ``siam simulate --noise``: structured (what the shipped segmenter
+    was trained on), or the D435-like realistic one (each object its own colour-to-depth offset)."""
     size: Literal["tabletop", "real", "mixed"] = "tabletop"
     """Object size: tabletop (what the shipped segmenter was trained on), real dimensions, or
     mixed (every other object real)."""
@@ -111,7 +115,7 @@ def _random_camera(scene, rng: np.random.Generator) -> np.ndarray:
     return look_at_camera(center + dist * direction, center + rng.normal(0, 0.02, 3))
 
 
-def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics, noise: DepthNoiseConfig | None,
+def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics, noise: Sensor | None,
                      rng: np.random.Generator, workdir: Path, size: str = "tabletop") -> list[dict]:
     asset = generate(category, seed, size=size)
     urdf = write_urdf(asset, workdir / f"{category}_{seed}")
@@ -189,13 +193,20 @@ def _seed_base(split: str) -> int:
     return 500_000 if split == "val" else TRAIN_SEED_BASE
 
 
-def _pair_object_job(category: str, seed: int, n_pairs: int, width: int, height: int, depth_noise: bool,
+def _sensor(noise: str | None, rng: np.random.Generator) -> Sensor | None:
+    """The depth model of one object: none, structured, or a realistic camera drawn for it."""
+    if noise is None:
+        return None
+    return DepthNoiseConfig() if noise == "structured" else RealisticSensor.draw(RealisticDepthConfig(), rng)
+
+
+def _pair_object_job(category: str, seed: int, n_pairs: int, width: int, height: int, noise: str | None,
                      size: str) -> dict:
     """One object's segmentation pairs, from its own generator (any worker may take it)."""
     K = CameraIntrinsics.realsense_like(width, height)
-    noise = DepthNoiseConfig() if depth_noise else None
+    rng = np.random.default_rng([seed, 11])
     with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp:
-        pairs = _pairs_of_object(category, seed, n_pairs, K, noise, np.random.default_rng([seed, 11]), Path(tmp), size)
+        pairs = _pairs_of_object(category, seed, n_pairs, K, _sensor(noise, rng), rng, Path(tmp), size)
     return {"items": pairs}
 
 
@@ -222,7 +233,8 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
     while len(items) < cfg.n:  # rounds of about the objects still needed, in seed order
         chunk = int(np.ceil((cfg.n - len(items)) / cfg.pairs_per_object)) + max(cfg.workers, 1)
         tasks = [Task(f"object_{i:06d}", fn, (SEEN[i % len(SEEN)], _seed_base(cfg.split) + i, cfg.pairs_per_object,
-                                               cfg.width, cfg.height, cfg.depth_noise, _object_size(cfg, i)))
+                                               cfg.width, cfg.height, cfg.noise if cfg.depth_noise else None,
+                                               _object_size(cfg, i)))
                  for i in range(k, k + chunk)]
         run = run_tasks(tasks, out / "objects", key, workers=cfg.workers, scheduler=cfg.scheduler,
                         desc="objects", fresh=fresh)
@@ -362,13 +374,13 @@ def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntr
     return views
 
 
-def _prior_object_job(category: str, seed: int, n_views: int, width: int, height: int, depth_noise: bool,
+def _prior_object_job(category: str, seed: int, n_views: int, width: int, height: int, noise: str | None,
                       size: str) -> dict:
     """One object's prior views, from its own generator (any worker may take it)."""
     K = CameraIntrinsics.realsense_like(width, height)
-    noise = DepthNoiseConfig() if depth_noise else None
+    rng = np.random.default_rng([seed, 7])
+    sensor = _sensor(noise, rng)
     with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp:
-        views = _prior_views_of_object(category, seed, n_views, K, noise, np.random.default_rng([seed, 7]), Path(tmp),
-                                       size)
+        views = _prior_views_of_object(category, seed, n_views, K, sensor, rng, Path(tmp), size)
     # The network's levels are prefixes of a 2,048-point FPS sample: a view with fewer is left out.
     return {"items": [v for v in views if len(v["points"]) == CloudConfig().n_points]}

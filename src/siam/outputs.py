@@ -80,6 +80,19 @@ def config_doc(config) -> dict:
     return json.loads(json.dumps(_jsonable(config)))
 
 
+def generate_flags(data_config: dict) -> str:
+    """The ``siam generate`` flags, beyond split, n and out, that made a dataset whose resolved
+    config (``config.json``'s ``config``) is ``data_config``: the ones away from their defaults."""
+    flags = []
+    if data_config.get("size", "tabletop") != "tabletop":
+        flags.append(f"--size {data_config['size']}")
+    if data_config.get("depth_noise", True) is False:
+        flags.append("--no-depth-noise")
+    if data_config.get("noise", "structured") != "structured":
+        flags.append(f"--noise {data_config['noise']}")
+    return " ".join(flags)
+
+
 def write_config(folder: Path, config, seed: int | None) -> None:
     """``config.json`` next to every result: resolved config, seed, git commit."""
     doc = {"config": _jsonable(config), "config_type": type(config).__name__, "seed": seed, "git_commit": git_commit(),

@@ -23,7 +23,7 @@ from siam.act.prior import Prior, PriorNet, PriorNetConfig, estimate_normals, pr
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.geometry import rotation_about
-from siam.outputs import write_json
+from siam.outputs import generate_flags, write_json
 
 FIELDS = ("points", "colors", "eye", "movable", "grasp", "jtype", "direction")
 
@@ -148,7 +148,8 @@ def _write_recipe(cfg: PriorTrainConfig, out: Path, n: int, seconds: float, log:
     data_config = Path(cfg.data) / "config.json"
     data_doc = json.loads(data_config.read_text()) if data_config.is_file() else None
     data_cfg = (data_doc or {}).get("config", {})
-    command = (f"siam generate --split prior --n {data_cfg.get('n', n)} --size {data_cfg.get('size', 'real')} "
+    flags = generate_flags({"size": "real", **data_cfg})
+    command = (f"siam generate --split prior --n {data_cfg.get('n', n)}{' ' + flags if flags else ''} "
                f"--out {cfg.data} && siam train prior --data {cfg.data} --out {cfg.out} --iterations {cfg.iterations} "
                f"--batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}" + (" --overwrite" if cfg.overwrite else ""))
     write_json(out.with_suffix(".json"), {"command": command, "views": n, "data_config": data_doc,

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.geometry import rotation_about
-from siam.outputs import write_json
+from siam.outputs import generate_flags, write_json
 from siam.perceive.segment import (
     PointUNet,
     Segmenter,
@@ -245,9 +245,8 @@ def _write_recipe(cfg: TrainConfig, out: Path, n: int, seconds: float, log: list
     data_config = Path(cfg.data) / "config.json"
     data_doc = json.loads(data_config.read_text()) if data_config.is_file() else None
     data_cfg = (data_doc or {}).get("config", {})
-    generate = (f"siam generate --split {data_cfg.get('split', 'train')} --n {n}"
-                + (f" --size {data_cfg['size']}" if data_cfg.get("size", "tabletop") != "tabletop" else "")
-                + f" --out {cfg.data}")
+    flags = generate_flags(data_cfg)
+    generate = f"siam generate --split {data_cfg.get('split', 'train')} --n {n}{' ' + flags if flags else ''} --out {cfg.data}"
     command = (f"{generate} && siam train segmenter --data {cfg.data} --out {cfg.out} --iterations {cfg.iterations} "
                f"--batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}" + (f" --init {cfg.init}" if cfg.init else "")
                + (" --overwrite" if cfg.overwrite else ""))
