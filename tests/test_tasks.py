@@ -145,3 +145,20 @@ def test_a_two_worker_bench_equals_the_sequential_one_and_a_resumed_run_an_unint
     # Other settings in the same folder are refused, naming them; nothing there changes.
     with pytest.raises(InvalidInputError, match="grasp"):
         run_bench(replace(seq, grasp="heuristic"))
+
+
+def test_tasks_run_on_an_existing_scheduler_given_by_address(tmp_path, monkeypatch):
+    from distributed import LocalCluster
+
+    from siam import tasks
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
+        run = run_tasks([Task("a", _square, (2,)), Task("b", _fails, (1,))], tmp_path, {}, workers=0,
+                        scheduler=cluster.scheduler_address, log=lambda line: None)
+        assert run.addresses[0] == cluster.scheduler_address
+    assert run.records["a"]["result"]["x"] == 2 and run.records["b"]["error"] == "ValueError: bad 1"
+    monkeypatch.setattr(tasks, "SCHEDULER_TIMEOUT_S", 1)
+    with pytest.raises(InvalidInputError, match="no dask scheduler answered"):
+        run_tasks([Task("c", _square, (1,))], tmp_path / "c", {}, workers=0, scheduler="tcp://127.0.0.1:9",
+                  log=lambda line: None)

@@ -505,9 +505,10 @@ class ModelConfig(StageConfigs):
     noise_aware: bool = True
     """Scale the tolerances that grow with depth squared (the floor margin, the carving margin, the
     replay check's surface tolerance) to the depth noise measured in this capture, where it is
-    above the level they were set for (sigma = 2 mm x depth^2): the pre and post frames, from one
-    camera pose, agree on the static scene to within the sensor's noise. Recorded in model.json
-    (``depth noise``)."""
+    above the level they were set for (sigma = 2 mm x depth^2), and then widen the scene flow's
+    evidence tolerance by 1 sigma of it (``--flow.static-threshold-z2``): the pre and post
+    frames, from one camera pose, agree on the static scene to within the sensor's noise.
+    Recorded in model.json (``depth noise``)."""
     align_post: bool = True
     """Lay the post frame onto the pre frame on the static scene before modeling (a few mm and
     tenths of a degree at most, from the floor, walls and the object's body): a real robot that
@@ -656,16 +657,28 @@ def _noise_aware(cfg: ModelConfig, capture: Capture) -> tuple[ModelConfig, Check
         f"sigma = {level * 1000:.2f} mm x depth^2 between the pre and post frames"
     detail = f"depth noise {measured}; depth-squared tolerances x {scale:.2f}" + ("" if cfg.noise_aware else
                                                                                   " (--no-noise-aware)")
+    if scale != 1.0:
+        detail += (f", scene-flow evidence tolerance {cfg.flow.static_threshold * 1000:.0f} mm + "
+                   f"{max(cfg.flow.static_threshold_z2, FLOW_NOISE_SIGMAS * level) * 1000:.1f} mm x depth^2")
     check = Check("depth noise", True, None if level is None else level * 1000, DEPTH_NOISE_REFERENCE_Z2 * 1000,
                   "mm/m^2", detail)
     if scale == 1.0:
         return cfg, check
     scaled = replace(cfg, cloud=replace(cfg.cloud, floor_margin_z2=cfg.cloud.floor_margin_z2 * scale),
+                     flow=replace(cfg.flow, static_threshold_z2=max(cfg.flow.static_threshold_z2,
+                                                                    FLOW_NOISE_SIGMAS * level)),
                      reconstruct=replace(cfg.reconstruct,
                                          carve_margin_per_m2=cfg.reconstruct.carve_margin_per_m2 * scale),
                      selfcheck=replace(cfg.selfcheck, replay_surface_z2=cfg.selfcheck.replay_surface_z2 * scale))
     return scaled, check
 
+
+# The scene flow's evidence tolerance widens by this many sigmas of the measured depth noise, on
+# top of its fixed 8 mm: without it a far, noisy surface that stood still reads as moved or gone
+# about half of the time (a 2 m door split in two). Measured on 20 realistic captures: 1 sigma
+# gave AP50 moved 100 / 83 (seen / unseen), 1.5 and 3 sigma tie more of the slow points near a
+# hinge or along a drawer as still (docs/benchmarks.md).
+FLOW_NOISE_SIGMAS = 1.0
 
 ALIGN_MAX_M, ALIGN_MAX_DEG, ALIGN_MIN_CONDITIONING = 0.01, 1.0, 0.02
 

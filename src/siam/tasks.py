@@ -44,6 +44,7 @@ RECORD_FORMAT = "siam-task-record"
 # otherwise each start a thread per core in every worker, and the workers would fight over them.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "LP_NUM_THREADS": "1",
               "NUMEXPR_NUM_THREADS": "1"}
+SCHEDULER_TIMEOUT_S = 20  # how long --scheduler ADDRESS may take to answer
 LOG_TAIL_CHARS = 20_000  # a task's own output kept in its record (the end, where errors are)
 
 
@@ -306,7 +307,7 @@ def _client(workers: int, scheduler: str | None):
     t0 = time.perf_counter()
     if scheduler:
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
         except (OSError, TimeoutError) as exc:
             raise InvalidInputError(f"--scheduler: no dask scheduler answered at {scheduler!r}: {exc}") from exc
         with client:

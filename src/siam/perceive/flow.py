@@ -52,6 +52,10 @@ class FlowConfig:
 
     static_threshold: float = 0.008
     """A pre point with a post point this close (m) has not changed."""
+    static_threshold_z2: float = 0.0
+    """Added to ``static_threshold`` per m^2 of the point's depth, for a sensor whose error grows
+    with the square of depth; noise-aware modelling (``siam model --noise-aware``) sets it from
+    the noise it measures when that is above the reference."""
     min_changed_points: int = 40
     """Fewer changed dense points than this means nothing moved."""
     icp_iterations: int = 40
@@ -117,15 +121,17 @@ def _circle_rotation(path: np.ndarray) -> np.ndarray | None:
 EXPLAINED, HIDDEN, CONTRADICTED = 0, 1, 2
 
 
-def _evidence(points: np.ndarray, frame: RGBDFrame, tree: cKDTree, tol: float) -> np.ndarray:
+def _evidence(points: np.ndarray, frame: RGBDFrame, tree: cKDTree, cfg: FlowConfig) -> np.ndarray:
     """Per point, what ``frame`` says about a surface there: EXPLAINED (a measured point is
-    within ``tol``), HIDDEN (no reading, or something nearer the camera covers it) or
-    CONTRADICTED (the camera saw past it, so nothing is there)."""
-    d, _ = tree.query(points, distance_upper_bound=tol, workers=-1)
+    within the tolerance), HIDDEN (no reading, or something nearer the camera covers it) or
+    CONTRADICTED (the camera saw past it, so nothing is there). The tolerance is
+    ``static_threshold`` plus ``static_threshold_z2`` times the point's depth squared."""
     seen, z = observed_depth(frame, points)
+    tol = cfg.static_threshold + cfg.static_threshold_z2 * np.clip(z, 0.0, None) ** 2
+    d, _ = tree.query(points, distance_upper_bound=float(tol.max(initial=cfg.static_threshold)), workers=-1)
     out = np.full(len(points), HIDDEN, dtype=np.int8)
     out[(seen > z + tol)] = CONTRADICTED
-    out[np.isfinite(d)] = EXPLAINED
+    out[d <= tol] = EXPLAINED
     return out
 
 
@@ -134,9 +140,8 @@ def _assign(P: np.ndarray, T: np.ndarray, post_frame: RGBDFrame, tree_post: cKDT
     better. Points hidden either way follow the vote of their nearest decided neighbours; points
     both explain (a plane the motion maps onto itself, a hinge) stay still unless most decided
     points within ``tie_radius`` moved."""
-    tol = cfg.static_threshold
-    still = _evidence(P, post_frame, tree_post, tol)
-    moved = _evidence(apply(T, P), post_frame, tree_post, tol)
+    still = _evidence(P, post_frame, tree_post, cfg)
+    moved = _evidence(apply(T, P), post_frame, tree_post, cfg)
     moving = moved < still
     sure = np.nonzero(moved != still)[0]
     if len(sure) < cfg.vote_neighbours:
@@ -169,14 +174,13 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
         ``cfg.min_changed_points`` points changed (the caller decides whether that is an error).
     """
     rng = np.random.default_rng(cfg.icp_seed)
-    tol = cfg.static_threshold
     P = pre.sampled.points
     pre_dense, post_dense = pre.dense.points, post.dense.points
     tree_post, tree_pre = cKDTree(post_dense), cKDTree(pre_dense)
     # Evidence of motion is free space: the post camera sees past a pre point (it left), or the
     # pre camera saw past a post point (it arrived). Points merely hidden prove nothing.
-    left = pre_dense[_evidence(pre_dense, post_frame, tree_post, tol) == CONTRADICTED]
-    arrived = post_dense[_evidence(post_dense, pre_frame, tree_pre, tol) == CONTRADICTED]
+    left = pre_dense[_evidence(pre_dense, post_frame, tree_post, cfg) == CONTRADICTED]
+    arrived = post_dense[_evidence(post_dense, pre_frame, tree_pre, cfg) == CONTRADICTED]
     centroid = left.mean(axis=0) if len(left) else np.zeros(3)
     zero = SceneFlow(points=P, flow=np.zeros_like(P))
     if max(len(left), len(arrived)) < cfg.min_changed_points:
@@ -259,10 +263,9 @@ class _MotionScore:
         self.tree_pre, self.tree_post, self.path, self.cfg = tree_pre, tree_post, path, cfg
 
     def __call__(self, T: np.ndarray) -> float:
-        tol = self.cfg.static_threshold
-        fwd = _evidence(apply(T, self.src), self.post_frame, self.tree_post, tol) if len(self.src) else None
-        bwd = _evidence(apply(np.linalg.inv(T), self.back), self.pre_frame, self.tree_pre, tol) if len(self.back) \
-            else None
+        fwd = _evidence(apply(T, self.src), self.post_frame, self.tree_post, self.cfg) if len(self.src) else None
+        bwd = _evidence(apply(np.linalg.inv(T), self.back), self.pre_frame, self.tree_pre, self.cfg) \
+            if len(self.back) else None
         if fwd is not None and bwd is not None:
             s = float((self.CREDIT[fwd].mean() + self.CREDIT[bwd].mean()) / 2)
         else:  # one side changed only: its evidence alone
