@@ -506,7 +506,8 @@ class ModelConfig(StageConfigs):
     """Scale the tolerances that grow with depth squared (the floor margin, the carving margin, the
     replay check's surface tolerance) to the depth noise measured in this capture, where it is
     above the level they were set for (sigma = 2 mm x depth^2), and then widen the scene flow's
-    evidence tolerance by 1 sigma of it (``--flow.static-threshold-z2``): the pre and post
+    evidence tolerance by 1 sigma of it (``--flow.static-threshold-z2``) and its vote on undecided
+    points to 3 point spacings (``--flow.tie-spacings``): the pre and post
     frames, from one camera pose, agree on the static scene to within the sensor's noise.
     Recorded in model.json (``depth noise``)."""
     align_post: bool = True
@@ -659,14 +660,16 @@ def _noise_aware(cfg: ModelConfig, capture: Capture) -> tuple[ModelConfig, Check
                                                                                   " (--no-noise-aware)")
     if scale != 1.0:
         detail += (f", scene-flow evidence tolerance {cfg.flow.static_threshold * 1000:.0f} mm + "
-                   f"{max(cfg.flow.static_threshold_z2, FLOW_NOISE_SIGMAS * level) * 1000:.1f} mm x depth^2")
+                   f"{max(cfg.flow.static_threshold_z2, FLOW_NOISE_SIGMAS * level) * 1000:.1f} mm x depth^2, "
+                   f"undecided points voted within {max(cfg.flow.tie_spacings, FLOW_TIE_SPACINGS):g} point spacings")
     check = Check("depth noise", True, None if level is None else level * 1000, DEPTH_NOISE_REFERENCE_Z2 * 1000,
                   "mm/m^2", detail)
     if scale == 1.0:
         return cfg, check
     scaled = replace(cfg, cloud=replace(cfg.cloud, floor_margin_z2=cfg.cloud.floor_margin_z2 * scale),
                      flow=replace(cfg.flow, static_threshold_z2=max(cfg.flow.static_threshold_z2,
-                                                                    FLOW_NOISE_SIGMAS * level)),
+                                                                    FLOW_NOISE_SIGMAS * level),
+                                  tie_spacings=max(cfg.flow.tie_spacings, FLOW_TIE_SPACINGS)),
                      reconstruct=replace(cfg.reconstruct,
                                          carve_margin_per_m2=cfg.reconstruct.carve_margin_per_m2 * scale),
                      selfcheck=replace(cfg.selfcheck, replay_surface_z2=cfg.selfcheck.replay_surface_z2 * scale))
@@ -679,6 +682,10 @@ def _noise_aware(cfg: ModelConfig, capture: Capture) -> tuple[ModelConfig, Check
 # gave AP50 moved 100 / 83 (seen / unseen), 1.5 and 3 sigma tie more of the slow points near a
 # hinge or along a drawer as still (docs/benchmarks.md).
 FLOW_NOISE_SIGMAS = 1.0
+# ... and the points it leaves undecided take the vote of decided ones within this many point
+# spacings (``--flow.tie-spacings``): 1 sigma alone left a full-size table's drawer half still and
+# the self-check refused it; with both, 20 of 20 realistic captures found the moved part.
+FLOW_TIE_SPACINGS = 3.0
 
 ALIGN_MAX_M, ALIGN_MAX_DEG, ALIGN_MIN_CONDITIONING = 0.01, 1.0, 0.02
 

@@ -68,6 +68,13 @@ class FlowConfig:
     """Decided neighbours that vote on a point neither hypothesis explains better."""
     tie_radius: float = 0.025
     """Radius (m) of the vote on points that both standing still and the motion explain."""
+    tie_spacings: float = 0.0
+    """... widened to this many median point spacings of the sampled cloud (0: not widened).
+    Noise-aware modelling sets it to 3 where the depth noise is above the reference: the wider
+    evidence tolerance then leaves more points undecided (near a hinge, along a sliding drawer),
+    and the 2,048 points of a full-size object lie 2-5 cm apart, where 2.5 cm finds no decided
+    neighbour. With exact or lightly noisy depth, undecided points are a plane the motion maps
+    onto itself (a carcass a drawer slides along), which a wide vote would wrongly move."""
     use_trajectory: bool = True
     """Seed the motion from the end-effector path while the gripper was closed."""
     grasp_tolerance: float = 0.025
@@ -139,7 +146,7 @@ def _assign(P: np.ndarray, T: np.ndarray, post_frame: RGBDFrame, tree_post: cKDT
     """Which points follow ``T``: the hypothesis ("still" or "moved by T") the post frame supports
     better. Points hidden either way follow the vote of their nearest decided neighbours; points
     both explain (a plane the motion maps onto itself, a hinge) stay still unless most decided
-    points within ``tie_radius`` moved."""
+    points within ``tie_radius`` (or ``tie_spacings`` point spacings) moved."""
     still = _evidence(P, post_frame, tree_post, cfg)
     moved = _evidence(apply(T, P), post_frame, tree_post, cfg)
     moving = moved < still
@@ -153,7 +160,10 @@ def _assign(P: np.ndarray, T: np.ndarray, post_frame: RGBDFrame, tree_post: cKDT
         moving[hidden] = moving[sure][nn].mean(axis=1) > 0.5
     both = np.nonzero((moved == still) & (still == EXPLAINED))[0]
     if len(both):
-        d, nn = sure_tree.query(P[both], k=cfg.vote_neighbours, distance_upper_bound=cfg.tie_radius)
+        radius = cfg.tie_radius
+        if cfg.tie_spacings > 0:
+            radius = max(radius, cfg.tie_spacings * float(np.median(cKDTree(P).query(P, k=2)[0][:, 1])))
+        d, nn = sure_tree.query(P[both], k=cfg.vote_neighbours, distance_upper_bound=radius)
         close = np.isfinite(d)
         votes = np.where(close, moving[sure][np.minimum(nn, len(sure) - 1)], False).sum(axis=1)
         n_close = close.sum(axis=1)
