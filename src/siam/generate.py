@@ -29,7 +29,7 @@ from siam.errors import InvalidInputError
 from siam.geometry import apply, joint_transform
 from siam.objects.asset import write_urdf
 from siam.objects.registry import SEEN, generate
-from siam.outputs import config_doc, prepare_run_folder, write_config, write_json, write_marker
+from siam.outputs import config_doc, prepare_run_folder, save_npz, write_config, write_json, write_marker
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.sim.interaction import fit_distance, look_at_camera
 from siam.sim.oracle import opening_direction
@@ -257,13 +257,10 @@ def _refuse_an_earlier_format(out: Path, data_file: str, overwrite: bool) -> Non
 
 
 def _write_dataset(cfg: GenerateConfig, out: Path, data_file: str, items: list[dict]) -> None:
-    """The data file (through a temporary sibling, so a reader sees it whole or not at all), config, README."""
+    """The data file (a reader sees it whole or not at all), config, README."""
     keys = VIEW_KEYS if cfg.split == "prior" else PAIR_KEYS
     arrays = {key: np.stack([np.asarray(v[key]) for v in items]) for key in keys}
-    tmp = out / f".{data_file}.partial"
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
-    tmp.replace(out / data_file)
+    save_npz(out / data_file, arrays)
     write_config(out, cfg, _seed_base(cfg.split))
     write_json(out / "README.json", {("views" if cfg.split == "prior" else "pairs"): len(items), "split": cfg.split,
                                      "objects": len({int(s) for s in arrays["seed"]})})

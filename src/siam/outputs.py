@@ -20,6 +20,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
+import numpy as np
+
 from siam.errors import EstimationError, InvalidInputError
 
 MARKER = ".siam-output.json"
@@ -114,10 +116,14 @@ def _files_below(folder: Path) -> list[str]:
     return sorted(found)
 
 
+def _mark(folder: Path, kind: str, files: list[str]) -> None:
+    write_json(Path(folder) / MARKER, {"format": MARKER_FORMAT, "format_version": MARKER_VERSION, "kind": kind,
+                                       "files": files})
+
+
 def write_marker(folder: Path, kind: str) -> None:
     """Mark ``folder`` as written by siam (kind ``kind``), listing the files now in it."""
-    write_json(Path(folder) / MARKER, {"format": MARKER_FORMAT, "format_version": MARKER_VERSION, "kind": kind,
-                                       "files": _files_below(Path(folder))})
+    _mark(folder, kind, _files_below(Path(folder)))
 
 
 def add_to_marker(folder: Path, kind: str, names: Iterable[str]) -> None:
@@ -125,8 +131,7 @@ def add_to_marker(folder: Path, kind: str, names: Iterable[str]) -> None:
     files its marker lists: for a folder that grows file by file over a long run."""
     marker = _read_marker(Path(folder))
     files = set(marker["files"] if marker else []) | set(names)
-    write_json(Path(folder) / MARKER, {"format": MARKER_FORMAT, "format_version": MARKER_VERSION,
-                                       "kind": marker["kind"] if marker else kind, "files": sorted(files)})
+    _mark(folder, marker["kind"] if marker else kind, sorted(files))
 
 
 def _read_marker(folder: Path) -> dict | None:
@@ -228,12 +233,32 @@ def prepare_run_folder(out: Path, kind: str, inputs: Iterable[Path] = ()) -> Pat
     check_output_folder(out, overwrite=True, inputs=inputs, kind=kind)
     out.mkdir(parents=True, exist_ok=True)
     marker = _read_marker(out)
-    write_json(out / MARKER, {"format": MARKER_FORMAT, "format_version": MARKER_VERSION, "kind": kind,
-                              "files": marker["files"] if marker else []})
+    _mark(out, kind, marker["files"] if marker else [])
     return out
 
 
 # --- writing --------------------------------------------------------------------------------
+
+
+def replace_file(path: Path, write: Callable[[Path], None]) -> None:
+    """Write ``path`` through ``write`` into a temporary sibling renamed over it: a reader sees the
+    old file or the whole new one, never a part."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def save_npz(path: Path, arrays: dict) -> None:
+    """``np.savez_compressed`` to exactly ``path`` (no ``.npz`` appended), through :func:`replace_file`."""
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+
+    replace_file(path, write)
 
 
 def write_atomically(out: Path, fill: Callable[[Path], None], kind: str, overwrite: bool = False,

@@ -658,18 +658,16 @@ def _noise_aware(cfg: ModelConfig, capture: Capture) -> tuple[ModelConfig, Check
         f"sigma = {level * 1000:.2f} mm x depth^2 between the pre and post frames"
     detail = f"depth noise {measured}; depth-squared tolerances x {scale:.2f}" + ("" if cfg.noise_aware else
                                                                                   " (--no-noise-aware)")
-    if scale != 1.0:
-        detail += (f", scene-flow evidence tolerance {cfg.flow.static_threshold * 1000:.0f} mm + "
-                   f"{max(cfg.flow.static_threshold_z2, FLOW_NOISE_SIGMAS * level) * 1000:.1f} mm x depth^2, "
-                   f"undecided points voted within {max(cfg.flow.tie_spacings, FLOW_TIE_SPACINGS):g} point spacings")
-    check = Check("depth noise", True, None if level is None else level * 1000, DEPTH_NOISE_REFERENCE_Z2 * 1000,
-                  "mm/m^2", detail)
     if scale == 1.0:
-        return cfg, check
-    scaled = replace(cfg, cloud=replace(cfg.cloud, floor_margin_z2=cfg.cloud.floor_margin_z2 * scale),
-                     flow=replace(cfg.flow, static_threshold_z2=max(cfg.flow.static_threshold_z2,
-                                                                    FLOW_NOISE_SIGMAS * level),
-                                  tie_spacings=max(cfg.flow.tie_spacings, FLOW_TIE_SPACINGS)),
+        return cfg, Check("depth noise", True, None if level is None else level * 1000,
+                          DEPTH_NOISE_REFERENCE_Z2 * 1000, "mm/m^2", detail)
+    flow = replace(cfg.flow, static_threshold_z2=max(cfg.flow.static_threshold_z2, FLOW_NOISE_SIGMAS * level),
+                   tie_spacings=max(cfg.flow.tie_spacings, FLOW_TIE_SPACINGS))
+    detail += (f", scene-flow evidence tolerance {flow.static_threshold * 1000:.0f} mm + "
+               f"{flow.static_threshold_z2 * 1000:.1f} mm x depth^2, "
+               f"undecided points voted within {flow.tie_spacings:g} point spacings")
+    check = Check("depth noise", True, level * 1000, DEPTH_NOISE_REFERENCE_Z2 * 1000, "mm/m^2", detail)
+    scaled = replace(cfg, cloud=replace(cfg.cloud, floor_margin_z2=cfg.cloud.floor_margin_z2 * scale), flow=flow,
                      reconstruct=replace(cfg.reconstruct,
                                          carve_margin_per_m2=cfg.reconstruct.carve_margin_per_m2 * scale),
                      selfcheck=replace(cfg.selfcheck, replay_surface_z2=cfg.selfcheck.replay_surface_z2 * scale))

@@ -37,7 +37,7 @@ import numpy as np
 from tqdm import tqdm
 
 from siam.errors import InvalidInputError
-from siam.outputs import add_to_marker, write_json
+from siam.outputs import add_to_marker, replace_file, save_npz, write_json
 
 RECORD_FORMAT = "siam-task-record"
 # One thread per worker process: the math libraries' pools and Mesa's llvmpipe renderer would
@@ -106,31 +106,16 @@ def _join_arrays(doc, arrays):
     return doc
 
 
-def _replace_file(path: Path, write: Callable[[Path], None]) -> None:
-    """Write ``path`` through a temporary sibling renamed over it: a reader sees the old or the new file."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def save_record(folder: Path, name: str, record: dict) -> None:
     """Write one task's record: its arrays first (``name.npz``), then ``name.json``, which marks it written."""
     arrays: dict[str, np.ndarray] = {}
     doc = _split_arrays(record, arrays)
     if arrays:
-        _replace_file(folder / f"{name}.npz", lambda p: _savez(p, arrays))
+        save_npz(folder / f"{name}.npz", arrays)
     else:
         (folder / f"{name}.npz").unlink(missing_ok=True)
-    _replace_file(folder / f"{name}.json", lambda p: write_json(p, {"format": RECORD_FORMAT, **doc}))
+    replace_file(folder / f"{name}.json", lambda p: write_json(p, {"format": RECORD_FORMAT, **doc}))
     add_to_marker(folder, "task-records", [f"{name}.json"] + ([f"{name}.npz"] if arrays else []))
-
-
-def _savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    with open(path, "wb") as f:
-        np.savez_compressed(f, **arrays)
 
 
 def load_record(folder: Path, name: str) -> dict | None:
@@ -316,7 +301,7 @@ def _client(workers: int, scheduler: str | None):
     if workers < 1:
         raise InvalidInputError(f"workers: expected >= 1 for a local cluster, got {workers}")
     # Without dask's default MALLOC_TRIM_THRESHOLD_ of 64 KiB: returning memory to the system that
-    # eagerly costs the image and mesh arrays of a task a third more time in page faults.
+    # eagerly cost a task's image and mesh arrays about 15% more time in page faults.
     spawn_env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
                  if k != "MALLOC_TRIM_THRESHOLD_"}
     # A worker holds one task at a time (saturation 1.0, not 1.1): a task that kills its worker
