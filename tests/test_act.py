@@ -204,7 +204,27 @@ def test_prior_views_do_not_depend_on_the_workers_and_train(tmp_path):
     out = train_prior(PriorTrainConfig(data=one, out=tmp_path / "w" / "prior.pt", iterations=20, batch=2, threads=1))
     recipe = json.loads(out.with_suffix(".json").read_text())
     assert recipe["command"].startswith("siam generate --split prior") and len(recipe["log"]) == 1
+    # One object (every view of it) is held out and scored, never trained on.
+    held = recipe["held_out"][-1]["val_views"]
+    assert held >= 1 and recipe["views"] + held == 9
+    assert 0.0 <= recipe["held_out"][-1]["val_movable_auc"] <= 1.0
     assert Proposer("learned", ProposeConfig(weights=out)).prior is not None
+
+
+def test_held_out_objects_and_recolouring():
+    from siam.act.train import _auc, _recolour, split_objects
+
+    seeds = np.repeat(np.arange(20), 3)
+    held = split_objects(seeds, 0.1)
+    assert held.sum() == 6 and len(np.unique(seeds[held])) == 2  # every view of two objects
+    assert not split_objects(seeds, 0.0).any()
+    assert _auc(np.array([True, False, True]), np.array([0.9, 0.1, 0.8])) == 1.0
+    assert np.isnan(_auc(np.array([True, True]), np.array([0.2, 0.3])))
+    rng = np.random.default_rng(0)
+    colours = rng.random((50, 3))
+    out = [_recolour(colours, rng) for _ in range(40)]
+    assert all(o.shape == colours.shape and o.min() >= 0 and o.max() <= 1 for o in out)
+    assert any(np.allclose(o[:, 0], o[:, 1]) for o in out)  # some views grey
 
 
 def test_bench_grasp_sources_and_reuse_of_finished_runs(tmp_path):

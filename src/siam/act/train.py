@@ -3,7 +3,10 @@
 Each sample is one pre-interaction view's object cloud with per-point targets read from the
 simulator when the data was made: movable or not, graspability, joint type, and the direction the
 point moves when its part opens. Normals are estimated from the cloud exactly as at run time;
-clouds (with their camera, normals and directions) are turned about the vertical at random.
+clouds (with their camera, normals and directions) are turned about the vertical at random, and
+their colours changed (brightness, grey, channel order): the objects people have are not painted
+like the generated ones. A share of the objects (every view of them) is held out and scored as the
+proposer uses the network: is the best-scored point facing the camera on a movable part.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 import torch
+from scipy.stats import rankdata
 from torch.nn import functional as F
 from tqdm import tqdm
 
@@ -33,6 +37,7 @@ class PriorTrainConfig:
     """``siam train prior``."""
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"batch", "iterations", "lr", "threads"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"val_share"})
 
     data: Path
     """Folder written by ``siam generate --split prior`` (views.npz)."""
@@ -51,9 +56,16 @@ class PriorTrainConfig:
     """CPU threads torch may use."""
     seed: int = 0
     """Seeds the initial weights, the batches and the augmentation."""
+    val_share: float = 0.1
+    """Share of the objects held out of training (all their views; chosen by seed) and scored every
+    ``--val-every`` steps; 0 trains on every view."""
+    val_every: int = 250
+    """Steps between two scores of the held-out views (0: only at the end)."""
 
     def __post_init__(self) -> None:
         check_config(self)
+        if self.val_every < 0:
+            raise InvalidInputError(f"--val-every: expected >= 0, got {self.val_every}")
 
 
 def load_views(folder: Path) -> dict[str, np.ndarray]:
@@ -74,17 +86,68 @@ def load_views(folder: Path) -> dict[str, np.ndarray]:
     return data
 
 
+def split_objects(seeds: np.ndarray, share: float) -> np.ndarray:
+    """Views held out (True): every view of about ``share`` of the objects, chosen by seed."""
+    if share <= 0:
+        return np.zeros(len(seeds), bool)
+    objects = np.unique(seeds)
+    held = np.random.default_rng(1234).permutation(objects)[: max(1, int(round(share * len(objects))))]
+    return np.isin(seeds, held)
+
+
+def _recolour(colors: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Brightness and tint jitter; a fifth of the views grey, a fifth with their channels reordered."""
+    c = colors * rng.uniform(0.7, 1.3) + rng.normal(0, 0.04, 3)
+    u = rng.random()
+    if u < 0.2:
+        c = np.repeat(c.mean(axis=1, keepdims=True), 3, axis=1)
+    elif u < 0.4:
+        c = c[:, rng.permutation(3)]
+    return np.clip(c, 0, 1)
+
+
 def _augment(data: dict[str, np.ndarray], i: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-    """One view turned about the vertical through its centre, with colour jitter: (x, f, direction)."""
+    """One view turned about the vertical through its centre, recoloured: (x, f, direction)."""
     R = rotation_about(np.array([0.0, 0.0, 1.0]), rng.uniform(-np.pi, np.pi))
     p = data["points"][i].astype(np.float64)
     c = p.mean(axis=0) * np.array([1.0, 1.0, 0.0])
     turn = lambda v: v @ R.T  # noqa: E731
     points = turn(p - c) + c
     eye = turn(data["eye"][i].astype(np.float64) - c) + c
-    colors = np.clip(data["colors"][i].astype(np.float64) * rng.uniform(0.8, 1.2) + rng.normal(0, 0.03, 3), 0, 1)
+    colors = _recolour(data["colors"][i].astype(np.float64), rng)
     x, f = prior_features(points, colors, turn(data["normals"][i]), eye, 0.0)
     return x, f, turn(data["direction"][i].astype(np.float64))
+
+
+def _auc(positive: np.ndarray, score: np.ndarray) -> float:
+    """Area under the ROC curve (the chance a positive scores above a negative); NaN for one class."""
+    n1 = int(positive.sum())
+    n0 = len(positive) - n1
+    if n1 == 0 or n0 == 0:
+        return float("nan")
+    ranks = rankdata(score)
+    return float((ranks[positive].sum() - n1 * (n1 + 1) / 2) / (n1 * n0))
+
+
+@torch.no_grad()
+def validate(prior: Prior, data: dict[str, np.ndarray], idx: np.ndarray, facing_cos: float = 0.3) -> dict[str, float]:
+    """Scores of held-out views, as the proposer reads the network: mean movable AUC, and the share
+    of views (with a movable part in them) whose best movable x graspable point facing the camera
+    lies on a movable part."""
+    aucs, hits = [], []
+    for i in idx:
+        points, eye = data["points"][i].astype(np.float64), data["eye"][i].astype(np.float64)
+        out = prior.predict(points, data["colors"][i].astype(np.float64), data["normals"][i], eye, 0.0)
+        movable = data["movable"][i] > 0
+        aucs.append(_auc(movable, out.movable))
+        to_eye = eye[None] - points
+        to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True).clip(1e-9)
+        facing = np.einsum("ni,ni->n", data["normals"][i], to_eye) > facing_cos
+        if movable[facing].any():
+            score = np.where(facing, out.movable * out.grasp, -1.0)
+            hits.append(bool(movable[int(np.argmax(score))]))
+    return {"val_movable_auc": round(float(np.nanmean(aucs)), 4) if aucs else float("nan"),
+            "val_top_on_movable": round(float(np.mean(hits)), 4) if hits else float("nan"), "val_views": len(idx)}
 
 
 def prior_losses(net: PriorNet, data: dict[str, np.ndarray], idx: np.ndarray, rng: np.random.Generator
@@ -106,15 +169,18 @@ def prior_losses(net: PriorNet, data: dict[str, np.ndarray], idx: np.ndarray, rn
 
 
 def train_prior(cfg: PriorTrainConfig) -> Path:
-    """Train, then write weights (with the command that reproduces them) to ``cfg.out``."""
+    """Train, then write weights (with the command that reproduces them, the loss log and the
+    held-out scores) to ``cfg.out``."""
     out = Path(cfg.out)
     existing = [p for p in (out, out.with_suffix(".json")) if p.exists()]
     if existing and not cfg.overwrite:
         raise InvalidInputError(f"--out {out}: {existing[0]} exists; pass --overwrite to replace it")
     data = load_views(cfg.data)
-    n = len(data["points"])
-    if n < cfg.batch:
-        raise InvalidInputError(f"{cfg.data}: {n} views; expected at least --batch {cfg.batch}")
+    held = split_objects(data["seed"], cfg.val_share) if "seed" in data else np.zeros(len(data["points"]), bool)
+    train_idx, val_idx = np.nonzero(~held)[0], np.nonzero(held)[0]
+    if len(train_idx) < cfg.batch:
+        raise InvalidInputError(f"{cfg.data}: {len(train_idx)} training views after holding out --val-share "
+                                f"{cfg.val_share}; expected at least --batch {cfg.batch}")
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -122,10 +188,10 @@ def train_prior(cfg: PriorTrainConfig) -> Path:
     net = prior.net_.train()
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.iterations, pct_start=0.1)
-    t0, log = time.time(), []
+    t0, log, scores = time.time(), [], []
     bar = tqdm(range(cfg.iterations), desc="train prior", unit="it")
     for it in bar:
-        losses = prior_losses(net, data, rng.choice(n, cfg.batch, replace=False), rng)
+        losses = prior_losses(net, data, rng.choice(train_idx, cfg.batch, replace=False), rng)
         total = losses["movable"] + 2 * losses["grasp"] + losses["type"] + losses["direction"]
         opt.zero_grad()
         total.backward()
@@ -134,24 +200,44 @@ def train_prior(cfg: PriorTrainConfig) -> Path:
         if it % 20 == 0:
             log.append({"it": it, **{k: round(v.item(), 5) for k, v in losses.items()}})
             bar.set_postfix(mov=f"{log[-1]['movable']:.3f}", gr=f"{log[-1]['grasp']:.3f}")
+        if len(val_idx) and cfg.val_every and (it + 1) % cfg.val_every == 0 and it + 1 < cfg.iterations:
+            scores.append({"it": it + 1, **_score(prior, net, data, val_idx[:VAL_VIEWS_DURING])})
+            bar.write(f"held out, step {it + 1}: {scores[-1]}")
     prior.net_ = net.eval()
+    if len(val_idx):
+        scores.append({"it": cfg.iterations, **validate(prior, data, val_idx)})
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
-    prior.save(tmp, {"train": {k: str(v) for k, v in asdict(cfg).items()}, "views": n})
+    prior.save(tmp, {"train": {k: str(v) for k, v in asdict(cfg).items()}, "views": int(len(train_idx))})
     tmp.replace(out)
-    _write_recipe(cfg, out, n, time.time() - t0, log)
+    _write_recipe(cfg, out, len(train_idx), time.time() - t0, log, scores)
     return out
 
 
-def _write_recipe(cfg: PriorTrainConfig, out: Path, n: int, seconds: float, log: list[dict]) -> None:
-    """``<out>.json``: the command that reproduces the weights, the data's config and the loss log."""
+VAL_VIEWS_DURING = 150  # held-out views scored during training (all of them at the end)
+
+
+def _score(prior: Prior, net: PriorNet, data: dict[str, np.ndarray], idx: np.ndarray) -> dict[str, float]:
+    """Held-out scores in the middle of training (the network back in training mode after)."""
+    prior.net_ = net.eval()
+    try:
+        return validate(prior, data, idx)
+    finally:
+        net.train()
+
+
+def _write_recipe(cfg: PriorTrainConfig, out: Path, n: int, seconds: float, log: list[dict],
+                  held_out: list[dict]) -> None:
+    """``<out>.json``: the command that reproduces the weights, the data's config, the loss log and
+    the held-out scores."""
     data_config = Path(cfg.data) / "config.json"
     data_doc = json.loads(data_config.read_text()) if data_config.is_file() else None
     data_cfg = (data_doc or {}).get("config", {})
     flags = generate_flags({"size": "real", **data_cfg})
     command = (f"siam generate --split prior --n {data_cfg.get('n', n)}{' ' + flags if flags else ''} "
                f"--out {cfg.data} && siam train prior --data {cfg.data} --out {cfg.out} --iterations {cfg.iterations} "
-               f"--batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}" + (" --overwrite" if cfg.overwrite else ""))
+               f"--batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed} --val-share {cfg.val_share}"
+               + (" --overwrite" if cfg.overwrite else ""))
     write_json(out.with_suffix(".json"), {"command": command, "views": n, "data_config": data_doc,
                                           "iterations": cfg.iterations, "train_seconds": round(seconds, 1),
-                                          "threads": cfg.threads, "log": log})
+                                          "threads": cfg.threads, "log": log, "held_out": held_out})
