@@ -257,3 +257,76 @@ def test_chamfer_rejects_bad_input():
         chamfer_l2_unit_x1000(np.zeros((1, 3)), np.zeros((1, 3)), diagonal=0.0)
     with pytest.raises(ContractError, match="points_b"):
         chamfer_distance_mm(np.zeros((1, 3)), np.zeros((0, 3)))
+
+
+# --- the surface the frames saw ------------------------------------------------------------------
+
+
+def _box_world(view_states):
+    """A 1 m cube (base, part 0) with a 0.6 m drawer front (part 1) on its +x face sliding along
+    +x, seen by one camera 3 m out on +x looking back; depth and labels ray-cast exactly."""
+    import trimesh
+
+    from siam.raycast import camera_rays, mesh_scene
+    from siam.types import CameraIntrinsics, GroundTruth, GTJoint, GTPart, JointType, RGBDFrame
+
+    base = trimesh.creation.box((1.0, 1.0, 1.0))
+    front = trimesh.creation.box((0.05, 0.6, 0.6))
+    front.apply_translation([0.525, 0.0, 0.0])
+    joint = GTJoint("slide", 1, JointType.PRISMATIC, np.array([1.0, 0, 0]), np.zeros(3), 0.0, 0.5, 0.0, 0.2)
+    gt = GroundTruth([GTPart(0, "base", ["base"]), GTPart(1, "front", ["front"])], [joint], 1, np.eye(4),
+                     {0: base, 1: front}, view_states)
+    K = CameraIntrinsics.realsense_like(160, 120)
+    eye = np.array([3.0, 0.0, 0.0])
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, 0, -1], [1, 0, 0], [0, -1, 0]])  # camera x = +y, y = -z (down), z = -x
+    T[:3, 3] = eye
+
+    def frame(state):
+        moved = front.copy()
+        moved.apply_translation([state, 0, 0])
+        u, v = np.meshgrid(np.arange(K.width), np.arange(K.height))
+        origins, dirs = camera_rays(K, T, u, v)
+        import open3d.core as o3c
+
+        hit = mesh_scene([base, moved]).cast_rays(o3c.Tensor(np.hstack([origins, dirs]).astype(np.float32)))
+        t, gid = hit["t_hit"].numpy(), hit["geometry_ids"].numpy().astype(np.int64)
+        ok = np.isfinite(t)
+        depth = np.where(ok, t, 0).reshape(K.height, K.width).astype(np.float32)
+        labels = np.where(ok, gid, -1).reshape(K.height, K.width).astype(np.int32)
+        return RGBDFrame(np.zeros((K.height, K.width, 3), np.uint8), depth, T, K, 0.0, labels)
+
+    return gt, frame(0.0), frame(0.2), [frame(0.1)]
+
+
+def test_the_visible_surface_is_what_faces_the_camera():
+    from siam.evaluate import visibility as V
+
+    gt, pre, post, views = _box_world([{1: 0.1}])
+    samples = V.sample_surface(gt.meshes, 20000, seed=0)
+    known, left = V.frames_with_states(gt, pre, post, views)
+    assert len(known) == 3 and left == 0
+    seen = V.seen_mask(samples, gt, known)
+    # The drawer front's outer face is seen, its back (against the cube) never.
+    front = samples.part == 1
+    outer = front & (samples.points[:, 0] > 0.549)
+    back = front & (samples.points[:, 0] < 0.501)
+    assert seen[outer].mean() > 0.95 and not seen[back].any()
+    # Of the cube: the +x face around the front, nothing of the other five faces.
+    cube = samples.part == 0
+    assert not seen[cube & (samples.points[:, 0] < 0.49)].any()
+    assert 0.5 < seen[cube & (samples.points[:, 0] > 0.499)].mean() < 0.7  # 1 - 0.36 of the face
+    # A model that is the truth exactly: zero both ways; a model 5 mm off on the seen side only.
+    split = V.split_chamfer(samples.points, samples.points, seen, diagonal=np.sqrt(3))
+    assert split["visible"] == (0.0, 0.0) and split["hidden"] == (0.0, 0.0)
+    off = samples.points + np.where(seen[:, None], [0.005, 0, 0], 0.0)
+    split = V.split_chamfer(off, samples.points, seen, diagonal=np.sqrt(3))
+    assert split["visible"][0] == pytest.approx(5.0, abs=0.5) and split["hidden"][0] < 0.6
+
+
+def test_views_without_joint_states_are_left_out():
+    from siam.evaluate import visibility as V
+
+    gt, pre, post, views = _box_world(None)
+    known, left = V.frames_with_states(gt, pre, post, views)
+    assert len(known) == 2 and left == 1

@@ -25,7 +25,14 @@ def test_model_writes_folder_and_metrics(small_capture, small_model):
     assert doc["n_points"] == 2048 and set(doc["timing_s"]) >= {"flow", "segmentation", "kinematics"}
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics) == {"segmentation", "joints", "flow", "timing_s", "chamfer_mm", "chamfer_l2_unit_x1000",
-                            "watertight", "matched_gt_part", "consistency"}
+                            "watertight", "matched_gt_part", "chamfer_visible_hidden", "consistency"}
+    split = metrics["chamfer_visible_hidden"]
+    # pre, post and the two views (their joint states are in gt/joints.json); a cabinet seen from
+    # one side: its front and top seen, its back, bottom and insides not.
+    assert split["frames_used"] == 4 and split["views_left_out"] == 0
+    assert 0.05 < split["visible_share"] < 0.6  # a cabinet's insides, back and bottom are most of its area
+    assert 0 < split["chamfer_mm_visible_whole"] < metrics["chamfer_mm"]["whole"] < split["chamfer_mm_hidden_whole"]
+    assert set(split["chamfer_mm_visible_parts"]) == {"base", "part_1"}
     assert metrics["watertight"] and all(metrics["watertight"].values())
     assert set(metrics["chamfer_mm"]["parts"]) == set(metrics["watertight"]) == {"base", "part_1"}
     assert 0 < metrics["chamfer_mm"]["whole"] < 40  # a 160 x 120 capture: coarse, but the right object

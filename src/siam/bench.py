@@ -531,7 +531,19 @@ def _shape_summary(ok: list[ObjectEval]) -> dict:
     parts = [v for m in shaped for k, v in m.shape.chamfer_mm_parts.items() if k != "base" and v is not None]
     water = [w for m in shaped for w in m.shape.watertight.values()]
     checked = [m.verify for m in shaped if m.verify is not None]
+    split = [m.shape.visible for m in shaped if m.shape.visible is not None]
+
+    def pooled(field: str) -> dict:
+        return _stats([getattr(v, field) for v in split if getattr(v, field) is not None])
+
     return {
+        "chamfer_visible_mm": pooled("chamfer_mm_visible_whole"),
+        "chamfer_hidden_mm": pooled("chamfer_mm_hidden_whole"),
+        "chamfer_visible_moving_parts_mm": _stats([x for v in split for k, x in v.chamfer_mm_visible_parts.items()
+                                                   if k != "base" and x is not None]),
+        "chamfer_l2_unit_x1000_visible": pooled("chamfer_l2_unit_x1000_visible_whole"),
+        "chamfer_l2_unit_x1000_hidden": pooled("chamfer_l2_unit_x1000_hidden_whole"),
+        "visible_share": pooled("visible_share"),
         "chamfer_whole_mm": _stats([m.shape.chamfer_mm_whole for m in shaped if m.shape.chamfer_mm_whole is not None]),
         "chamfer_moving_parts_mm": _stats(parts),
         "chamfer_base_mm": _stats([m.shape.chamfer_mm_parts["base"] for m in shaped
@@ -549,6 +561,13 @@ def _shape_summary(ok: list[ObjectEval]) -> dict:
 
 def _fmt(v, spec: str) -> str:
     return "-" if v is None else format(v, spec)
+
+
+def _visible_cell(s: dict) -> str:
+    if not s or s.get("chamfer_visible_mm", {}).get("mean") is None:
+        return "-"
+    return (f"{_fmt(s['chamfer_visible_mm']['mean'], '.1f')} / {_fmt(s['chamfer_hidden_mm']['mean'], '.1f')} "
+            f"({_fmt(s['visible_share']['mean'], '.0%')})")
 
 
 def format_table(summary: dict) -> str:
@@ -589,6 +608,7 @@ def _cell_formats() -> list[tuple[str, object]]:
         ("Shape reconstruction, Chamfer distance mean (mm): moving parts, whole", lambda s: "-" if not s or
          "chamfer_whole_mm" not in s else
          f"{_fmt(s['chamfer_moving_parts_mm']['mean'], '.1f')}, {_fmt(s['chamfer_whole_mm']['mean'], '.1f')}"),
+        ("Chamfer distance mean (mm) of the surface the frames saw / of the rest (share seen)", _visible_cell),
         ("Part meshes watertight", lambda s: "-" if not s or "watertight_rate" not in s else
          _fmt(s["watertight_rate"], ".0%")),
         ("siam verify passed: MuJoCo / PyBullet", lambda s: "-" if not s or s.get("verify_mujoco_rate") is None

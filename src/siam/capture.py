@@ -165,6 +165,8 @@ def _write_ground_truth(gt_dir: Path, capture: Capture, gt: GroundTruth, object_
             "type": j.type.value, "axis": j.axis.tolist(), "origin": j.origin.tolist(),
             "lower": j.lower, "upper": j.upper, "state_before": j.state_before, "state_after": j.state_after,
         } for j in gt.joints],
+        "view_states": None if gt.view_states is None else [
+            {gt.parts[part].name: state for part, state in sorted(states.items())} for states in gt.view_states],
         "moved_part": moved,
         "moved_part_name": gt.parts[moved].name if moved is not None else None,
         "frame": "world (robot base), pre-interaction state; axis/origin: joint axis and a point on it",
@@ -460,11 +462,26 @@ def read_ground_truth(folder: Path, load_meshes: bool = True) -> GroundTruth:
         if problems:
             raise CaptureFormatError(format_problems(str(path), problems))
         return GroundTruth(parts=parts, joints=joints, moved_part=doc.get("moved_part"),
-                           T_world_object=np.asarray(doc["T_world_object"], float), meshes=meshes)
+                           T_world_object=np.asarray(doc["T_world_object"], float), meshes=meshes,
+                           view_states=_view_states(doc, parts, path))
     except KeyError as exc:
         raise CaptureFormatError(f"{path}: field {exc.args[0]!r} is missing") from exc
     except (ContractError, ValueError, TypeError) as exc:
         raise CaptureFormatError(f"{path}: {exc}") from exc
+
+
+def _view_states(doc: dict, parts: list[GTPart], path: Path) -> list[dict[int, float]] | None:
+    """``view_states`` (part name -> joint state, per view) as part id -> state; None where absent."""
+    views = doc.get("view_states")
+    if views is None:
+        return None
+    ids = {p.name: p.id for p in parts}
+    if not isinstance(views, list) or not all(isinstance(v, dict) for v in views):
+        raise CaptureFormatError(f"{path}: view_states: expected a list of {{part name: state}}, got {views!r:.80}")
+    unknown = sorted({name for v in views for name in v} - set(ids))
+    if unknown:
+        raise CaptureFormatError(f"{path}: view_states: unknown part names {unknown}; expected some of {sorted(ids)}")
+    return [{ids[name]: float(state) for name, state in v.items()} for v in views]
 
 
 # --- one frame on its own (``siam propose`` on a robot's single view) --------------------------

@@ -228,7 +228,7 @@ def _ground_truth(scene: Scene, result, T_world_object: np.ndarray) -> GroundTru
     mujoco.mj_kinematics(scene.model, scene.data)
     gt = GroundTruth(parts=scene.parts, joints=scene.gt_joints(result.states_before, result.states_after),
                      moved_part=result.grasped_part if result.moved else None, T_world_object=T_world_object,
-                     meshes=scene.part_meshes())
+                     meshes=scene.part_meshes(), view_states=result.view_states)
     scene.data.qpos[:] = final_qpos
     mujoco.mj_forward(scene.model, scene.data)
     return gt
@@ -768,7 +768,7 @@ class _ModelFolder:
         exported = self._export(dst) if recon is not None else None
         if self.gt is not None:
             failed = [c.name for c in self.checks if not c.passed]
-            self.evaluation = evaluate.run(p, kin, recon, self.gt, self.timing, failed)
+            self.evaluation = evaluate.run(p, kin, recon, self.gt, self.timing, failed, self.capture)
             write_json(dst / "metrics.json", self.evaluation.metrics.to_json())
         write_json(dst / "model.json", model_doc(cfg, p, kin, recon, exported, self.checks, self.timing))
         write_perception(dst, p)

@@ -425,6 +425,9 @@ class GroundTruth:
     moved_part: int | None
     T_world_object: np.ndarray
     meshes: dict[int, Any] = field(default_factory=dict)  # part id -> trimesh.Trimesh
+    view_states: list[dict[int, float]] | None = None
+    """Per view of the capture, each jointed part's state (part id -> rad or m); None where the
+    capture does not record them (captures written before they were)."""
 
     def __post_init__(self) -> None:
         c = _Checker("GroundTruth")
@@ -437,7 +440,18 @@ class GroundTruth:
             f"moved_part: expected the id of a jointed part or None, got {self.moved_part}",
         )
         c.pose("T_world_object", self.T_world_object)
+        jointed = {j.part for j in self.joints}
+        for i, states in enumerate(self.view_states or []):
+            c.require(set(states) == jointed, f"view_states[{i}]: expected the parts {sorted(jointed)}, got {sorted(states)}")
         c.done()
+
+    def states_of(self, frame: str, i: int | None = None) -> dict[int, float] | None:
+        """Every jointed part's state in the ``pre`` or ``post`` frame or in view ``i`` (None
+        where the capture does not record it)."""
+        if frame in ("pre", "post"):
+            return {j.part: j.state_before if frame == "pre" else j.state_after for j in self.joints}
+        views = self.view_states or []
+        return views[i] if i is not None and i < len(views) else None
 
     def joint_of(self, part: int) -> GTJoint:
         for j in self.joints:

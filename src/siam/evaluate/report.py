@@ -17,7 +17,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from siam.evaluate import metrics as M
-from siam.evaluate.scores import FlowScores, JointScore, ObjectMetrics, SegmentationScores, ShapeScores, finite_or_none
+from siam.evaluate import visibility as V
+from siam.evaluate.scores import (
+    FlowScores,
+    JointScore,
+    ObjectMetrics,
+    SegmentationScores,
+    ShapeScores,
+    VisibleSplit,
+    finite_or_none,
+)
 from siam.truth import true_instances
 from siam.types import GroundTruth, JointEstimate, JointType, PartProposals
 
@@ -125,8 +134,10 @@ def _surface(mesh, seed: int) -> np.ndarray:
 
 
 def evaluate_shape(parts: dict[str, object], whole, part_labels: dict[str, int], point_gt: np.ndarray,
-                   point_part: np.ndarray, gt: GroundTruth, seed: int = 0) -> ShapeScores:
-    """Chamfer distances of the reconstruction against the ground-truth meshes (pre configuration).
+                   point_part: np.ndarray, gt: GroundTruth, seed: int = 0,
+                   frames: tuple[list, int] | None = None) -> ShapeScores:
+    """Chamfer distances of the reconstruction against the ground-truth meshes (pre configuration),
+    and, given the capture's frames, the same split into the surface they saw and the rest.
 
     Each reconstructed moving part is compared with the ground-truth part most of its points lie
     on; the base with every ground-truth part no moving part took (a door that did not move is
@@ -138,10 +149,37 @@ def evaluate_shape(parts: dict[str, object], whole, part_labels: dict[str, int],
         part_labels: link name -> the label its points carry in ``point_part``.
         point_gt: N ground-truth part ids of the sampled pre cloud.
         point_part: N part labels of the same points (0 = base).
+        frames: (frames with their joint states, views left out), from
+            :func:`siam.evaluate.visibility.frames_with_states`.
     """
-    import trimesh
-
+    matched = _matched_parts(part_labels, point_gt, point_part)
+    taken = set(matched.values()) - {0}
+    truth = {link: {pid: gt.meshes[pid]} for link, pid in matched.items() if pid in gt.meshes and pid != 0}
+    base_gt = {pid: m for pid, m in gt.meshes.items() if pid not in taken}
+    if base_gt:
+        truth["base"] = base_gt
+    gt_whole = V.sample_surface(gt.meshes, SHAPE_SAMPLES, seed + 1)
+    diagonal = float(np.linalg.norm(np.ptp(np.vstack([m.bounds for m in gt.meshes.values()]), axis=0)))
+    whole_a = _surface(whole, seed)
+    chamfer_parts, unit_parts, samples = {}, {}, {}
+    for link, mesh in parts.items():
+        if link in truth:
+            a, b = _surface(mesh, seed), V.sample_surface(truth[link], SHAPE_SAMPLES, seed + 1)
+            samples[link] = (a, b)
+            chamfer_parts[link] = M.chamfer_distance_mm(a, b.points)
+            unit_parts[link] = M.chamfer_l2_unit_x1000(a, b.points, diagonal)
+    clean = finite_or_none
+    visible = None if frames is None else _visible_split(whole_a, gt_whole, samples, gt, frames, diagonal)
     names = {p.id: p.name for p in gt.parts}
+    return ShapeScores(clean(M.chamfer_distance_mm(whole_a, gt_whole.points)), clean(chamfer_parts),
+                       clean(M.chamfer_l2_unit_x1000(whole_a, gt_whole.points, diagonal)), clean(unit_parts),
+                       {link: bool(m.is_watertight and m.is_winding_consistent) for link, m in parts.items()},
+                       {link: names[pid] for link, pid in matched.items()} | {"base": "base + parts no moving part took"},
+                       visible)
+
+
+def _matched_parts(part_labels: dict[str, int], point_gt: np.ndarray, point_part: np.ndarray) -> dict[str, int]:
+    """Moving link -> the ground-truth part most of its points lie on."""
     matched: dict[str, int] = {}
     for link, lab in part_labels.items():
         if link == "base":
@@ -149,22 +187,17 @@ def evaluate_shape(parts: dict[str, object], whole, part_labels: dict[str, int],
         ids = point_gt[(point_part == lab) & (point_gt >= 0)]
         if len(ids):
             matched[link] = int(np.bincount(ids).argmax())
-    taken = set(matched.values()) - {0}
-    base_gt = [m for pid, m in gt.meshes.items() if pid not in taken]
-    truth = {link: gt.meshes[pid] for link, pid in matched.items() if pid in gt.meshes and pid != 0}
-    if base_gt:
-        truth["base"] = trimesh.util.concatenate(base_gt)
-    gt_whole = trimesh.util.concatenate(list(gt.meshes.values()))
-    diagonal = float(np.linalg.norm(gt_whole.bounds[1] - gt_whole.bounds[0]))
-    whole_a, whole_b = _surface(whole, seed), _surface(gt_whole, seed + 1)
-    chamfer_parts, unit_parts = {}, {}
-    for link, mesh in parts.items():
-        if link in truth:
-            a, b = _surface(mesh, seed), _surface(truth[link], seed + 1)
-            chamfer_parts[link] = M.chamfer_distance_mm(a, b)
-            unit_parts[link] = M.chamfer_l2_unit_x1000(a, b, diagonal)
+    return matched
+
+
+def _visible_split(whole_a: np.ndarray, gt_whole: V.SurfaceSamples, samples: dict, gt: GroundTruth,
+                   frames: tuple[list, int], diagonal: float) -> VisibleSplit:
+    known, left_out = frames
+    seen = V.seen_mask(gt_whole, gt, known)
+    whole = V.split_chamfer(whole_a, gt_whole.points, seen, diagonal)
+    parts = {link: V.split_chamfer(a, b.points, V.seen_mask(b, gt, known), diagonal) for link, (a, b) in samples.items()}
     clean = finite_or_none
-    return ShapeScores(clean(M.chamfer_distance_mm(whole_a, whole_b)), clean(chamfer_parts),
-                       clean(M.chamfer_l2_unit_x1000(whole_a, whole_b, diagonal)), clean(unit_parts),
-                       {link: bool(m.is_watertight and m.is_winding_consistent) for link, m in parts.items()},
-                       {link: names[pid] for link, pid in matched.items()} | {"base": "base + parts no moving part took"})
+    return VisibleSplit(clean(whole["visible"][0]), clean(whole["hidden"][0]),
+                        clean({k: v["visible"][0] for k, v in parts.items()}),
+                        clean({k: v["hidden"][0] for k, v in parts.items()}),
+                        clean(whole["visible"][1]), clean(whole["hidden"][1]), float(seen.mean()), len(known), left_out)

@@ -68,6 +68,24 @@ class FlowScores:
 
 
 @dataclass(frozen=True)
+class VisibleSplit:
+    """Chamfer distances of the ground-truth surface some frame of the capture saw (visible) and of
+    the surface none saw (hidden); ``siam.evaluate.visibility``."""
+
+    chamfer_mm_visible_whole: float | None
+    chamfer_mm_hidden_whole: float | None
+    chamfer_mm_visible_parts: dict[str, float | None]
+    chamfer_mm_hidden_parts: dict[str, float | None]
+    chamfer_l2_unit_x1000_visible_whole: float | None
+    chamfer_l2_unit_x1000_hidden_whole: float | None
+    visible_share: float
+    """Share of the whole ground-truth surface (by area) some frame saw."""
+    frames_used: int
+    views_left_out: int
+    """Views without recorded joint states (captures written before they were): not counted as seeing."""
+
+
+@dataclass(frozen=True)
 class ShapeScores:
     """Chamfer distances against the ground-truth meshes (pre configuration), per URDF link."""
 
@@ -77,6 +95,8 @@ class ShapeScores:
     chamfer_l2_unit_x1000_parts: dict[str, float | None]
     watertight: dict[str, bool]
     matched_gt_part: dict[str, str]
+    visible: VisibleSplit | None = None
+    """The same distances for the surface a frame saw and the surface none saw."""
 
 
 @dataclass(frozen=True)
@@ -116,6 +136,8 @@ class ObjectMetrics:
                     "chamfer_l2_unit_x1000": {"whole": s.chamfer_l2_unit_x1000_whole,
                                               "parts": s.chamfer_l2_unit_x1000_parts},
                     "watertight": s.watertight, "matched_gt_part": s.matched_gt_part}
+            if s.visible is not None:
+                doc["chamfer_visible_hidden"] = asdict(s.visible)
         if self.consistency is not None:
             doc["consistency"] = asdict(self.consistency)
         if self.verify is not None:
@@ -130,7 +152,8 @@ class ObjectMetrics:
         if "chamfer_mm" in doc:
             shape = ShapeScores(doc["chamfer_mm"]["whole"], doc["chamfer_mm"]["parts"],
                                 doc["chamfer_l2_unit_x1000"]["whole"], doc["chamfer_l2_unit_x1000"]["parts"],
-                                doc["watertight"], doc["matched_gt_part"])
+                                doc["watertight"], doc["matched_gt_part"],
+                                VisibleSplit(**doc["chamfer_visible_hidden"]) if "chamfer_visible_hidden" in doc else None)
         return cls(SegmentationScores(**doc["segmentation"]), [JointScore(**j) for j in doc["joints"]], flow,
                    doc["timing_s"], shape,
                    ConsistencyScore(**doc["consistency"]) if "consistency" in doc else None,

@@ -8,17 +8,20 @@ from dataclasses import replace
 from siam.artifacts import KinematicModel, Perception, Reconstruction, part_links
 from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
 from siam.evaluate.scores import ConsistencyScore
+from siam.evaluate.visibility import frames_with_states
 from siam.truth import true_flow
-from siam.types import GroundTruth
+from siam.types import Capture, GroundTruth
 
 
 def run(perception: Perception, kinematics: KinematicModel, reconstruction: Reconstruction | None, gt: GroundTruth,
-        timing_s: dict[str, float], failed_checks: list[str]) -> ObjectEval:
+        timing_s: dict[str, float], failed_checks: list[str], capture: Capture | None = None) -> ObjectEval:
     """Segmentation, joint, flow and (with a reconstruction) shape scores of one model.
 
     Args:
         timing_s: the stage times, recorded with the scores.
         failed_checks: the names of the self-checks the model failed.
+        capture: its frames (with their ground-truth labels) split the shape scores into the
+            surface they saw and the rest.
     """
     labels = perception.point_labels
     flow_true = true_flow(perception.points, labels, gt)
@@ -28,6 +31,7 @@ def run(perception: Perception, kinematics: KinematicModel, reconstruction: Reco
     if reconstruction is not None:
         links = part_links(reconstruction)
         meshes = {name: reconstruction.parts[k] for name, k in links.items()}
-        shape = evaluate_shape(meshes, reconstruction.whole, links, labels, kinematics.part_labels, gt)
+        frames = None if capture is None else frames_with_states(gt, capture.pre, capture.post, capture.views)
+        shape = evaluate_shape(meshes, reconstruction.whole, links, labels, kinematics.part_labels, gt, frames=frames)
     metrics = replace(evaluation.metrics, shape=shape, consistency=ConsistencyScore(not failed_checks, failed_checks))
     return replace(evaluation, metrics=metrics)

@@ -97,6 +97,7 @@ class InteractionResult:
     qpos_pre: np.ndarray  # full simulation state at the pre frame, for ground truth
     attempts: list[dict] = field(default_factory=list)  # every attempt, as capture.json records it
     placements: list[dict] = field(default_factory=list)  # every base pose, as capture.json records it
+    view_states: list[dict[int, float]] = field(default_factory=list)  # part id -> joint state, per view
 
 
 def look_at_camera(eye: np.ndarray, target: np.ndarray, portrait: bool = False) -> np.ndarray:
@@ -430,12 +431,12 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     states_after = {p: scene.joint_state(p) for p in scene.part_joint}
     post = renderer.render(t_end - t_start, rng, rec.noise, rec.pose)
     # The views restore earlier states, then leave the simulation at the final state.
-    views = _render_views(run, renderer, rec, rng, t_start, t_end)
+    views, view_states = _render_views(run, renderer, rec, rng, t_start, t_end)
     moved = attempts[-1]["held_point_moved_m"] >= cfg.min_held_motion_m
     reason = _outcome(scene, grasped, reason, states_before, states_after, len(attempts))
     traj = _trajectory(run.log, t_start)
     result = InteractionResult(pre, post, views, traj, grasped, moved, reason, states_before, states_after, qpos_pre,
-                               attempts, placements)
+                               attempts, placements, view_states)
     return result, grasp
 
 
@@ -895,15 +896,17 @@ def _pull(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: Inte
         run.tick()
 
 
-def _render_views(run: _Runner, renderer: FrameRenderer, cfg: Recording, rng, t_start, t_end) -> list[RGBDFrame]:
+def _render_views(run: _Runner, renderer: FrameRenderer, cfg: Recording, rng, t_start, t_end
+                  ) -> tuple[list[RGBDFrame], list[dict[int, float]]]:
     """Render ``cfg.views`` frames evenly spaced in time over the interaction by restoring the
-    recorded states (rendering depends only on positions), then restore the final state."""
+    recorded states (rendering depends only on positions), then restore the final state; with
+    each view, the joint state of every part in it (for the ground truth)."""
     if cfg.views == 0 or not run.snapshots:
-        return []
+        return [], []
     d, m = run.d, run.m
     final_qpos = d.qpos.copy()
     times = np.array([t for t, _ in run.snapshots])
-    frames = []
+    frames, states = [], []
     for k in range(cfg.views):
         t = t_start + (k + 0.5) / cfg.views * (t_end - t_start)
         i = int(np.clip(np.searchsorted(times, t), 0, len(times) - 1))
@@ -911,6 +914,7 @@ def _render_views(run: _Runner, renderer: FrameRenderer, cfg: Recording, rng, t_
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
         frames.append(renderer.render(times[i] - t_start, rng, cfg.noise, cfg.pose))
+        states.append({part: run.s.joint_state(part) for part in run.s.part_joint})
     d.qpos[:] = final_qpos
     mujoco.mj_forward(m, d)
-    return frames
+    return frames, states
