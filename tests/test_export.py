@@ -566,3 +566,69 @@ def test_engine_load_failure_is_a_failed_row(model_copy, monkeypatch):
                          VerifyConfig(urdf=model_copy / "object.urdf", engines=("mujoco",)))
     assert channel.checks == ["load"]
     assert [(r.check, r.passed) for r in channel.rows] == [("load", False)] and "no such engine" in channel.rows[0].detail
+
+
+# --- colours ----------------------------------------------------------------------------------
+
+
+def test_a_textured_visual_mesh_shows_each_face_its_colour(tmp_path):
+    from PIL import Image
+
+    from siam.export.texture import face_atlas, write_textured_obj
+
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    rng = np.random.default_rng(0)
+    colours = rng.integers(0, 256, (len(mesh.vertices), 3), dtype=np.uint8)
+    image, uv = face_atlas(mesh, colours)
+    h, w = image.shape[:2]
+    px = np.floor(uv * [w, -h] + [0, h]).astype(int)  # OBJ v runs up from the bottom row
+    expected = np.round(colours[mesh.faces].astype(float).mean(axis=1))
+    assert np.array_equal(image[px[:, 1], px[:, 0]], expected)
+    files = write_textured_obj(mesh, colours, tmp_path / "ball.obj")
+    assert [f.name for f in files] == ["ball.obj", "ball.mtl", "ball.png"] and all(f.is_file() for f in files)
+    back = trimesh.load(files[0], process=False)
+    assert np.allclose(back.area, mesh.area) and np.array_equal(np.asarray(Image.open(files[2])), image)
+
+
+def test_coloured_export_loads_with_its_textures_in_mujoco(cabinet, tmp_path):
+    import mujoco
+
+    from siam.mjcf import MUJOCO_NAME, write_mujoco_model
+
+    base, parts = cabinet
+    red = [np.tile(np.array([200, 30, 30], np.uint8), (len(p.mesh.vertices), 1)) for p in parts]
+    coloured = [ExportPart(p.name, p.mesh, p.joint, c) for p, c in zip(parts, red)]
+    folder = tmp_path / "model"
+    folder.mkdir()
+    grey = np.full((len(base.vertices), 3), 90, np.uint8)
+    result = export_urdf(base, coloured, folder, T_world_base=T_WORLD_OBJ, base_colours=grey)
+    assert (folder / "meshes" / "drawer.png").is_file() and (folder / "meshes" / "base.mtl").is_file()
+    xml = write_mujoco_model(result.urdf)
+    assert xml == folder / MUJOCO_NAME and str(folder) not in xml.read_text()  # relative paths: the folder may move
+    moved = tmp_path / "elsewhere"
+    shutil.move(folder, moved)
+    m = mujoco.MjModel.from_xml_path(str(moved / MUJOCO_NAME))
+    assert m.ntex == 3 and m.nmat == 3 and m.njnt == 2
+    textured = {m.geom(i).name or m.mesh(m.geom_dataid[i]).name for i in range(m.ngeom) if m.geom_matid[i] >= 0}
+    assert len(textured) == 3  # the visual geom of each link, not its collision pieces
+    bad = ExportPart("drawer", parts[0].mesh, parts[0].joint, np.zeros((3, 3), np.uint8))
+    other = tmp_path / "bad"
+    other.mkdir()
+    with pytest.raises(InvalidInputError, match=r"parts\[0\].colours: expected a \d+ x 3 uint8"):
+        export_urdf(base, [bad], other)
+
+
+def test_psnr_and_ssim_on_the_masked_pixels():
+    from siam.evaluate.appearance import psnr_db, ssim
+
+    rng = np.random.default_rng(0)
+    a = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    mask = np.zeros((40, 50), bool)
+    mask[10:30, 10:40] = True
+    assert psnr_db(a, a, mask) == float("inf") and ssim(a, a, mask) == pytest.approx(1.0)
+    b = a.astype(int)
+    b[mask] += np.where(b[mask] < 128, 10, -10)  # every masked value 10 off: MSE 100
+    b = b.astype(np.uint8)
+    b[~mask] = 0  # what lies outside the mask does not count
+    assert psnr_db(a, b, mask) == pytest.approx(10 * np.log10(255**2 / 100))
+    assert 0.5 < ssim(a, b, mask) < 1.0

@@ -118,6 +118,8 @@ class Reconstruction:
     notes: list[str] = field(default_factory=list)
     timing_s: dict[str, float] = field(default_factory=dict)
     config: dict = field(default_factory=dict)
+    colours: dict[int, np.ndarray] = field(default_factory=dict)
+    """Part -> V x 3 uint8 RGB of its mesh's vertices, from the frames (empty: not coloured)."""
 
 
 # --- JSON forms -------------------------------------------------------------------------------
@@ -181,6 +183,8 @@ def write_reconstruction(folder: Path, r: Reconstruction) -> None:
               "extent": r.extent}
     for k, m in r.parts.items():
         arrays[f"part_{k}_vertices"], arrays[f"part_{k}_faces"] = m.vertices, m.faces
+        if k in r.colours:
+            arrays[f"part_{k}_colours"] = r.colours[k]
     doc = {"parts": sorted(r.parts), "voxel_m": r.voxel, "frames": r.frames, "notes": r.notes,
            "timing_s": r.timing_s, "config": r.config}
     _write(folder, "reconstruction", doc, arrays)
@@ -248,8 +252,9 @@ def read_reconstruction(folder: Path) -> Reconstruction:
 
     try:
         parts = {int(k): mesh(f"part_{k}") for k in doc["parts"]}
+        colours = {int(k): a[f"part_{k}_colours"] for k in doc["parts"] if f"part_{k}_colours" in a}
         return Reconstruction(mesh("whole"), parts, a["T_world_base"], a["extent"], float(doc["voxel_m"]),
-                              doc["frames"], doc["notes"], doc["timing_s"], doc["config"])
+                              doc["frames"], doc["notes"], doc["timing_s"], doc["config"], colours)
     except (KeyError, TypeError, ValueError) as exc:
         raise _artifact_error(Path(folder) / FOLDER / "reconstruction.json", "reconstruct", exc) from exc
 

@@ -544,6 +544,10 @@ def _shape_summary(ok: list[ObjectEval]) -> dict:
         "chamfer_l2_unit_x1000_visible": pooled("chamfer_l2_unit_x1000_visible_whole"),
         "chamfer_l2_unit_x1000_hidden": pooled("chamfer_l2_unit_x1000_hidden_whole"),
         "visible_share": pooled("visible_share"),
+        "appearance_psnr_db": _stats([m.appearance.psnr_db for m in shaped if m.appearance is not None
+                                      and m.appearance.psnr_db is not None]),
+        "appearance_ssim": _stats([m.appearance.ssim for m in shaped if m.appearance is not None
+                                   and m.appearance.ssim is not None]),
         "chamfer_whole_mm": _stats([m.shape.chamfer_mm_whole for m in shaped if m.shape.chamfer_mm_whole is not None]),
         "chamfer_moving_parts_mm": _stats(parts),
         "chamfer_base_mm": _stats([m.shape.chamfer_mm_parts["base"] for m in shaped
@@ -609,6 +613,9 @@ def _cell_formats() -> list[tuple[str, object]]:
          "chamfer_whole_mm" not in s else
          f"{_fmt(s['chamfer_moving_parts_mm']['mean'], '.1f')}, {_fmt(s['chamfer_whole_mm']['mean'], '.1f')}"),
         ("Chamfer distance mean (mm) of the surface the frames saw / of the rest (share seen)", _visible_cell),
+        ("Appearance: the coloured model rendered from the pre and post cameras, PSNR mean (dB) / SSIM",
+         lambda s: "-" if not s or s.get("appearance_psnr_db", {}).get("mean") is None else
+         f"{_fmt(s['appearance_psnr_db']['mean'], '.1f')} / {_fmt(s['appearance_ssim']['mean'], '.2f')}"),
         ("Part meshes watertight", lambda s: "-" if not s or "watertight_rate" not in s else
          _fmt(s["watertight_rate"], ".0%")),
         ("siam verify passed: MuJoCo / PyBullet", lambda s: "-" if not s or s.get("verify_mujoco_rate") is None

@@ -75,7 +75,16 @@ def _mm(v: float | None) -> str:
 def _print_shape(shape) -> None:
     parts = ", ".join(f"{k} {_mm(v)}" for k, v in shape.chamfer_mm_parts.items())
     print(f"Chamfer distance: whole {_mm(shape.chamfer_mm_whole)} mm; parts {parts} mm")
+    if shape.visible is not None:
+        v = shape.visible
+        print(f"  of the surface the frames saw ({v.visible_share:.0%} of it): {_mm(v.chamfer_mm_visible_whole)} mm; "
+              f"of the rest: {_mm(v.chamfer_mm_hidden_whole)} mm")
     print(f"watertight: {', '.join(f'{k} {v}' for k, v in shape.watertight.items())}")
+
+
+def _print_appearance(looks) -> None:
+    frames = ", ".join(f"{f.frame} {f.psnr_db:.1f} dB / {f.ssim:.2f}" for f in looks.frames)
+    print(f"appearance (the coloured model rendered in MuJoCo vs the RGB, object pixels): PSNR / SSIM {frames}")
 
 
 def _simulate(cmd: SimulateConfig) -> int:
@@ -98,6 +107,8 @@ def _print_scores(metrics) -> None:
               f"{row.axis_angle_error_deg:.2f} deg, state error {state}")
     if metrics.shape is not None:
         _print_shape(metrics.shape)
+    if metrics.appearance is not None:
+        _print_appearance(metrics.appearance)
 
 
 def _demo(cmd: DemoConfig) -> int:
@@ -128,6 +139,8 @@ def _model(cmd: ModelConfig) -> int:
         print(f"metrics: {r.out / 'metrics.json'} (AP50 moved {seg.ap50_moved}, all {seg.ap50_all})")
     if r.shape_metrics is not None:
         _print_shape(r.shape_metrics)
+    if r.evaluation is not None and r.evaluation.metrics.appearance is not None:
+        _print_appearance(r.evaluation.metrics.appearance)
     if r.urdf is not None:
         print(f"URDF: {r.urdf}  (check it: siam verify {r.urdf})")
     return 0

@@ -37,6 +37,7 @@ from siam.camera import DEPTH_NOISE_REFERENCE_Z2, backproject, depth_noise_level
 from siam.capture import read_capture, read_frame_file, read_ground_truth, write_capture
 from siam.config_check import check_config
 from siam.errors import InconsistentCaptureError, InvalidInputError, NotVisibleError, format_problems
+from siam.evaluate.appearance import ExportedModel
 from siam.evaluate.figures import capture_figures, mesh_figures, model_figures
 from siam.evaluate.report import ObjectEval
 from siam.evaluate.scores import ShapeScores
@@ -768,7 +769,8 @@ class _ModelFolder:
         exported = self._export(dst) if recon is not None else None
         if self.gt is not None:
             failed = [c.name for c in self.checks if not c.passed]
-            self.evaluation = evaluate.run(p, kin, recon, self.gt, self.timing, failed, self.capture)
+            self.evaluation = evaluate.run(p, kin, recon, self.gt, self.timing, failed, self.capture,
+                                           _exported_model(exported, recon, kin))
             write_json(dst / "metrics.json", self.evaluation.metrics.to_json())
         write_json(dst / "model.json", model_doc(cfg, p, kin, recon, exported, self.checks, self.timing))
         write_perception(dst, p)
@@ -792,6 +794,16 @@ class _ModelFolder:
         self.timing["reconstruction_export"] = self.timing["reconstruction"] + self.timing["export"]
         self.urdf = result.urdf
         return result
+
+
+def _exported_model(exported: ExportResult | None, recon: Reconstruction | None, kin: KinematicModel
+                    ) -> ExportedModel | None:
+    """The written URDF as the appearance score renders it (None: nothing was exported)."""
+    if exported is None or recon is None:
+        return None
+    states = {exported.joint_names[name]: kin.part_joints[k].delta for name, k in part_links(recon).items()
+              if name != "base"}
+    return ExportedModel(exported.urdf, recon.T_world_base, states)
 
 
 def model_doc(cfg: ModelConfig, p: Perception, kin: KinematicModel, recon: Reconstruction | None,

@@ -100,6 +100,35 @@ class ShapeScores:
 
 
 @dataclass(frozen=True)
+class FrameAppearance:
+    """The exported model rendered from one capture frame's camera against its RGB."""
+
+    frame: str
+    psnr_db: float
+    ssim: float
+    pixels: int
+    """The frame's object pixels (ground-truth labels), where both are scored."""
+    covered: float
+    """Share of those pixels where the model renders anything."""
+
+
+@dataclass(frozen=True)
+class AppearanceScores:
+    """``siam.evaluate.appearance`` over the capture's pre and post frames."""
+
+    frames: list[FrameAppearance]
+
+    @property
+    def psnr_db(self) -> float | None:
+        """Mean PSNR over the frames (dB)."""
+        return float(np.mean([f.psnr_db for f in self.frames])) if self.frames else None
+
+    @property
+    def ssim(self) -> float | None:
+        return float(np.mean([f.ssim for f in self.frames])) if self.frames else None
+
+
+@dataclass(frozen=True)
 class ConsistencyScore:
     passed: bool
     """The model explains its capture (``siam.selfcheck``)."""
@@ -125,6 +154,7 @@ class ObjectMetrics:
     shape: ShapeScores | None = None
     consistency: ConsistencyScore | None = None
     verify: VerifyScore | None = None
+    appearance: AppearanceScores | None = None
 
     def to_json(self) -> dict:
         flow = {FlowScores.JSON_NAMES.get(f.name, f.name): getattr(self.flow, f.name) for f in fields(FlowScores)}
@@ -138,6 +168,9 @@ class ObjectMetrics:
                     "watertight": s.watertight, "matched_gt_part": s.matched_gt_part}
             if s.visible is not None:
                 doc["chamfer_visible_hidden"] = asdict(s.visible)
+        if self.appearance is not None:
+            doc["appearance"] = {"psnr_db": self.appearance.psnr_db, "ssim": self.appearance.ssim,
+                                 "frames": [asdict(f) for f in self.appearance.frames]}
         if self.consistency is not None:
             doc["consistency"] = asdict(self.consistency)
         if self.verify is not None:
@@ -157,4 +190,6 @@ class ObjectMetrics:
         return cls(SegmentationScores(**doc["segmentation"]), [JointScore(**j) for j in doc["joints"]], flow,
                    doc["timing_s"], shape,
                    ConsistencyScore(**doc["consistency"]) if "consistency" in doc else None,
-                   VerifyScore(**doc["verify"]) if "verify" in doc else None)
+                   VerifyScore(**doc["verify"]) if "verify" in doc else None,
+                   AppearanceScores([FrameAppearance(**f) for f in doc["appearance"]["frames"]])
+                   if "appearance" in doc else None)

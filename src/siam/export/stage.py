@@ -11,12 +11,14 @@ from siam.artifacts import KinematicModel, Reconstruction, part_links
 from siam.errors import EstimationError
 from siam.export.urdf import ExportConfig, ExportPart, ExportResult, export_urdf
 from siam.export.verify import ReplaySpec, write_replay
+from siam.mjcf import write_mujoco_model
 from siam.types import RGBDFrame
 
 
 def run(reconstruction: Reconstruction, kinematics: KinematicModel, post: RGBDFrame, observed: np.ndarray,
         folder: Path, cfg: ExportConfig, what: str = "model", depth_noise_z2: float | None = None) -> ExportResult:
-    """Write ``folder/object.urdf``, its meshes and ``replay.json``.
+    """Write ``folder/object.urdf``, its meshes, the same model as MuJoCo MJCF with its colours
+    (``object_mujoco.xml``) and ``replay.json``.
 
     Args:
         post: the post-interaction frame, the view the replay re-renders.
@@ -29,9 +31,12 @@ def run(reconstruction: Reconstruction, kinematics: KinematicModel, post: RGBDFr
     links = part_links(reconstruction)
     if "base" not in links:
         raise EstimationError(f"{what}: the reconstruction has no static base to export")
-    movable = [ExportPart(name, reconstruction.parts[k], kinematics.part_joints[k]) for name, k in links.items()
-               if name != "base"]
-    result = export_urdf(reconstruction.parts[0], movable, folder, reconstruction.T_world_base, cfg)
+    colours = reconstruction.colours
+    movable = [ExportPart(name, reconstruction.parts[k], kinematics.part_joints[k], colours.get(k))
+               for name, k in links.items() if name != "base"]
+    result = export_urdf(reconstruction.parts[0], movable, folder, reconstruction.T_world_base, cfg,
+                         base_colours=colours.get(0))
+    write_mujoco_model(result.urdf)
     write_replay(folder, ReplaySpec(K=post.K, T_world_cam=post.T_world_cam, T_world_base=reconstruction.T_world_base,
                                     joint_states={result.joint_names[p.name]: p.joint.delta for p in movable},
                                     observed=observed, depth_noise_z2=depth_noise_z2))

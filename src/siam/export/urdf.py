@@ -27,6 +27,7 @@ import trimesh
 from siam.config_check import check_config
 from siam.errors import ExportError, InvalidInputError, format_problems
 from siam.export.boxes import MovingLink, box_collisions
+from siam.export.texture import write_textured_obj
 from siam.geometry import apply, joint_transform
 from siam.raycast import mesh_scene
 from siam.types import JointEstimate, JointType
@@ -48,6 +49,8 @@ class ExportPart:
     """Watertight mesh, world frame, at the pre-interaction configuration."""
     joint: JointEstimate
     """World-frame joint; ``delta >= 0`` is the observed motion (rad or m)."""
+    colours: np.ndarray | None = None
+    """V x 3 uint8 RGB of the mesh's vertices (None: an uncoloured visual mesh)."""
 
 
 @dataclass(frozen=True)
@@ -172,11 +175,14 @@ def export_urdf(
     T_world_base: np.ndarray | None = None,
     cfg: ExportConfig | None = None,
     name: str = "object",
+    base_colours: np.ndarray | None = None,
 ) -> ExportResult:
     """Write ``folder/object.urdf`` with its visual and convex collision meshes.
 
     Args:
         base: the static part, world frame.
+        base_colours: V x 3 uint8 RGB of ``base``'s vertices; coloured parts and base get a
+            textured visual mesh (``siam.export.texture``).
         parts: the movable parts, each with its world-frame joint.
         folder: an existing, empty directory (the caller renames it into place atomically).
         T_world_base: pose of the URDF's ``base`` link frame in the world (identity if None);
@@ -196,7 +202,7 @@ def export_urdf(
     cfg = cfg or ExportConfig()
     folder = Path(folder)
     T_world_base = np.eye(4) if T_world_base is None else np.asarray(T_world_base, dtype=np.float64)
-    _check_inputs(base, parts, folder, T_world_base, name)
+    _check_inputs(base, parts, folder, T_world_base, name, base_colours)
     T_base_world = np.linalg.inv(T_world_base)
     tilt = math.degrees(math.acos(np.clip(T_world_base[2, 2], -1.0, 1.0)))
     if cfg.collision not in ("boxes", "vhacd"):
@@ -212,7 +218,8 @@ def export_urdf(
             swept.append(moved)
     # The base goes last: its pieces are cut until they clear the parts' swept pieces.
     written = {BASE_LINK: _write_link(folder, BASE_LINK, _transformed(base, T_base_world), cfg,
-                                      obstacles=swept, pieces=None if boxes is None else boxes[BASE_LINK]),
+                                      obstacles=swept, pieces=None if boxes is None else boxes[BASE_LINK],
+                                      colours=base_colours),
                **written}
     robot = yd.Robot(name=name, links=[w.link for w in written.values()], joints=joints,
                      materials=[], transmission=[], gazebo=[])
@@ -269,7 +276,8 @@ def _movable_link(folder: Path, part: ExportPart, T_base_world: np.ndarray, cfg:
     mesh_local = _transformed(part.mesh, np.linalg.inv(T_base_joint) @ T_base_world)
     lower, upper = joint_limits(j, mesh_local, axis, cfg)
     given = None if boxes is None else [_transformed(b, np.linalg.inv(T_base_joint)) for b in boxes[part.name]]
-    written = _write_link(folder, part.name, mesh_local, cfg, inset=cfg.part_collision_inset_m, pieces=given)
+    written = _write_link(folder, part.name, mesh_local, cfg, inset=cfg.part_collision_inset_m, pieces=given,
+                          colours=part.colours)
     # Where a part is too thin for the full inset, the gap asked of the base shrinks with it.
     gap = min(cfg.min_part_clearance_m, 0.8 * written.inset)
     swept = None
@@ -301,13 +309,17 @@ class _WrittenLink:
 
 def _write_link(folder: Path, name: str, mesh_local: trimesh.Trimesh, cfg: ExportConfig, inset: float = 0.0,
                 obstacles: list[tuple[np.ndarray, float]] | None = None,
-                pieces: list[trimesh.Trimesh] | None = None) -> _WrittenLink:
+                pieces: list[trimesh.Trimesh] | None = None, colours: np.ndarray | None = None) -> _WrittenLink:
     """Write one link's visual and collision meshes and describe it (mesh in the link frame);
-    ``pieces`` given (link frame) are used as they are, else V-HACD makes them."""
+    ``pieces`` given (link frame) are used as they are, else V-HACD makes them; with vertex
+    ``colours``, the visual mesh is textured."""
     import yourdfpy as yd
 
     visual_file = f"{MESH_DIR}/{name}.obj"
-    _write_obj(mesh_local, folder / visual_file, normals=True)
+    if colours is None:
+        _write_obj(mesh_local, folder / visual_file, normals=True)
+    else:
+        write_textured_obj(mesh_local, colours, folder / visual_file)
     inertial, mass, note = _inertial(mesh_local, cfg)
     t0 = time.perf_counter()
     if pieces is not None:
@@ -392,7 +404,8 @@ def _require_valid(urdf, where: str) -> None:
         raise ExportError(format_problems(where, [f"yourdfpy validation: {e}" for e in errors]))
 
 
-def _check_inputs(base, parts: list[ExportPart], folder: Path, T_world_base: np.ndarray, name: str) -> None:
+def _check_inputs(base, parts: list[ExportPart], folder: Path, T_world_base: np.ndarray, name: str,
+                  base_colours: np.ndarray | None = None) -> None:
     problems = []
     if not folder.is_dir():
         problems.append(f"folder: expected an existing directory, got {folder}")
@@ -405,6 +418,7 @@ def _check_inputs(base, parts: list[ExportPart], folder: Path, T_world_base: np.
     if not _NAME.match(name):
         problems.append(f"name: expected letters, digits, '_' or '-', got {name!r}")
     problems += _mesh_problems("base", base)
+    problems += _colour_problems("base_colours", base_colours, base)
     seen = {BASE_LINK}
     for i, part in enumerate(parts):
         where = f"parts[{i}]"
@@ -414,6 +428,7 @@ def _check_inputs(base, parts: list[ExportPart], folder: Path, T_world_base: np.
             problems.append(f"{where}.name: expected a unique link name other than {BASE_LINK!r}, got {part.name!r}")
         seen.add(part.name)
         problems += _mesh_problems(f"{where}.mesh", part.mesh)
+        problems += _colour_problems(f"{where}.colours", part.colours, part.mesh)
         if not isinstance(part.joint, JointEstimate):
             problems.append(f"{where}.joint: expected a JointEstimate, got {type(part.joint).__name__}")
         elif part.joint.delta < 0:
@@ -421,6 +436,16 @@ def _check_inputs(base, parts: list[ExportPart], folder: Path, T_world_base: np.
                             f"got {part.joint.delta}")
     if problems:
         raise InvalidInputError(format_problems("export_urdf", problems))
+
+
+def _colour_problems(where: str, colours: np.ndarray | None, mesh) -> list[str]:
+    if colours is None or not isinstance(mesh, trimesh.Trimesh):
+        return []
+    expected = (len(mesh.vertices), 3)
+    if not isinstance(colours, np.ndarray) or colours.shape != expected or colours.dtype != np.uint8:
+        got = f"{colours.shape} {colours.dtype}" if isinstance(colours, np.ndarray) else type(colours).__name__
+        return [f"{where}: expected a {expected[0]} x 3 uint8 array (one RGB per mesh vertex), got {got}"]
+    return []
 
 
 def _mesh_problems(where: str, mesh) -> list[str]:

@@ -31,6 +31,7 @@ from siam.camera import DEPTH_NOISE_REFERENCE_Z2
 from siam.config_check import config_problems, flag
 from siam.errors import InvalidInputError, ObjectFormatError, UnknownNameError, format_problems
 from siam.geometry import apply
+from siam.mjcf import mujoco_spec
 from siam.outputs import write_json
 from siam.raycast import camera_rays, mesh_scene
 from siam.types import CameraIntrinsics
@@ -360,21 +361,10 @@ class _MujocoSim:
 
     def __init__(self, model: _Model, cfg: VerifyConfig) -> None:
         import mujoco
-        from lxml import etree
 
         self._mj = mujoco
-        root = etree.fromstring(model.xml, etree.XMLParser(recover=False))
-        for m in root.iter("mesh"):
-            # Absolute paths: the model folder stays untouched and MuJoCo reads the files in place.
-            m.set("filename", str(model.mesh_paths[m.get("filename", "")]))
-        for old in root.findall("mujoco"):
-            root.remove(old)
-        extension = etree.SubElement(root, "mujoco")
-        # Keep visuals (they do not collide), full paths, the root as a body, and accept
-        # inertias at the triangle-inequality edge (thin slabs).
-        etree.SubElement(extension, "compiler", discardvisual="false", strippath="false",
-                         fusestatic="false", balanceinertia="true")
-        spec = mujoco.MjSpec.from_string(etree.tostring(root).decode())
+        # Absolute paths: the model folder stays untouched and MuJoCo reads the files in place.
+        spec = mujoco_spec(model.xml, lambda name: model.mesh_paths[name])
         spec.option.timestep = cfg.timestep_s
         self.m = spec.compile()
         self.d = mujoco.MjData(self.m)

@@ -28,6 +28,7 @@ from siam.camera import backproject, floor_heights, observed_depth
 from siam.config_check import check_config
 from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform
+from siam.reconstruct.colour import part_label_image, vertex_colours
 from siam.reconstruct.meshing import hollow, mesh_from_field
 from siam.reconstruct.split import split_parts
 from siam.registration import grasp_interval, position_at
@@ -94,6 +95,8 @@ class ReconstructConfig:
     run nearly the carcass's depth). A part lifting off upwards (a pot's lid) is not swept."""
     min_component_share: float = 0.02
     """Mesh pieces smaller than this share of a part's largest piece (by volume) are dropped."""
+    colour: bool = True
+    """Colour the part meshes from the frames' RGB (``siam.reconstruct.colour``); off: no colours."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -314,13 +317,31 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     whole = mesh_from_field(hollow(field, measured, g.voxel, cfg.wall_thickness, cfg.trunc_voxels), g.origin, g.voxel)
     timing["split"] = time.perf_counter() - t
 
+    t = time.perf_counter()
+    colours = _colours(parts, frames, g.voxel, cfg, notes) if cfg.colour else {}
+    timing["colour"] = time.perf_counter() - t
+
     box = g.box
     T_world_base = np.eye(4)
     T_world_base[:3, :3] = box.R
     centre = (box.lo + box.hi) / 2
     T_world_base[:3, 3] = box.R @ np.array([centre[0], centre[1], box.lo[2]])
     return Reconstruction(whole=whole, parts=parts, T_world_base=T_world_base, extent=box.hi - box.lo, voxel=g.voxel,
-                          frames=[f.name for f in frames], notes=notes, timing_s=timing)
+                          frames=[f.name for f in frames], notes=notes, timing_s=timing, colours=colours)
+
+
+def _colours(parts: dict, frames: list[_Frame], voxel: float, cfg: ReconstructConfig, notes: list[str]
+             ) -> dict[int, np.ndarray]:
+    """Per part, its mesh vertices' colours from the frames (the part's motion maps it into each)."""
+    images = [part_label_image(f.frame, f.pix, f.labels) for f in frames]
+    out = {}
+    for k, mesh in parts.items():
+        views = [(f.frame, f.motions.get(k, np.eye(4)), image) for f, image in zip(frames, images)]
+        out[k], seen = vertex_colours(np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals), k, views,
+                                      2 * voxel, cfg.carve_margin_per_m2)
+        if not seen.any():
+            notes.append(f"part {k}: no frame saw its surface; it is coloured grey")
+    return out
 
 
 def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.ndarray,
