@@ -37,7 +37,7 @@ from siam.camera import DEPTH_NOISE_REFERENCE_Z2, backproject, depth_noise_level
 from siam.capture import read_capture, read_frame_file, read_ground_truth, write_capture
 from siam.config_check import check_config
 from siam.errors import InconsistentCaptureError, InvalidInputError, NotVisibleError, format_problems
-from siam.evaluate.appearance import ExportedModel
+from siam.evaluate.appearance import ExportedModel, render_figure
 from siam.evaluate.figures import capture_figures, mesh_figures, model_figures
 from siam.evaluate.report import ObjectEval
 from siam.evaluate.scores import ShapeScores
@@ -782,6 +782,9 @@ class _ModelFolder:
             if recon is not None and recon.parts:
                 meshes = {name: recon.parts[k] for name, k in part_links(recon).items()}
                 mesh_figures(self.capture.pre, meshes, dst / "figures")
+            looks = _exported_model(exported, recon, kin)
+            if looks is not None:
+                render_figure(looks, self.capture.pre, self.capture.post, dst / "figures" / "model_render.png")
         write_config(dst, cfg, None)
 
     def _export(self, dst: Path) -> ExportResult:

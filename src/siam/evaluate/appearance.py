@@ -144,3 +144,19 @@ def render_scores(urdf: Path, T_world_base: np.ndarray, frames: list[tuple[str, 
         return out
     finally:
         renderer.close()
+
+
+def render_figure(model: ExportedModel, pre: RGBDFrame, post: RGBDFrame, path: Path) -> Path:
+    """``path`` (PNG): the captured pre and post RGB above the coloured model rendered in MuJoCo
+    from the same cameras at the model's joint states."""
+    from PIL import Image
+
+    K = pre.K
+    renderer = ModelRenderer(model.urdf, model.T_world_base, K.width, K.height, fovy_deg(K))
+    try:
+        rendered = [renderer.render(pre.T_world_cam, {})[0], renderer.render(post.T_world_cam, model.post_states)[0]]
+    finally:
+        renderer.close()
+    grid = np.vstack([np.hstack([pre.rgb, post.rgb]), np.hstack(rendered)])
+    Image.fromarray(grid).save(path)
+    return path
