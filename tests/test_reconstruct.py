@@ -193,3 +193,41 @@ def test_a_voxel_seen_empty_in_the_parts_frame_is_not_part():
         return where[:, 0] > 0.015
 
     np.testing.assert_array_equal(voxel_labels(coords, vertices, vlabels, {1: joint}, cfg, seen_empty), [1, 0, 0])
+
+
+def _painted(meshes, T, lo, hi, t=0.0) -> RGBDFrame:
+    """A frame whose RGB is the seen point's position, scaled from ``lo``..``hi`` to 0..255."""
+    depth = depth_image(meshes, T)
+    from siam.raycast import camera_rays
+
+    u, v = np.meshgrid(np.arange(K.width), np.arange(K.height))
+    origins, dirs = camera_rays(K, T, u, v)
+    points = origins + depth.reshape(-1, 1) * dirs
+    rgb = np.clip((points - lo) / (hi - lo) * 255, 0, 255).reshape(K.height, K.width, 3).astype(np.uint8)
+    return RGBDFrame(rgb=rgb, depth=depth, T_world_cam=T, K=K, t=t)
+
+
+def test_the_mesh_takes_the_colours_the_frames_saw():
+    lo, hi = np.array([0.3, -0.2, 0.0]), np.array([0.6, 0.2, 0.3])
+    obj = box(lo, hi)
+    capture = make_capture([obj, FLOOR], [obj, FLOOR], [])
+    T = capture.pre.T_world_cam
+    capture = Capture(pre=_painted([obj, FLOOR], T, lo, hi), post=_painted([obj, FLOOR], T, lo, hi, 11.0), views=[],
+                      trajectory=capture.trajectory, grasp=capture.grasp, meta=capture.meta)
+    points = object_points(capture)
+    rec = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT,
+                      cfg=ReconstructConfig(wall_thickness=None))
+    mesh, colours = rec.parts[0], rec.colours[0]
+    assert colours.shape == (len(mesh.vertices), 3) and colours.dtype == np.uint8
+    v = np.asarray(mesh.vertices)
+    expected = np.clip((v - lo) / (hi - lo) * 255, 0, 255)
+    # The top and the two faces the camera sees (+x, -y): each vertex the colour of where it is,
+    # to within about a pixel's and a voxel's worth of the gradient.
+    seen = (v[:, 2] > hi[2] - 0.004) | (v[:, 0] > hi[0] - 0.004) | (v[:, 1] < lo[1] + 0.004)
+    seen &= np.all((v > lo + 0.01) | (v < lo + 0.004), axis=1) & np.all((v < hi - 0.01) | (v > hi - 0.004), axis=1)
+    assert np.median(np.abs(colours[seen] - expected[seen])) < 6
+    # The unseen back takes its nearest seen neighbour's colour, not grey.
+    back = v[:, 1] > hi[1] - 0.004
+    assert not np.all(colours[back] == 128)
+    off = ReconstructConfig(wall_thickness=None, colour=False)
+    assert reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT, cfg=off).colours == {}
