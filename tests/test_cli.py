@@ -86,8 +86,10 @@ def test_demo_end_to_end(tmp_path, capsys):
     assert "PASSED: 8 of 8 checks passed" in out  # load, gravity, sweep, replay in both engines
     printed = [line.split(": ", 1)[1].strip() for line in out.splitlines()
                if line.startswith(("picture", "ground-truth", "model:", "model URDF:", "metrics:"))]
-    assert len(printed) == 14
-    assert sum("model " in line for line in out.splitlines() if line.startswith("picture")) == 5  # + 2 mesh renders
+    assert len(printed) == 15
+    # segmentation, flow, axes, 2 mesh renders and the coloured model rendered in MuJoCo
+    assert sum("model " in line for line in out.splitlines() if line.startswith("picture")) == 6
+    assert "appearance (the coloured model rendered in MuJoCo" in out
     urdf = Path([line for line in out.splitlines() if line.startswith("model URDF:")][0].split(": ", 1)[1].strip())
     robot = yourdfpy.URDF.load(str(urdf), load_meshes=False, build_scene_graph=False)
     assert [j.type for j in robot.robot.joints] == ["prismatic"]  # the drawer, as the oracle grasps it
