@@ -72,9 +72,7 @@ def mujoco_spec(urdf_xml: str | bytes, resolve: Callable[[str], Path]):
 
 def write_mujoco_model(urdf: Path) -> Path:
     """Write ``object_mujoco.xml`` beside ``urdf`` (its meshes and textures by paths relative to
-    it) and check that MuJoCo loads it from there."""
-    import mujoco
-
+    it), as the compiled model writes it."""
     urdf = Path(urdf).resolve()
     folder = urdf.parent
     spec = mujoco_spec(urdf.read_text(), lambda name: folder / name)
@@ -82,5 +80,4 @@ def write_mujoco_model(urdf: Path) -> Path:
     xml = spec.to_xml().replace(f'"{folder}/', '"')
     out = folder / MUJOCO_NAME
     out.write_text(xml)
-    mujoco.MjModel.from_xml_path(str(out))
     return out

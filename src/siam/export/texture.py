@@ -59,13 +59,19 @@ def write_textured_obj(mesh: trimesh.Trimesh, vertex_colours: np.ndarray, path: 
     Image.fromarray(image).save(png)
     mtl.write_text(f"newmtl {path.stem}\nKa 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\nmap_Kd {png.name}\n")
     v, n = np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
-    f = np.asarray(mesh.faces) + 1
+    f = np.asarray(mesh.faces, np.int64) + 1
     t = np.arange(1, len(f) + 1)
-    lines = [f"mtllib {mtl.name}", f"o {path.stem}"]
-    lines += [f"v {a:.9f} {b:.9f} {c:.9f}" for a, b, c in v]
-    lines += [f"vn {a:.6f} {b:.6f} {c:.6f}" for a, b, c in n]
-    lines += [f"vt {a:.6f} {b:.6f}" for a, b in uv]
-    lines += [f"usemtl {path.stem}"]
-    lines += [f"f {a}/{k}/{a} {b}/{k}/{b} {c}/{k}/{c}" for (a, b, c), k in zip(f, t)]
-    path.write_text("\n".join(lines) + "\n")
+    corners = np.stack([f[:, 0], t, f[:, 0], f[:, 1], t, f[:, 1], f[:, 2], t, f[:, 2]], axis=1)
+    # One formatting call per block (a Python loop per line takes seconds on a 300k-face mesh).
+    lines = [f"mtllib {mtl.name}", f"o {path.stem}",
+             _rows("v %.9f %.9f %.9f", v), _rows("vn %.6f %.6f %.6f", n), _rows("vt %.6f %.6f", uv),
+             f"usemtl {path.stem}", _rows("f %d/%d/%d %d/%d/%d %d/%d/%d", corners)]
+    path.write_text("\n".join(line for line in lines if line) + "\n")
     return [path, mtl, png]
+
+
+def _rows(fmt: str, values: np.ndarray) -> str:
+    """``values`` (N x k) as N lines of ``fmt``."""
+    if len(values) == 0:
+        return ""
+    return "\n".join([fmt] * len(values)) % tuple(values.ravel().tolist())
