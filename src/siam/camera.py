@@ -1,5 +1,5 @@
-"""Pinhole camera helpers shared by stages: back-projection, and what a frame's depth image says
-along a point's ray."""
+"""Pinhole camera helpers shared by stages: back-projection, projection to pixels, and what a
+frame's depth image says along a point's ray."""
 
 from __future__ import annotations
 
@@ -9,10 +9,18 @@ from siam.errors import InvalidInputError
 from siam.types import RGBDFrame
 
 
-def observed_depth(frame: RGBDFrame, points: np.ndarray, T_cam_world: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Depth the camera of ``frame`` saw along each point's ray (0 = no reading or out of view),
-    and the point's own depth in that camera (``T_cam_world``: the camera's inverse pose, given
-    when it is already known or when the points live in a moved part's frame)."""
+def opengl_to_opencv(T_world_camgl: np.ndarray) -> np.ndarray:
+    """The one place MuJoCo's OpenGL camera axes (x right, y up, -z forward) become OpenCV's
+    (x right, y down, z forward); the conversion is its own inverse."""
+    return T_world_camgl @ np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def project_pixels(frame: RGBDFrame, points: np.ndarray, T_cam_world: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Integer pixel (u, v) of each point in ``frame``'s image, whether it is in front of the
+    camera and inside the image (u, v are 0 where not), and the point's own depth in that camera
+    (``T_cam_world``: the camera's inverse pose, given when it is already known or when the points
+    live in a moved part's frame)."""
     if T_cam_world is None:
         T_cam_world = np.linalg.inv(frame.T_world_cam)
     cam = points @ T_cam_world[:3, :3].T.astype(points.dtype) + T_cam_world[:3, 3].astype(points.dtype)
@@ -22,8 +30,15 @@ def observed_depth(frame: RGBDFrame, points: np.ndarray, T_cam_world: np.ndarray
         u = np.round(cam[:, 0] / z * K.fx + K.cx)
         v = np.round(cam[:, 1] / z * K.fy + K.cy)
     ok = (z > 0) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    return np.where(ok, u, 0).astype(int), np.where(ok, v, 0).astype(int), ok, z
+
+
+def observed_depth(frame: RGBDFrame, points: np.ndarray, T_cam_world: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Depth the camera of ``frame`` saw along each point's ray (0 = no reading or out of view),
+    and the point's own depth in that camera (``T_cam_world`` as :func:`project_pixels`)."""
+    u, v, ok, z = project_pixels(frame, points, T_cam_world)
     seen = np.zeros(len(points))
-    seen[ok] = frame.depth[v[ok].astype(int), u[ok].astype(int)]
+    seen[ok] = frame.depth[v[ok], u[ok]]
     return seen, z
 
 

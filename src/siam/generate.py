@@ -24,6 +24,7 @@ from typing import ClassVar, Literal
 import mujoco
 import numpy as np
 
+from siam.camera import opengl_to_opencv
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.geometry import apply, joint_transform
@@ -33,7 +34,7 @@ from siam.outputs import config_doc, prepare_run_folder, save_npz, write_config,
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.sim.interaction import fit_distance, look_at_camera
 from siam.sim.oracle import opening_direction
-from siam.sim.render import DepthNoiseConfig, FrameRenderer, Sensor, opengl_to_opencv
+from siam.sim.render import DepthNoiseConfig, FrameRenderer, Sensor
 from siam.sim.scene import build_scene, free_object_pose, random_object_pose
 from siam.sim.sensor import RealisticDepthConfig, RealisticSensor
 from siam.tasks import Task, default_workers, run_tasks

@@ -37,7 +37,7 @@ from siam.camera import DEPTH_NOISE_REFERENCE_Z2, backproject, depth_noise_level
 from siam.capture import read_capture, read_frame_file, read_ground_truth, write_capture
 from siam.config_check import check_config
 from siam.errors import InconsistentCaptureError, InvalidInputError, NotVisibleError, format_problems
-from siam.evaluate.appearance import ExportedModel, render_figure
+from siam.evaluate.appearance import ExportedModel, render_figure, render_model
 from siam.evaluate.figures import capture_figures, mesh_figures, model_figures
 from siam.evaluate.report import ObjectEval
 from siam.evaluate.scores import ShapeScores
@@ -767,10 +767,13 @@ class _ModelFolder:
     def fill(self, dst: Path) -> None:
         cfg, p, kin, recon = self.cfg, self.perception, self.kin, self.recon
         exported = self._export(dst) if recon is not None else None
+        looks = _exported_model(exported, recon, kin)
+        # One render of the written model serves the appearance score and the figure.
+        renders = None if looks is None or (self.gt is None and not cfg.figures) else \
+            render_model(looks, self.capture.pre, self.capture.post)
         if self.gt is not None:
             failed = [c.name for c in self.checks if not c.passed]
-            self.evaluation = evaluate.run(p, kin, recon, self.gt, self.timing, failed, self.capture,
-                                           _exported_model(exported, recon, kin))
+            self.evaluation = evaluate.run(p, kin, recon, self.gt, self.timing, failed, self.capture, renders)
             write_json(dst / "metrics.json", self.evaluation.metrics.to_json())
         write_json(dst / "model.json", model_doc(cfg, p, kin, recon, exported, self.checks, self.timing))
         write_perception(dst, p)
@@ -782,9 +785,8 @@ class _ModelFolder:
             if recon is not None and recon.parts:
                 meshes = {name: recon.parts[k] for name, k in part_links(recon).items()}
                 mesh_figures(self.capture.pre, meshes, dst / "figures")
-            looks = _exported_model(exported, recon, kin)
-            if looks is not None:
-                render_figure(looks, self.capture.pre, self.capture.post, dst / "figures" / "model_render.png")
+            if renders is not None:
+                render_figure(renders, self.capture.pre, self.capture.post, dst / "figures" / "model_render.png")
         write_config(dst, cfg, None)
 
     def _export(self, dst: Path) -> ExportResult:

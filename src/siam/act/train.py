@@ -218,8 +218,8 @@ VAL_VIEWS_DURING = 150  # held-out views scored during training (all of them at 
 
 
 def _score(prior: Prior, net: PriorNet, data: dict[str, np.ndarray], idx: np.ndarray) -> dict[str, float]:
-    """Held-out scores in the middle of training (the network back in training mode after)."""
-    prior.net_ = net.eval()
+    """Held-out scores in the middle of training (``net`` is ``prior.net_``; back in training mode after)."""
+    net.eval()
     try:
         return validate(prior, data, idx)
     finally:

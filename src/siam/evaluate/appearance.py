@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
+from siam.camera import opengl_to_opencv
 from siam.evaluate.scores import AppearanceScores, FrameAppearance
 from siam.mjcf import mujoco_spec
 from siam.types import RGBDFrame
@@ -74,7 +75,7 @@ class ModelRenderer:
         spec.visual.headlight.ambient = [0.0, 0.0, 0.0]
         spec.visual.headlight.diffuse = [0.0, 0.0, 0.0]
         spec.visual.headlight.specular = [0.0, 0.0, 0.0]
-        self._camera = spec.worldbody.add_camera(name="capture", fovy=fovy_deg)
+        spec.worldbody.add_camera(name="capture", fovy=fovy_deg)
         self.m = spec.compile()
         self.d = mujoco.MjData(self.m)
         self.T_base_world = np.linalg.inv(np.asarray(T_world_base, float))
@@ -90,7 +91,7 @@ class ModelRenderer:
         mj.mj_resetData(m, d)
         for name, q in joint_states.items():
             d.qpos[m.jnt_qposadr[m.joint(name).id]] = q
-        T = self.T_base_world @ np.asarray(T_world_cam, float) @ np.diag([1.0, -1.0, -1.0, 1.0])  # OpenGL axes
+        T = opengl_to_opencv(self.T_base_world @ np.asarray(T_world_cam, float))  # to OpenGL axes
         cam = m.camera("capture").id
         m.cam_pos[cam] = T[:3, 3]
         quat = np.zeros(4)
@@ -112,11 +113,23 @@ class ModelRenderer:
         self._renderer.close()
 
 
-def appearance(model: ExportedModel, pre: RGBDFrame, post: RGBDFrame) -> AppearanceScores:
-    """PSNR and SSIM of the model rendered from the pre camera at the pre state (every joint 0)
-    and from the post camera at the observed motion, on each frame's object pixels."""
-    return AppearanceScores(render_scores(model.urdf, model.T_world_base,
-                                          [("pre", pre, {}), ("post", post, model.post_states)]))
+@dataclass(frozen=True)
+class ModelRenders:
+    """The model rendered from the pre camera at the pre state (every joint 0) and from the post
+    camera at the observed motion: (H x W x 3 uint8 RGB, H x W bool covered) each."""
+
+    pre: tuple[np.ndarray, np.ndarray]
+    post: tuple[np.ndarray, np.ndarray]
+
+
+def render_model(model: ExportedModel, pre: RGBDFrame, post: RGBDFrame) -> ModelRenders:
+    """Both renders, from one renderer (the model is compiled once)."""
+    K = pre.K
+    renderer = ModelRenderer(model.urdf, model.T_world_base, K.width, K.height, fovy_deg(K))
+    try:
+        return ModelRenders(renderer.render(pre.T_world_cam, {}), renderer.render(post.T_world_cam, model.post_states))
+    finally:
+        renderer.close()
 
 
 def fovy_deg(K) -> float:
@@ -124,39 +137,24 @@ def fovy_deg(K) -> float:
     return float(np.degrees(2 * np.arctan(K.height / 2 / K.fy)))
 
 
-def render_scores(urdf: Path, T_world_base: np.ndarray, frames: list[tuple[str, RGBDFrame, dict[str, float]]]
-                  ) -> list[FrameAppearance]:
-    """PSNR and SSIM of the model rendered from each named frame's camera at its joint states,
-    on the frame's object pixels (ground-truth labels >= 0)."""
-    K = frames[0][1].K
-    renderer = ModelRenderer(urdf, T_world_base, K.width, K.height, fovy_deg(K))
-    try:
-        out = []
-        for name, frame, states in frames:
-            if frame.labels is None:
-                continue
-            mask = frame.labels >= 0
-            if not mask.any():
-                continue
-            rgb, covered = renderer.render(frame.T_world_cam, states)
-            out.append(FrameAppearance(name, psnr_db(rgb, frame.rgb, mask), ssim(rgb, frame.rgb, mask),
-                                       int(mask.sum()), float(covered[mask].mean())))
-        return out
-    finally:
-        renderer.close()
+def appearance(renders: ModelRenders, pre: RGBDFrame, post: RGBDFrame) -> AppearanceScores:
+    """PSNR and SSIM of the renders against the pre and post RGB, on each frame's object pixels
+    (ground-truth labels >= 0; a frame without labels or object pixels is not scored)."""
+    out = []
+    for name, frame, (rgb, covered) in (("pre", pre, renders.pre), ("post", post, renders.post)):
+        if frame.labels is None or not (frame.labels >= 0).any():
+            continue
+        mask = frame.labels >= 0
+        out.append(FrameAppearance(name, psnr_db(rgb, frame.rgb, mask), ssim(rgb, frame.rgb, mask),
+                                   int(mask.sum()), float(covered[mask].mean())))
+    return AppearanceScores(out)
 
 
-def render_figure(model: ExportedModel, pre: RGBDFrame, post: RGBDFrame, path: Path) -> Path:
+def render_figure(renders: ModelRenders, pre: RGBDFrame, post: RGBDFrame, path: Path) -> Path:
     """``path`` (PNG): the captured pre and post RGB above the coloured model rendered in MuJoCo
     from the same cameras at the model's joint states."""
     from PIL import Image
 
-    K = pre.K
-    renderer = ModelRenderer(model.urdf, model.T_world_base, K.width, K.height, fovy_deg(K))
-    try:
-        rendered = [renderer.render(pre.T_world_cam, {})[0], renderer.render(post.T_world_cam, model.post_states)[0]]
-    finally:
-        renderer.close()
-    grid = np.vstack([np.hstack([pre.rgb, post.rgb]), np.hstack(rendered)])
+    grid = np.vstack([np.hstack([pre.rgb, post.rgb]), np.hstack([renders.pre[0], renders.post[0]])])
     Image.fromarray(grid).save(path)
     return path

@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from siam.artifacts import KinematicModel, Perception, Reconstruction, part_links
-from siam.evaluate.appearance import ExportedModel, appearance
+from siam.evaluate.appearance import ModelRenders, appearance
 from siam.evaluate.report import ObjectEval, evaluate_object, evaluate_shape
 from siam.evaluate.scores import ConsistencyScore
 from siam.evaluate.visibility import frames_with_states
@@ -16,7 +16,7 @@ from siam.types import Capture, GroundTruth
 
 def run(perception: Perception, kinematics: KinematicModel, reconstruction: Reconstruction | None, gt: GroundTruth,
         timing_s: dict[str, float], failed_checks: list[str], capture: Capture | None = None,
-        exported: ExportedModel | None = None) -> ObjectEval:
+        renders: ModelRenders | None = None) -> ObjectEval:
     """Segmentation, joint, flow and (with a reconstruction) shape scores of one model.
 
     Args:
@@ -24,8 +24,9 @@ def run(perception: Perception, kinematics: KinematicModel, reconstruction: Reco
         failed_checks: the names of the self-checks the model failed.
         capture: its frames (with their ground-truth labels) split the shape scores into the
             surface they saw and the rest.
-        exported: the URDF written from the model, rendered from the capture's pre and post
-            cameras for the appearance score (with ``capture``).
+        renders: the URDF written from the model, rendered from the capture's pre and post
+            cameras (``siam.evaluate.appearance.render_model``), for the appearance score (with
+            ``capture``).
     """
     labels = perception.point_labels
     flow_true = true_flow(perception.points, labels, gt)
@@ -37,7 +38,7 @@ def run(perception: Perception, kinematics: KinematicModel, reconstruction: Reco
         meshes = {name: reconstruction.parts[k] for name, k in links.items()}
         frames = None if capture is None else frames_with_states(gt, capture.pre, capture.post, capture.views)
         shape = evaluate_shape(meshes, reconstruction.whole, links, labels, kinematics.part_labels, gt, frames=frames)
-    looks = None if exported is None or capture is None else appearance(exported, capture.pre, capture.post)
+    looks = None if renders is None or capture is None else appearance(renders, capture.pre, capture.post)
     metrics = replace(evaluation.metrics, shape=shape, consistency=ConsistencyScore(not failed_checks, failed_checks),
                       appearance=looks)
     return replace(evaluation, metrics=metrics)

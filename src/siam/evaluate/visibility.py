@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from siam.camera import project_pixels
 from siam.geometry import apply, joint_transform
 from siam.types import GroundTruth, RGBDFrame
 
@@ -96,16 +97,7 @@ def seen_mask(samples: SurfaceSamples, gt: GroundTruth, frames: list[tuple[RGBDF
 
 
 def _seen_in(frame: RGBDFrame, points: np.ndarray, normals: np.ndarray, samples: SurfaceSamples) -> np.ndarray:
-    T_cam_world = np.linalg.inv(frame.T_world_cam)
-    cam = points @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-    z = cam[:, 2]
-    K = frame.K
-    ok = z > 1e-3
-    zs = np.where(ok, z, 1.0)
-    u = np.round(K.fx * cam[:, 0] / zs + K.cx).astype(int)
-    v = np.round(K.fy * cam[:, 1] / zs + K.cy).astype(int)
-    ok &= (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-    u, v = np.where(ok, u, 0), np.where(ok, v, 0)
+    u, v, ok, z = project_pixels(frame, points)
     depth = frame.depth[v, u]
     toward = frame.T_world_cam[:3, 3][None] - points
     facing = np.einsum("ni,ni->n", normals, toward) > 0

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from siam.camera import project_pixels
 from siam.geometry import apply
 from siam.types import RGBDFrame
 
@@ -59,16 +60,8 @@ def vertex_colours(vertices: np.ndarray, normals: np.ndarray, part: int,
 def _frame_colours(frame: RGBDFrame, points: np.ndarray, normals: np.ndarray, part: int, label_image: np.ndarray,
                    tol: float, tol_z2: float) -> tuple[np.ndarray, np.ndarray]:
     """Per vertex: its weight in ``frame`` (0 where the frame did not see it) and the pixel colour."""
-    T_cam_world = np.linalg.inv(frame.T_world_cam)
-    cam = apply(T_cam_world, points)
-    z = cam[:, 2]
-    K = frame.K
-    ok = z > 1e-3
+    u, v, ok, z = project_pixels(frame, points)
     zs = np.where(ok, z, 1.0)
-    u = np.round(K.fx * cam[:, 0] / zs + K.cx).astype(np.int64)
-    v = np.round(K.fy * cam[:, 1] / zs + K.cy).astype(np.int64)
-    ok &= (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
-    u, v = np.where(ok, u, 0), np.where(ok, v, 0)
     to_eye = frame.T_world_cam[:3, 3][None] - points
     to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True).clip(1e-9)
     cos = np.einsum("ni,ni->n", normals, to_eye)

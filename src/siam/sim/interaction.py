@@ -20,11 +20,12 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation, Slerp
 
+from siam.camera import opengl_to_opencv
 from siam.config_check import check_config
 from siam.errors import InvalidInputError, NotVisibleError, UnreachableError
 from siam.geometry import motion_primitive
 from siam.sim import placement
-from siam.sim.render import DepthNoiseConfig, FrameRenderer, Sensor, opengl_to_opencv
+from siam.sim.render import DepthNoiseConfig, FrameRenderer, Sensor
 from siam.sim.robot import HOME_Q, IKSolver, shoulder_position
 from siam.sim.scene import Scene
 from siam.sim.sensor import PoseError

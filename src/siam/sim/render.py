@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 from scipy import ndimage
 
+from siam.camera import opengl_to_opencv
 from siam.config_check import check_config
 from siam.errors import SiamError
 from siam.sim.scene import Scene
@@ -16,12 +17,6 @@ from siam.sim.sensor import PoseError, RealisticSensor, random_holes
 from siam.types import CameraIntrinsics, RGBDFrame
 
 MAX_DEPTH_M = 3.0  # beyond the sensor's range: invalid
-
-
-def opengl_to_opencv(T_world_camgl: np.ndarray) -> np.ndarray:
-    """The one place MuJoCo's OpenGL camera axes (x right, y up, -z forward) become OpenCV's
-    (x right, y down, z forward)."""
-    return T_world_camgl @ np.diag([1.0, -1.0, -1.0, 1.0])
 
 
 @dataclass(frozen=True)
