@@ -94,6 +94,31 @@ def test_a_blocked_approach_is_never_proposed():
     assert not any(abs(c.point[2] - 0.5) < 0.02 for c in on_front)  # along the shelf
 
 
+def test_a_face_found_rigid_is_ruled_out_and_only_it():
+    """A grasp held the front's top left and it moved neither way: the front near it is ruled out,
+    the handle 4 cm proud of it and the far corner are not, and from a view that does not see that
+    point nothing is ruled out."""
+    cloud = _front_with_a_handle(np.random.default_rng(1))
+    eye = np.array([1.2, 0.0, 0.6])
+    normals = estimate_normals(cloud.points, eye)
+    cfg = ProposeConfig()
+    ruled = siam.act.rigid_faces(cloud.points, normals, (np.array([0.0, -0.2, 0.65]),), cfg)
+    pts = cloud.points
+    near = np.linalg.norm(pts - [0.0, -0.2, 0.65], axis=1)
+    on_front = pts[:, 0] < 1e-6
+    assert ruled[on_front & (near < 0.2)].all() and not ruled[near > cfg.rigid_radius_m].any()
+    assert not ruled[pts[:, 0] > 0.03].any()  # the handle
+    assert not siam.act.rigid_faces(pts, normals, (np.array([-0.5, 0.0, 0.5]),), cfg).any()
+    T = np.eye(4)
+    T[:3, 3] = eye
+    everywhere = tuple(np.array([0.0, y, z]) for y in (-0.15, 0.15) for z in (0.3, 0.6))
+    best = Proposer("heuristic").candidates(cloud, cloud, T, rigid=everywhere)[0]
+    assert best.point[0] > 0.03  # the handle stays
+    flat = PointCloud(points=pts[on_front], colors=cloud.colors[on_front])
+    with pytest.raises(NotVisibleError, match="already found rigid"):
+        Proposer("heuristic").candidates(flat, flat, T, rigid=everywhere)
+
+
 def test_no_movable_part_in_view_is_a_named_error(small_capture):
     cap = read_capture(small_capture.capture_dir)
     strict = Proposer("learned", ProposeConfig(min_movable=1.0))

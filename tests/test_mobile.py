@@ -69,7 +69,7 @@ def test_a_refrigerator_facing_away_is_reached_from_its_front(tmp_path):
     T[:3, 3] = [2.2, 0.0, 0.0]  # object +x (its front) points away from the robot at the origin
     scene = build_scene(T, K_SMALL, urdf=urdf, object_name=asset.name)
     rng = np.random.default_rng(0)
-    result, grasp = run_interaction(scene, lambda s, pre: handle_grasp(s, asset, pre, rng), InteractionConfig(), rng,
+    result, grasp = run_interaction(scene, lambda s, pre, rigid=(): handle_grasp(s, asset, pre, rng), InteractionConfig(), rng,
                                     Recording(views=0))
     assert result.moved, result.reason
     observe = [p for p in result.placements if p["phase"] == "observe" and "left" not in p]

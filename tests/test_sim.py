@@ -138,7 +138,7 @@ def test_a_grasp_on_the_base_records_no_motion(tmp_path):
     scene = build_scene(T, K, mjcf=path)
     top = T[:3, :3] @ np.array([0.12, 0.0, 0.4]) + T[:3, 3]  # the front of the cabinet top panel
 
-    def grasp_top(s, pre):
+    def grasp_top(s, pre, rigid=()):
         front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
         approach = -front + np.array([0.0, 0.0, -1.0])
         return GraspProposal(point=top, approach=approach / np.linalg.norm(approach), pull=front,
@@ -147,14 +147,43 @@ def test_a_grasp_on_the_base_records_no_motion(tmp_path):
     result, _ = run_interaction(scene, grasp_top, InteractionConfig(), np.random.default_rng(0), Recording(views=0))
     assert not result.moved and "static base" in result.reason
     assert result.states_after == pytest.approx(result.states_before, abs=1e-4)
-    # Every attempt is recorded; nothing was held, so pulling the other way is pointless: the next candidates.
+    # Every attempt is recorded. The gripper held on, the pull stalled both ways: the robot's own
+    # evidence that the face is rigid, so the next candidate (this grasp function has no other).
     assert [a["action"] for a in result.attempts] == ["proposed", "next candidate", "next candidate"]
-    assert all(a["held_point_moved_m"] == 0.0 for a in result.attempts)
+    assert all(a["held"] and a["rigid"] and a["directions_pulled"] == 2 for a in result.attempts)
+    assert all(a["held_point_moved_m"] < 0.01 for a in result.attempts)
+
+
+def test_a_rigid_face_is_not_proposed_again(tmp_path):
+    """After a grasp found rigid, the grasp function is told where; one that honours it moves on
+    to the door, on the second attempt."""
+    K = CameraIntrinsics.realsense_like(160, 120)
+    path = tmp_path / "cabinet.xml"
+    path.write_text(HINGE_SLIDE_MJCF)
+    T = random_object_pose(np.array([[-0.16, -0.2, 0.0], [0.17, 0.2, 0.4]]), np.random.default_rng(0))
+    scene = build_scene(T, K, mjcf=path)
+    front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
+    top = T[:3, :3] @ np.array([0.12, 0.0, 0.4]) + T[:3, 3]
+    edge = T[:3, :3] @ np.array([0.17, -0.12, 0.2]) + T[:3, 3]
+    told = []
+
+    def grasp_fn(s, pre, rigid=()):
+        told.append(len(rigid))
+        if not any(np.linalg.norm(np.asarray(r) - top) < 1e-6 for r in rigid):
+            approach = -front + np.array([0.0, 0.0, -1.0])
+            return GraspProposal(point=top, approach=approach / np.linalg.norm(approach), pull=front,
+                                 source=GraspSource.USER)
+        return GraspProposal(point=edge, approach=-front, pull=front, source=GraspSource.USER)
+
+    result, grasp = run_interaction(scene, grasp_fn, InteractionConfig(), np.random.default_rng(0), Recording(views=0))
+    assert told == [0, 1]
+    assert [a["rigid"] for a in result.attempts] == [True, False]
+    assert result.moved and np.allclose(grasp.point, edge)
 
 
 def test_a_wrong_direction_is_retried_the_other_way(tmp_path):
     """The robot pushes a door shut against its stop, senses that the held point does not move,
-    and pulls instead: judged from its own sensing, recorded in the attempts."""
+    and pulls instead, without letting go: judged from its own sensing, recorded in the attempt."""
     K = CameraIntrinsics.realsense_like(160, 120)
     path = tmp_path / "cabinet.xml"
     path.write_text(HINGE_SLIDE_MJCF)
@@ -163,14 +192,14 @@ def test_a_wrong_direction_is_retried_the_other_way(tmp_path):
     front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
     edge = T[:3, :3] @ np.array([0.17, -0.12, 0.2]) + T[:3, 3]  # the door's free edge, outer face
 
-    def push_in(s, pre):
+    def push_in(s, pre, rigid=()):
         return GraspProposal(point=edge, approach=-front, pull=-front, source=GraspSource.USER, part="door")
 
     result, grasp = run_interaction(scene, push_in, InteractionConfig(), np.random.default_rng(0), Recording(views=0))
-    assert [a["action"] for a in result.attempts] == ["proposed", "opposite direction"]
-    assert [a["primitive"] for a in result.attempts] == ["push", "pull"]
-    first, second = result.attempts
-    assert first["held_point_moved_m"] < 0.01 <= second["held_point_moved_m"]
+    # One grasp: the push stalls, the pull the other way while still holding moves the door.
+    (attempt,) = result.attempts
+    assert attempt["action"] == "proposed" and attempt["directions_pulled"] == 2 and not attempt["rigid"]
+    assert attempt["primitive"] == "pull" and attempt["held_point_moved_m"] >= 0.01
     assert result.moved and np.dot(grasp.pull, front) > 0.99
     (part,) = scene.part_joint
     assert result.states_after[part] - result.states_before[part] > 0.1

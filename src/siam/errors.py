@@ -49,6 +49,15 @@ class NotVisibleError(UnreachableError):
     """No movable part shows in the view the robot took; another viewpoint may show one."""
 
 
+class NothingLikelyMovableError(NotVisibleError):
+    """The interaction prior rates no point in view movable enough; ``best`` is the highest
+    movable-part probability it gave a point facing the camera."""
+
+    def __init__(self, message: str, best: float) -> None:
+        super().__init__(message)
+        self.best = best
+
+
 class NoMotionError(SiamError):
     """Nothing moved between the pre- and post-interaction observations."""
 

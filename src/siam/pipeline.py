@@ -317,7 +317,7 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
 def _oracle_grasp_fn(obj: _ObjectSource, cfg: SimulateConfig, rng: np.random.Generator):
     """The oracle: a handle of a generated object, a visible face of an external one's movable
     part (both read from the simulator)."""
-    def grasp_fn(s: Scene, pre: RGBDFrame) -> GraspProposal:
+    def grasp_fn(s: Scene, pre: RGBDFrame, rigid: tuple[np.ndarray, ...] = (), min_movable=None) -> GraspProposal:
         if obj.asset is not None:
             return handle_grasp(s, obj.asset, pre, rng, cfg.part)
         return surface_grasp(s, pre, rng, cfg.part)
@@ -326,32 +326,42 @@ def _oracle_grasp_fn(obj: _ObjectSource, cfg: SimulateConfig, rng: np.random.Gen
 
 def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
     """The robot's own proposer: candidates from each new pre frame alone (never the scene), then
-    the next one of the same frame at each call."""
+    the best one not yet tried at each call. ``rigid``: the points where the robot held the object
+    and it moved neither way; the faces they lie on are ruled out (the candidates are proposed again
+    when it grows). ``min_movable`` replaces the proposer's threshold for that frame (the robot that
+    found no likely movable part on any side acts on the likeliest)."""
     proposer = act.Proposer(cfg.grasp, cfg.propose)
-    memo: dict = {"pre": None, "grasps": [], "next": 0}
+    memo: dict = {"pre": None, "rigid": -1, "grasps": [], "tried": [], "min_movable": None}
 
-    def grasp_fn(_scene: Scene, pre: RGBDFrame) -> GraspProposal:
+    def grasp_fn(_scene: Scene, pre: RGBDFrame, rigid: tuple[np.ndarray, ...] = (),
+                 min_movable: float | None = None) -> GraspProposal:
         if memo["pre"] is not pre:
-            memo.update(pre=pre, grasps=propose_on_frame(proposer, pre, CloudConfig(), rng), next=0)
-        grasp = memo["grasps"][memo["next"] % len(memo["grasps"])]
-        memo["next"] += 1
+            memo.update(pre=pre, rigid=-1, min_movable=min_movable)
+        if memo["rigid"] != len(rigid):
+            threshold = memo["min_movable"]  # a frame relaxed once stays relaxed
+            chosen = proposer if threshold is None else proposer.with_config(min_movable=threshold)
+            memo.update(rigid=len(rigid), grasps=propose_on_frame(chosen, pre, CloudConfig(), rng, rigid))
+        fresh = [g for g in memo["grasps"] if not any(np.linalg.norm(g.point - t) < 1e-3 for t in memo["tried"])]
+        grasp = (fresh or memo["grasps"])[0]
+        memo["tried"].append(grasp.point.copy())
         return grasp
     return grasp_fn
 
 
 def propose_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng: np.random.Generator,
-                     ) -> list[GraspProposal]:
+                     rigid: tuple[np.ndarray, ...] = ()) -> list[GraspProposal]:
     """Ranked grasps from one frame, its labels (simulation only) stripped first."""
-    return [c.grasp(proposer.source) for c in _candidates_on_frame(proposer, frame, cloud, rng)]
+    return [c.grasp(proposer.source) for c in _candidates_on_frame(proposer, frame, cloud, rng, rigid)]
 
 
-def _candidates_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng) -> list[act.Candidate]:
+def _candidates_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng,
+                         rigid: tuple[np.ndarray, ...] = ()) -> list[act.Candidate]:
     blind = replace(frame, labels=None)
     try:
         obj = object_cloud(blind, cloud, "pre frame")
     except InvalidInputError as exc:
         raise NotVisibleError(f"nothing to propose on: {exc}") from exc
-    return proposer.candidates(obj.sampled, obj.dense, blind.T_world_cam, rng)
+    return proposer.candidates(obj.sampled, obj.dense, blind.T_world_cam, rng, rigid)
 
 
 @dataclass(frozen=True)

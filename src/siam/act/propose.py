@@ -9,7 +9,8 @@ simulator. A real robot's frame gives the same proposals as the simulator's.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import copy
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar, Literal
 
@@ -18,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from siam.act.prior import PRIOR_CLASSES, Prior, estimate_normals
 from siam.config_check import check_config
-from siam.errors import InvalidInputError, NotVisibleError
+from siam.errors import InvalidInputError, NothingLikelyMovableError, NotVisibleError
 from siam.geometry import motion_primitive
 from siam.types import GraspProposal, GraspSource, PointCloud
 
@@ -33,7 +34,8 @@ _SOURCE = {"learned": GraspSource.LEARNED, "heuristic": GraspSource.HEURISTIC, "
 class ProposeConfig:
     """How grasp candidates are chosen from the pre-interaction view."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"clearance_m", "min_height_m", "nms_m", "pregrasp_m", "top_k"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"clearance_m", "min_height_m", "nms_m", "pregrasp_m", "rigid_plane_m",
+                                                    "rigid_radius_m", "top_k"})
     SHARES: ClassVar[frozenset[str]] = frozenset({"min_movable", "nms_share"})
 
     weights: Path = DEFAULT_PRIOR_WEIGHTS
@@ -58,6 +60,11 @@ class ProposeConfig:
     min_height_m: float = 0.05
     """Contacts nearer the floor than this leave the fingers no room (m); the floor itself is cut
     out of the cloud, so the free-approach check cannot see it."""
+    rigid_radius_m: float = 0.25
+    """A grasp the robot found rigid (held, and it moved neither way) rules out the face it was
+    on within this radius (m): the points near it whose normals agree with its own ..."""
+    rigid_plane_m: float = 0.02
+    """... and that lie within this distance of its tangent plane (m)."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -104,9 +111,16 @@ class Proposer:
     def source(self) -> GraspSource:
         return _SOURCE[self.method]
 
+    def with_config(self, **changes) -> Proposer:
+        """The same proposer (its prior loaded once) with some settings changed."""
+        other = copy.copy(self)
+        other.cfg = replace(self.cfg, **changes)
+        return other
+
     def candidates(self, sampled: PointCloud, dense: PointCloud, T_world_cam: np.ndarray,
-                   rng: np.random.Generator | None = None) -> list[Candidate]:
-        """The ranked candidates (at most ``top_k``).
+                   rng: np.random.Generator | None = None, rigid: tuple[np.ndarray, ...] = ()) -> list[Candidate]:
+        """The ranked candidates (at most ``top_k``), none on a face that ``rigid`` (world points
+        where the robot held the object and it moved neither way) found static.
 
         Raises:
             NotVisibleError: nothing in view to act on (the prior sees no movable part), or no
@@ -122,20 +136,25 @@ class Proposer:
         facing = np.einsum("ni,ni->n", normals, to_eye) > self.cfg.facing_cos
         scored = {"learned": self._learned, "heuristic": _heuristic, "random": _random}[self.method]
         score, direction, movable, jtype = scored(sampled, normals, facing, eye, self.cfg, rng)
+        ruled_out = rigid_faces(points, normals, rigid, self.cfg)
+        if ruled_out.any() and not (score[facing & ~ruled_out] > 0).any():
+            raise NotVisibleError(f"{self.method} proposer: every candidate in view lies on a face already found rigid "
+                                  f"({len(rigid)} grasp{'s' if len(rigid) != 1 else ''} held it and it moved neither way)")
+        score = np.where(ruled_out, 0.0, score)
         return self._select(points, normals, facing, score, direction, movable, jtype, dense.points)
 
     def proposals(self, sampled: PointCloud, dense: PointCloud, T_world_cam: np.ndarray,
-                  rng: np.random.Generator | None = None) -> list[GraspProposal]:
-        return [c.grasp(self.source) for c in self.candidates(sampled, dense, T_world_cam, rng)]
+                  rng: np.random.Generator | None = None, rigid: tuple[np.ndarray, ...] = ()) -> list[GraspProposal]:
+        return [c.grasp(self.source) for c in self.candidates(sampled, dense, T_world_cam, rng, rigid)]
 
     def _learned(self, cloud: PointCloud, normals, facing, eye, cfg: ProposeConfig, rng):
         colors = cloud.colors if cloud.colors is not None else np.full_like(cloud.points, 0.5)
         out = self.prior.predict(cloud.points, colors, normals, eye, cfg.floor_z)
         best = float(out.movable[facing].max()) if facing.any() else 0.0
         if best < cfg.min_movable:
-            raise NotVisibleError(f"the interaction prior sees no movable part in view: the highest movable-part "
-                                  f"probability of a point facing the camera is {best:.2f} (at least "
-                                  f"{cfg.min_movable:.2f} needed)")
+            raise NothingLikelyMovableError(
+                f"the interaction prior sees no movable part in view: the highest movable-part probability of a "
+                f"point facing the camera is {best:.2f} (at least {cfg.min_movable:.2f} needed)", best)
         names = np.array(PRIOR_CLASSES)[out.joint_type.argmax(axis=1)]
         # The least movable of each point's neighbours: a point near a part's edge, where the
         # 2,048 points lie centimetres apart, may belong to the frame beside it.
@@ -165,6 +184,27 @@ class Proposer:
                                   f"({len(order)} scored points, {self.cfg.clearance_m * 100:.1f} cm clearance over "
                                   f"{self.cfg.pregrasp_m * 100:.0f} cm)")
         return chosen
+
+
+def rigid_faces(points: np.ndarray, normals: np.ndarray, rigid: tuple[np.ndarray, ...], cfg: ProposeConfig) -> np.ndarray:
+    """Mask of the points on a face the robot found rigid: for each rigid grasp point, the points
+    within ``rigid_radius_m`` of it whose normal agrees with the normal at its nearest cloud point
+    (within 25 degrees) and that lie within ``rigid_plane_m`` of that tangent plane. World frame, so
+    a failure seen from one side rules the face out from every side that sees it; a rigid point
+    farther than a few centimetres from this cloud is on a face out of view, and rules out nothing."""
+    mask = np.zeros(len(points), bool)
+    if not len(rigid) or not len(points):
+        return mask
+    tree = cKDTree(points)
+    for p in rigid:
+        p = np.asarray(p, float)
+        gap, i = tree.query(p)
+        if gap > 2 * cfg.rigid_plane_m + 0.03:  # that face is not in this view
+            continue
+        n = normals[i]
+        near = np.linalg.norm(points - p, axis=1) < cfg.rigid_radius_m
+        mask |= near & (np.abs((points - p) @ n) < cfg.rigid_plane_m) & (normals @ n > np.cos(np.radians(25)))
+    return mask
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

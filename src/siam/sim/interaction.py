@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from siam.camera import opengl_to_opencv
 from siam.config_check import check_config
-from siam.errors import InvalidInputError, NotVisibleError, UnreachableError
+from siam.errors import InvalidInputError, NothingLikelyMovableError, NotVisibleError, UnreachableError
 from siam.geometry import motion_primitive
 from siam.sim import placement
 from siam.sim.render import DepthNoiseConfig, FrameRenderer, Sensor
@@ -68,8 +68,9 @@ class InteractionConfig:
     control_hz: float = 100.0
     """Rate of the arm's position control loop (Hz)."""
     max_attempts: int = 3
-    """Attempts before giving up: the proposed grasp and direction; a held part that did not follow
-    is pulled the other way once; otherwise (nothing held, out of reach) the next grasp candidate."""
+    """Grasps before giving up. Each pulls the proposed way and, when the held point does not
+    follow, the other way while still holding; then the next grasp candidate, none on a face
+    already found rigid."""
     min_held_motion_m: float = 0.01
     """An attempt moved the part when the held point (the closed gripper) travelled this far (m):
     the robot's own sensing decides, not the simulator's joint state."""
@@ -364,7 +365,9 @@ def run_interaction(scene: Scene, grasp_fn, cfg: InteractionConfig, rng: np.rand
 
     Args:
         scene: the compiled world (object and arm).
-        grasp_fn: ``(scene, pre_frame) -> GraspProposal``, called once the pre frame is taken.
+        grasp_fn: ``(scene, pre_frame, rigid=()) -> GraspProposal``, called once the pre frame is
+            taken and again for each later attempt; ``rigid`` holds the grasp points the robot found
+            rigid so far (held, and it followed neither way), whose faces it should not propose again.
         cfg: interaction settings.
         rng: the only source of randomness (noise, target fraction).
         recording: views to record along the interaction, and the depth noise (None: exact).
@@ -382,66 +385,138 @@ def run_interaction(scene: Scene, grasp_fn, cfg: InteractionConfig, rng: np.rand
 
 def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg, rng, rec: Recording):
     """The phases in order: observe (pre frame and grasp proposal), attempts (each: place the
-    base, grasp, pull, release), back to the observation pose, look around, wait until still,
-    post frame, views.
+    base, grasp, pull, and the other way when it did not follow, release), back to the observation
+    pose, look around, wait until still, post frame, views.
 
     The order of the simulation steps and of the draws from ``rng`` is part of the result.
     """
-    d = scene.data
     ik_check = partial(_camera_ik, run)
     placements: list[dict] = []
-    footprint = None
+    view = _first_view(run, renderer, scene, grasp_fn, ik_check, rng, rec, placements)
+    attempts, tried = _attempts(run, renderer, scene, grasp_fn, ik_check, cfg, rng, rec, view, placements)
+    d = scene.data
     if scene.arm.mobile:
-        vertices = np.vstack([m.vertices for m in scene.part_meshes().values()])
-        footprint = placement.Footprint(vertices)
-        T_cam_obs, q_obs, pre, grasp = _observe_mobile(run, renderer, scene, grasp_fn, ik_check, rng, rec,
-                                                       footprint, _object_box(scene, vertices), placements)
-    else:
-        T_cam_obs, q_obs = _go_to_observation(run, scene, ik_check)
-        pre = renderer.render(0.0, rng, rec.noise, rec.pose)
-        grasp = grasp_fn(scene, pre)
-    base_obs = run.base_cmd.copy()
-    states_before = {p: scene.joint_state(p) for p in scene.part_joint}
-    qpos_pre = d.qpos.copy()
-    t_start = d.time
-    attempts: list[dict] = []
-    action, grasped = "proposed", None
-    for k in range(cfg.max_attempts):
-        if k > 0:
-            # A part held that did not follow: the same grasp the other way; else (that was
-            # tried, nothing was grasped, the arm could not reach) the next candidate.
-            opposite = grasped is not None and action != "opposite direction"
-            action = "opposite direction" if opposite else "next candidate"
-            grasp = replace(grasp, pull=-grasp.pull) if opposite else grasp_fn(scene, pre)
-        try:
-            if scene.arm.mobile:
-                _place_for_grasp(run, grasp, cfg, footprint)
-                placements.append(_placement_record("attempt", run.ik.base_q, attempt=k + 1))
-            grasped, reason, held_m = _attempt(run, scene, grasp, cfg, rng)
-        except UnreachableError as exc:
-            grasped, reason, held_m = None, f"{UNREACHED}: {exc}", 0.0
-        attempts.append(_attempt_record(k, action, grasp, reason, held_m, run, t_start))
-        if held_m >= cfg.min_held_motion_m:
-            break
-    if scene.arm.mobile:
-        run.drive_base(base_obs, footprint)
-    _look_around(run, T_cam_obs, q_obs, ik_check)
+        run.drive_base(view.base, view.footprint)
+    _look_around(run, view.T_cam, view.q, ik_check)
     if scene.arm.mobile:
         placements.append(_placement_record("post", run.ik.base_q, waited_still_s=_wait_until_still(run, renderer)))
     t_end = d.time
     states_after = {p: scene.joint_state(p) for p in scene.part_joint}
-    post = renderer.render(t_end - t_start, rng, rec.noise, rec.pose)
+    post = renderer.render(t_end - view.t_start, rng, rec.noise, rec.pose)
     # The views restore earlier states, then leave the simulation at the final state.
-    views, view_states = _render_views(run, renderer, rec, rng, t_start, t_end)
-    moved = attempts[-1]["held_point_moved_m"] >= cfg.min_held_motion_m
-    reason = _outcome(scene, grasped, reason, states_before, states_after, len(attempts))
-    traj = _trajectory(run.log, t_start)
-    result = InteractionResult(pre, post, views, traj, grasped, moved, reason, states_before, states_after, qpos_pre,
-                               attempts, placements, view_states)
-    return result, grasp
+    views, view_states = _render_views(run, renderer, rec, rng, view.t_start, t_end)
+    part = tried.touched if tried.touched else None  # the static base is no part that moves
+    reason = _outcome(scene, part, tried.reason + ("; it held the static base" if tried.touched == 0 else ""),
+                      view.states_before, states_after, len(attempts))
+    traj = _trajectory(run.log, view.t_start)
+    result = InteractionResult(view.pre, post, views, traj, part, tried.moved, reason, view.states_before,
+                               states_after, view.qpos_pre, attempts, placements, view_states)
+    return result, tried.grasp
+
+
+@dataclass
+class _View:
+    """The view the recording starts from: where the robot stood and looked, its pre frame and the
+    state then (the attempts start from it)."""
+
+    T_cam: np.ndarray
+    q: np.ndarray
+    pre: RGBDFrame
+    grasp: GraspProposal
+    base: np.ndarray
+    footprint: placement.Footprint | None
+    box: _ObjectBox | None
+    states_before: dict[int, float]
+    qpos_pre: np.ndarray
+    t_start: float
+    sides: list[tuple] = field(default_factory=list)  # (score, azimuth, unit side) of the sides to look from later
+
+
+def _first_view(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
+                placements: list[dict]) -> _View:
+    footprint = box = None
+    sides: list[tuple] = []
+    if scene.arm.mobile:
+        vertices = np.vstack([m.vertices for m in scene.part_meshes().values()])
+        footprint, box = placement.Footprint(vertices), _object_box(scene, vertices)
+        T_cam, q, pre, grasp = _observe_mobile(run, renderer, scene, grasp_fn, ik_check, rng, rec, footprint, box,
+                                               placements, sides)
+    else:
+        T_cam, q = _go_to_observation(run, scene, ik_check)
+        pre = renderer.render(0.0, rng, rec.noise, rec.pose)
+        grasp = grasp_fn(scene, pre)
+    return _View(T_cam, q, pre, grasp, run.base_cmd.copy(), footprint, box, _states(scene), scene.data.qpos.copy(),
+                 scene.data.time, sides)
+
+
+def _states(scene: Scene) -> dict[int, float]:
+    return {p: scene.joint_state(p) for p in scene.part_joint}
+
+
+def _attempts(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, cfg, rng, rec: Recording,
+              view: _View, placements: list[dict]) -> tuple[list[dict], _Tried]:
+    """Up to ``max_attempts`` grasps, until one moves the part. After a grasp the robot found
+    rigid (held, and it followed neither way), the face it was on is ruled out; the next candidate
+    is the best one left in the view, or, on a mobile robot, a view from another side that showed
+    a surer proposal, or any side when none is left here. ``view`` is updated in place when the
+    robot looks again (the recording starts at that pre frame)."""
+    attempts: list[dict] = []
+    rigid: list[np.ndarray] = []
+    grasp, action, tried = view.grasp, "proposed", None
+    for k in range(cfg.max_attempts):
+        if k > 0:
+            grasp, action = _next_grasp(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements,
+                                        tuple(rigid), attempts)
+            if grasp is None:
+                break
+        try:
+            if scene.arm.mobile:
+                _place_for_grasp(run, grasp, cfg, view.footprint)
+                placements.append(_placement_record("attempt", run.ik.base_q, attempt=k + 1))
+            tried = _attempt(run, scene, grasp, cfg, rng)
+        except UnreachableError as exc:
+            tried = _Tried(grasp, None, f"{UNREACHED}: {exc}", 0.0, 0, 0, cfg.min_held_motion_m)
+        attempts.append(_attempt_record(k, action, tried, run, view.t_start))
+        if tried.moved:
+            break
+        if tried.rigid:
+            rigid.append(np.asarray(grasp.point, float).copy())
+    return attempts, tried
+
+
+def _next_grasp(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
+                view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], attempts: list[dict]):
+    """(the next grasp, the action's name), or (None, why) when no view offers one."""
+    try:
+        grasp = grasp_fn(scene, view.pre, rigid=rigid)
+    except NotVisibleError as exc:
+        grasp, here = None, str(exc)
+    else:
+        here = ""
+    better = [s for s in view.sides if grasp is None or s[0] > grasp.score]
+    for score, azimuth, side in better if scene.arm.mobile else ():
+        view.sides.remove((score, azimuth, side))
+        seen = _look_from(run, renderer, scene, view.box, np.asarray(side), view.footprint, ik_check,
+                          partial(grasp_fn, rigid=rigid), rng, rec)
+        why = "after a rigid grasp, the side whose proposal was surer" if grasp is not None else "no candidate left in view"
+        if isinstance(seen, str):
+            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, why=why, left=seen))
+            continue
+        placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, why=why,
+                                            score=seen[3].score, eye=np.round(seen[0][:3, 3], 4).tolist()))
+        for record in attempts:
+            record["earlier_view"] = True
+        view.T_cam, view.q, view.pre, view.grasp = seen
+        view.base, view.states_before = run.base_cmd.copy(), _states(scene)
+        view.qpos_pre, view.t_start = scene.data.qpos.copy(), scene.data.time
+        return seen[3], "next candidate, seen from another side"
+    if grasp is None:
+        attempts[-1]["then"] = f"no candidate left: {here}"
+    return grasp, "next candidate"
 
 
 UNREACHED = "the arm could not reach the grasp"
+STALLED = "the held point stopped moving"
 
 
 def _placement_record(phase: str, base_q: np.ndarray, **extra) -> dict:
@@ -451,13 +526,16 @@ def _placement_record(phase: str, base_q: np.ndarray, **extra) -> dict:
 
 
 def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
-                    footprint: placement.Footprint, box: _ObjectBox, placements: list[dict]):
+                    footprint: placement.Footprint, box: _ObjectBox, placements: list[dict], sides: list):
     """Drive to viewpoints around the object, nearest side first, until the grasp proposer finds
     a movable part to act on in the view, with a score of at least ``CONFIDENT_SCORE`` (a less
     sure one is kept while the other sides are tried, and the surest view is taken again at the
     end); then, when the proposed grasp faces away from that view by more than
     ``FACE_GRASP_DEG``, look again from the side it faces. The recording starts at the last
     view's pre frame, which the grasp is proposed from.
+
+    ``sides`` receives the other sides to look from later, (score, azimuth, unit side), best
+    first: those whose proposal was less sure (its score), then those not looked from (score -1).
 
     Returns:
         (camera pose, arm joints, pre frame, grasp proposal).
@@ -468,10 +546,13 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
     start_xy = run.base_cmd[:2].copy()
     look = partial(_look_from, run, renderer, scene, box, footprint=footprint, ik_check=ik_check, grasp_fn=grasp_fn,
                    rng=rng, rec=rec)
-    left, unsure = [], []
-    for azimuth in placement.VIEW_AZIMUTHS_DEG:
+    left, unsure, unlikely = [], [], []
+    for n, azimuth in enumerate(placement.VIEW_AZIMUTHS_DEG):
         side = placement.side_toward(box.center, start_xy, azimuth)
+        sides[:] = _other_sides(unsure, placement.VIEW_AZIMUTHS_DEG[n + 1:], box, start_xy)
         seen = look(side)
+        if isinstance(seen, _Unlikely):
+            unlikely.append((seen.best, azimuth))
         if isinstance(seen, str):
             left.append(f"side {azimuth:+.0f} deg: {seen}")
             placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, left=seen))
@@ -486,6 +567,7 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
             return final
     if unsure:  # back to the side whose proposal was surest
         azimuth = max(unsure)[1]
+        sides[:] = _other_sides([u for u in unsure if u[1] != azimuth], (), box, start_xy)
         side = placement.side_toward(box.center, start_xy, azimuth)
         seen = look(side)
         if not isinstance(seen, str):
@@ -495,7 +577,24 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
             final = _face_the_grasp(seen, side, look, run, placements, left, azimuth)
             if final is not None:
                 return final
+    if unlikely:  # no side shows a likely movable part: act on the likeliest one there is
+        best, azimuth = max(unlikely)
+        seen = look(placement.side_toward(box.center, start_xy, azimuth), grasp_fn=partial(grasp_fn, min_movable=0.0))
+        if not isinstance(seen, str):
+            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, score=seen[3].score,
+                                                why=f"no side shows a likely movable part; the likeliest point of all "
+                                                    f"sides is here ({best:.2f})",
+                                                eye=np.round(seen[0][:3, 3], 4).tolist()))
+            return seen
+        left.append(f"side {azimuth:+.0f} deg, the likeliest: {seen}")
     _no_observation(scene, box, left)
+
+
+def _other_sides(unsure: list[tuple[float, float]], unseen, box: _ObjectBox, start_xy: np.ndarray) -> list:
+    """(score, azimuth, unit side): the sides whose proposal was less sure, then those not looked from."""
+    out = [(score, az, tuple(placement.side_toward(box.center, start_xy, az))) for score, az in unsure]
+    out += [(-1.0, az, tuple(placement.side_toward(box.center, start_xy, az))) for az in unseen]
+    return sorted(out, key=lambda s: -s[0])
 
 
 def _face_the_grasp(seen, side: np.ndarray, look, run: _Runner, placements: list[dict], left: list[str],
@@ -548,8 +647,21 @@ def _look_from(run: _Runner, renderer: FrameRenderer, scene: Scene, box, side: n
     pre = renderer.render(0.0, rng, rec.noise, rec.pose)
     try:
         return T_cam, q, pre, grasp_fn(scene, pre)
+    except NothingLikelyMovableError as exc:
+        return _Unlikely(str(exc), exc.best)
     except NotVisibleError as exc:
         return str(exc)
+
+
+class _Unlikely(str):
+    """Why a view was left: nothing in it likely enough movable; ``best`` the likeliest point's probability."""
+
+    best: float
+
+    def __new__(cls, text: str, best: float) -> _Unlikely:
+        out = super().__new__(cls, text)
+        out.best = best
+        return out
 
 
 _CORNER_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
@@ -707,29 +819,61 @@ def _wait_until_still(run: _Runner, renderer: FrameRenderer, period: float = 0.3
     return round(waited, 3)
 
 
-def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionConfig,
-             rng) -> tuple[int | None, str, float]:
-    """Grasp, pull along ``grasp.pull``, let go and back away: the part held (None: nothing), why
-    the pull stopped, and how far the held point travelled while the gripper was closed (m)."""
+@dataclass
+class _Tried:
+    """One attempt as the robot saw it."""
+
+    grasp: GraspProposal  # as executed: its direction the last one pulled
+    touched: int | None  # the part held (the simulator's; 0 the static base), None: nothing held
+    reason: str  # why the last pull stopped
+    held_m: float  # how far the held point travelled in the last pull (m)
+    directions: int  # directions pulled while holding (1, or 2 when the first did not follow)
+    stalls: int  # pulls that ended because the held point stopped moving
+    min_held_m: float  # the robot's own threshold of a held point that moved (m)
+
+    @property
+    def moved(self) -> bool:
+        return self.held_m >= self.min_held_m
+
+    @property
+    def rigid(self) -> bool:
+        """Held, and it stalled both ways: the robot's own evidence that the face is static (or
+        locked; the robot cannot tell, and neither is worth another pull)."""
+        return self.touched is not None and not self.moved and self.stalls == 2
+
+
+def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionConfig, rng) -> _Tried:
+    """Grasp, pull along ``grasp.pull`` and, when the held point does not follow, the other way
+    while still holding; let go and back away."""
     _reach_and_close(run, grasp, cfg)
-    grasped, reason = _engage(run, scene, cfg)
-    held_m = 0.0
-    if grasped is not None:
-        first = len(run.log["pos"])
-        reason = _pull_and_let_go(run, scene, grasped, grasp, cfg, rng)
-        path = np.asarray(run.log["pos"][first:])
-        held_m = float(np.linalg.norm(path[-1] - path[0])) if len(path) else 0.0
+    touched, reason = _engage(run, scene, cfg)
+    held_m, executed, directions, stalls = 0.0, grasp, 0, 0
+    if touched is not None:
+        for pull in (grasp.pull, -grasp.pull):
+            executed, directions = replace(grasp, pull=pull), directions + 1
+            first = len(run.log["pos"])
+            reason = _pull(run, scene, touched, executed, cfg, rng)
+            stalls += reason.startswith(STALLED)
+            run.q_cmd = scene.data.qpos[scene.arm.qpos].copy()  # stop where the arm is; let the part rest
+            run.hold(0.3)
+            path = np.asarray(run.log["pos"][first:])
+            held_m = float(np.linalg.norm(path[-1] - path[0])) if len(path) else 0.0
+            if held_m >= cfg.min_held_motion_m:
+                break
+        scene.data.eq_active[scene.grasp_eq[touched]] = 0
+        run.active_eq = None
     _open_and_retreat(run, grasp)
-    return grasped, reason, held_m
+    return _Tried(executed, touched, reason, held_m, directions, stalls, cfg.min_held_motion_m)
 
 
-def _attempt_record(k: int, action: str, grasp: GraspProposal, reason: str, held_m: float, run: _Runner,
-                    t_start: float) -> dict:
+def _attempt_record(k: int, action: str, tried: _Tried, run: _Runner, t_start: float) -> dict:
     """One attempt as capture.json records it (times from the pre frame, s)."""
+    grasp = tried.grasp
     return {"attempt": k + 1, "action": action, "grasp_source": grasp.source.value, "score": float(grasp.score),
             "primitive": motion_primitive(grasp.pull, grasp.approach),
             "grasp_point": grasp.point.tolist(), "direction": unit(grasp.pull).tolist(), "part": grasp.part,
-            "stopped": reason, "held_point_moved_m": held_m, "t_end_s": float(run.d.time - t_start)}
+            "held": tried.touched is not None, "directions_pulled": tried.directions, "rigid": tried.rigid,
+            "stopped": tried.reason, "held_point_moved_m": tried.held_m, "t_end_s": float(run.d.time - t_start)}
 
 
 def _camera_ik(run: _Runner, T_cam_cv: np.ndarray) -> tuple[bool, np.ndarray | None]:
@@ -767,15 +911,15 @@ def _reach_and_close(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig)
 
 
 def _engage(run: _Runner, scene: Scene, cfg: InteractionConfig) -> tuple[int | None, str]:
-    """The part the closed gripper holds (None, and why, if none), tied to the hand by its grasp constraint."""
+    """The part the closed gripper holds (0: the static base, which the robot cannot tell from a
+    part that will not move; None, and why, if it closed on nothing), tied to the hand by its grasp
+    constraint."""
     m, d, arm = scene.model, scene.data, scene.arm
     index = _surface_index(scene)
     tcp = run.tcp_pose()[:3, 3]
     touched, gap = _touching(scene, index, tcp)
     if touched is None or gap > cfg.touch_tolerance:
         return None, f"the gripper closed {gap * 100:.1f} cm from the nearest object surface; nothing was grasped"
-    if touched == 0:
-        return None, "the gripper closed on the static base; there is nothing there to move"
     eq = scene.grasp_eq[touched]
     body = scene.part_body[touched]
     # Anchor the ball joint where the fingertips are now, in both bodies' frames.
@@ -785,17 +929,6 @@ def _engage(run: _Runner, scene: Scene, cfg: InteractionConfig) -> tuple[int | N
     d.eq_active[eq] = 1
     run.active_eq = eq
     return touched, ""
-
-
-def _pull_and_let_go(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: InteractionConfig, rng) -> str:
-    """Pull the engaged part, then stop, let it rest in the hand and release its constraint; say why the pull stopped."""
-    reason = _pull(run, scene, part, grasp, cfg, rng)
-    # Stop where the arm is and let the part come to rest in the hand before letting go.
-    run.q_cmd = scene.data.qpos[scene.arm.qpos].copy()
-    run.hold(0.3)
-    scene.data.eq_active[scene.grasp_eq[part]] = 0
-    run.active_eq = None
-    return reason
 
 
 def _open_and_retreat(run: _Runner, grasp: GraspProposal) -> None:
@@ -852,10 +985,11 @@ def _trajectory(log: dict[str, list], t_start: float) -> EETrajectory:
 def _pull(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: InteractionConfig, rng) -> str:
     """Pull compliantly until the part has moved the drawn fraction of its range; say why it stopped."""
     m = scene.model
-    j = scene.part_joint[part]
-    lo, hi = (m.jnt_range[j] if m.jnt_limited[j] else (-np.pi, np.pi))
+    j = scene.part_joint.get(part)  # None: the static base
+    lo, hi = (m.jnt_range[j] if j is not None and m.jnt_limited[j] else (-np.pi, np.pi))
     span = hi - lo
-    q0 = scene.joint_state(part)
+    state = (lambda: scene.joint_state(part)) if j is not None else (lambda: 0.0)
+    q0 = state()
     fraction = rng.uniform(*cfg.target_fraction)
     goal = fraction * span
     direction = unit(grasp.pull)
@@ -868,15 +1002,15 @@ def _pull(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: Inte
     while True:
         # The simulator's joint state only stops the pull at the drawn share of the range (the
         # protocol's cap); whether the part still follows is the robot's judgement: the held point.
-        progress = abs(scene.joint_state(part) - q0)
-        if progress >= goal:
+        progress = abs(state() - q0)
+        if progress >= goal and j is not None:
             return f"pulled until the part had moved {fraction:.0%} of its range (protocol cap {PROTOCOL_MAX_FRACTION:.0%})"
         best_progress = max(best_progress, progress)
         held = float(np.linalg.norm(run.tcp_pose()[:3, 3] - held0))
         if held > best_held + 1e-3:
             best_held, last_gain_t = held, scene.data.time
         if scene.data.time - last_gain_t > 1.5:
-            return f"the held point stopped moving after {best_held * 100:.1f} cm"
+            return f"{STALLED} after {best_held * 100:.1f} cm"
         if scene.data.time - t_begin > cfg.pull_timeout:
             return f"the pull timed out after {cfg.pull_timeout:.0f} s at {best_progress / span:.0%} of its range"
         tcp = run.tcp_pose()[:3, 3]

@@ -39,7 +39,7 @@ class Scene:
     body_part: np.ndarray  # nbody, part id or -1 (world, robot)
     part_joint: dict[int, int]  # movable part id -> MuJoCo joint id
     part_body: dict[int, int]  # part id -> its root body
-    grasp_eq: dict[int, int]  # movable part id -> connect equality id
+    grasp_eq: dict[int, int]  # part id (0: the static base) -> connect equality id
     T_world_object: np.ndarray
     object_name: str
 
@@ -159,13 +159,13 @@ def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | No
         raise ObjectFormatError(f"{urdf or mjcf}: MuJoCo cannot compile the object: {exc}") from exc
     arm = ArmIndex.of(model)
     parts, body_part, part_joint, part_body = _parts(model, arm, urdf or mjcf)
-    # Grasp constraints are compile-time equalities: one connect per movable part, off until grasped.
+    # Grasp constraints are compile-time equalities: one connect per part, off until grasped (the
+    # static base's too: a gripper closed on it holds on, and the pull feels it rigid).
     spec_eq = {}
     for part, body in part_body.items():
-        if part != 0:
-            eq = spec.add_equality(name=f"grasp/{part}", type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                                   name1=model.body(arm.ee_body).name, name2=model.body(body).name, active=False)
-            spec_eq[part] = eq.name
+        eq = spec.add_equality(name=f"grasp/{part}", type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                               name1=model.body(arm.ee_body).name, name2=model.body(body).name, active=False)
+        spec_eq[part] = eq.name
     model = spec.compile()
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, K.width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, K.height)
