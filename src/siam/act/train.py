@@ -61,6 +61,9 @@ class PriorTrainConfig:
     ``--val-every`` steps; 0 trains on every view."""
     val_every: int = 250
     """Steps between two scores of the held-out views (0: only at the end)."""
+    init: Path | None = None
+    """Start from these weights (fine-tuning) instead of random ones; the recipe then chains the
+    command that made them."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -184,7 +187,7 @@ def train_prior(cfg: PriorTrainConfig) -> Path:
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    prior = Prior(PriorNetConfig())
+    prior = Prior.load(Path(cfg.init)) if cfg.init is not None else Prior(PriorNetConfig())
     net = prior.net_.train()
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=cfg.iterations, pct_start=0.1)
@@ -237,7 +240,10 @@ def _write_recipe(cfg: PriorTrainConfig, out: Path, n: int, seconds: float, log:
     command = (f"siam generate --split prior --n {data_cfg.get('n', n)}{' ' + flags if flags else ''} "
                f"--out {cfg.data} && siam train prior --data {cfg.data} --out {cfg.out} --iterations {cfg.iterations} "
                f"--batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed} --val-share {cfg.val_share}"
-               + (" --overwrite" if cfg.overwrite else ""))
+               + (f" --init {cfg.init}" if cfg.init else "") + (" --overwrite" if cfg.overwrite else ""))
+    init_recipe = Path(cfg.init).with_suffix(".json") if cfg.init is not None else None
+    if init_recipe is not None and init_recipe.is_file():
+        command = f"{json.loads(init_recipe.read_text())['command']} && {command}"
     write_json(out.with_suffix(".json"), {"command": command, "views": n, "data_config": data_doc,
                                           "iterations": cfg.iterations, "train_seconds": round(seconds, 1),
                                           "threads": cfg.threads, "log": log, "held_out": held_out})
