@@ -182,3 +182,23 @@ def test_a_small_object_keeps_enough_points_at_a_finer_voxel():
     world = cloud.dense.points
     assert len(world) >= cfg.min_points
     assert len(voxel_downsample(world, cfg.voxel)) < cfg.min_points  # the default voxel would not do
+
+
+def test_a_held_point_that_swept_an_arc_rules_out_a_slide_to_the_same_end():
+    """A lid lifted along its own arc ends where a straight shift would also put the grasped
+    point; the recorded path between tells them apart, and a straight path does not."""
+    from siam.geometry import joint_transform, screw_path
+    from siam.perceive.flow import path_deviation
+    from siam.types import JointType
+
+    hinge = joint_transform(JointType.REVOLUTE, np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.3]), 0.6)
+    grasp = np.array([0.2, -0.5, 0.3])
+    arc = screw_path(hinge, grasp, 40)
+    slide = np.eye(4)
+    slide[:3, 3] = arc[-1] - arc[0]
+    assert path_deviation(arc, hinge) < 1e-3
+    sagitta = 0.5 * (1 - np.cos(0.3))  # the arc's height over its chord, radius 0.5 m
+    assert path_deviation(arc, slide) > 0.5 * sagitta
+    straight = screw_path(slide, grasp, 40)
+    assert path_deviation(straight, slide) < 1e-3
+    assert path_deviation(straight, hinge) > 0.5 * sagitta

@@ -45,6 +45,30 @@ def apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
 
 
+def screw_path(T: np.ndarray, point: np.ndarray, n: int = 1024) -> np.ndarray:
+    """The ``n`` positions (n x 3) of ``point`` along the screw motion from the identity to ``T``:
+    the path a part on one joint carries it along (an arc about a hinge, a line along a slide)."""
+    fractions = np.linspace(0.0, 1.0, n)
+    R, t = T[:3, :3], T[:3, 3]
+    angle = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+    if angle < 1e-6:
+        return point + fractions[:, None] * t
+    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    axis = unit_vector("rotation axis", skew) if angle < np.pi - 1e-3 else _axis_near_half_turn(R)
+    along = (t @ axis) * axis
+    centre = np.linalg.lstsq(np.eye(3) - R, t - along, rcond=None)[0]  # a point on the screw axis
+    r = point - centre  # Rodrigues' formula for every fraction of the angle at once
+    c, s = np.cos(fractions * angle)[:, None], np.sin(fractions * angle)[:, None]
+    rotated = c * r + s * np.cross(axis, r) + (1 - c) * (axis @ r) * axis
+    return rotated + centre + fractions[:, None] * along
+
+
+def _axis_near_half_turn(R: np.ndarray) -> np.ndarray:
+    """The rotation axis of ``R`` when its angle is near 180° (the antisymmetric part vanishes)."""
+    vals, vecs = np.linalg.eigh((R + R.T) / 2)
+    return vecs[:, int(np.argmax(vals))]
+
+
 def unit_vector(name: str, v: np.ndarray) -> np.ndarray:
     """``v`` as a unit float64 3-vector; a zero or non-finite vector has no direction."""
     v = np.asarray(v, dtype=np.float64)

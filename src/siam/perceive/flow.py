@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from siam.camera import observed_depth
 from siam.config_check import check_config
-from siam.geometry import apply, joint_transform
+from siam.geometry import apply, joint_transform, screw_path
 from siam.perceive.cloud import ObjectCloud
 from siam.registration import grasp_path, pin_to_grasp, trimmed_icp
 from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStatus, unit
@@ -281,11 +281,25 @@ class _MotionScore:
         else:  # one side changed only: its evidence alone
             s = float(self.CREDIT[fwd if fwd is not None else bwd].mean())
         if self.path is not None:
-            # The gripper held the part: the motion must carry the grasped point along with it.
-            # Two views alone can be ambiguous (a lid whose outer face turns edge-on).
+            # The gripper held the part: the motion must carry the grasped point along with it,
+            # to where it let go and along the way it went (an arc is no slide, though both
+            # end where the gripper did). Two views alone can be ambiguous (a lid whose outer
+            # face turns edge-on, a lid lifted along its own arc fitted as a shift).
             miss = float(np.linalg.norm(apply(T, self.path[:1])[0] - self.path[-1]))
-            s *= float(np.exp(-0.5 * (miss / self.cfg.grasp_tolerance) ** 2))
+            off = path_deviation(self.path, T)
+            s *= float(np.exp(-0.5 * (miss ** 2 + off ** 2) / self.cfg.grasp_tolerance ** 2))
         return s
+
+
+def path_deviation(path: np.ndarray, T: np.ndarray, share: float = 90.0) -> float:
+    """How far (m) the held point's recorded ``path`` strays from the path the one-joint motion
+    ``T`` would carry its start along: the ``share`` percentile over the recorded positions of
+    the distance to the nearest point of that screw path."""
+    if len(path) < 3:
+        return 0.0
+    expected = screw_path(T, path[0])
+    distance, _ = cKDTree(expected).query(path)
+    return float(np.percentile(distance, share))
 
 
 def _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T, support, name, score, rng,
