@@ -41,6 +41,7 @@ CONFIDENT_SCORE = 0.6
 robot look from the other sides too and act from the surest view; the oracle's score is 1."""
 STILL_DEPTH_M = 0.005  # a pixel whose depth changed more than this between two looks moved
 STILL_SHARE = 0.002  # the scene is still when fewer pixels than this share moved
+HELD_STILL_M = 0.001  # the held point is still when it moved less than this in 0.1 s
 BASE_SPEED = 0.5  # m/s, planar
 BASE_TURN = 0.8  # rad/s
 LIFT_SPEED = 0.25  # m/s
@@ -819,6 +820,21 @@ def _wait_until_still(run: _Runner, renderer: FrameRenderer, period: float = 0.3
     return round(waited, 3)
 
 
+def _hold_until_still(run: _Runner, period: float = 0.1, min_s: float = 0.3, max_s: float = 3.0) -> None:
+    """Keep holding after a pull until the held point (the robot's own TCP, from its joints) has
+    moved less than ``HELD_STILL_M`` over one ``period``, at least ``min_s`` and at most ``max_s``:
+    a heavy door stopped by a stiff arm springs back, and let go while it does, it swings shut."""
+    run.hold(min_s)
+    waited, before = min_s, run.tcp_pose()[:3, 3]
+    while waited < max_s:
+        run.hold(period)
+        waited += period
+        now = run.tcp_pose()[:3, 3]
+        if np.linalg.norm(now - before) < HELD_STILL_M:
+            return
+        before = now
+
+
 @dataclass
 class _Tried:
     """One attempt as the robot saw it."""
@@ -855,7 +871,7 @@ def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionC
             reason = _pull(run, scene, touched, executed, cfg, rng)
             stalls += reason.startswith(STALLED)
             run.q_cmd = scene.data.qpos[scene.arm.qpos].copy()  # stop where the arm is; let the part rest
-            run.hold(0.3)
+            _hold_until_still(run)
             path = np.asarray(run.log["pos"][first:])
             held_m = float(np.linalg.norm(path[-1] - path[0])) if len(path) else 0.0
             if held_m >= cfg.min_held_motion_m:
