@@ -141,3 +141,11 @@ def test_a_lid_and_a_drop_down_door_stay_in_view_as_they_open(tmp_path):
         cap = read_capture(r.capture_dir, with_labels=True)
         part = read_ground_truth(r.capture_dir, load_meshes=False).moved_part
         assert r.moved and (cap.post.labels == part).sum() >= 0.5 * (cap.pre.labels == part).sum(), category
+
+
+def test_a_heavy_door_pulled_open_is_still_open_in_the_post_frame(tmp_path):
+    """The arm stops a full-size door it pulled open (at least 25% of its range); held until still
+    before letting go, the door does not spring back off the gripper and swing shut before the
+    post frame (it did: 26% pulled, 1% observed)."""
+    r = simulate(SimulateConfig(out=tmp_path / "cap", category="door", seed=1000000, views=0))
+    assert r.moved and r.moved_fraction >= 0.2
