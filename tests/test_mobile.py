@@ -149,3 +149,31 @@ def test_a_heavy_door_pulled_open_is_still_open_in_the_post_frame(tmp_path):
     post frame (it did: 26% pulled, 1% observed)."""
     r = simulate(SimulateConfig(out=tmp_path / "cap", category="door", seed=1000000, views=0))
     assert r.moved and r.moved_fraction >= 0.2
+
+
+def test_with_no_side_likely_the_robot_acts_on_the_likeliest(tmp_path):
+    """The proposer rates no point movable (>= 0.5) from any side: the robot does not give up but
+    goes back to the side whose likeliest point was highest and acts there at any probability."""
+    from siam.errors import NothingLikelyMovableError
+
+    asset = generate("refrigerator", 4)
+    urdf = write_urdf(asset, Path(tempfile.mkdtemp(dir=tmp_path)))
+    T = np.eye(4)
+    T[:3, 3] = [2.2, 0.0, 0.0]  # its doors face away (+x)
+    scene = build_scene(T, K_SMALL, urdf=urdf, object_name=asset.name)
+    rng = np.random.default_rng(0)
+    asked = []
+
+    def unsure(s, pre, rigid=(), min_movable=None):
+        eye_x = float(pre.T_world_cam[0, 3])
+        asked.append((eye_x, min_movable))
+        if min_movable is None:  # likelier the farther round the front the camera is, never 0.5
+            raise NothingLikelyMovableError("nothing likely movable", 0.2 + 0.05 * eye_x)
+        return handle_grasp(s, asset, pre, rng)
+
+    result, _ = run_interaction(scene, unsure, InteractionConfig(), rng, Recording(views=0))
+    assert result.moved, result.reason
+    relaxed = [x for x, m in asked if m == 0.0]
+    assert len(relaxed) == 1 and relaxed[0] == max(x for x, _ in asked)
+    why = [p for p in result.placements if "likeliest" in p.get("why", "")]
+    assert len(why) == 1 and why[0]["base"]["x"] > 2.5
