@@ -162,3 +162,15 @@ def test_tasks_run_on_an_existing_scheduler_given_by_address(tmp_path, monkeypat
     with pytest.raises(InvalidInputError, match="no dask scheduler answered"):
         run_tasks([Task("c", _square, (1,))], tmp_path / "c", {}, workers=0, scheduler="tcp://127.0.0.1:9",
                   log=lambda line: None)
+
+
+def test_a_model_without_a_movable_joint_is_not_counted_as_produced():
+    """A capture in which nothing moved models to a static object: `siam model` succeeds, but it
+    is no model of the articulated object, so the benchmark's "model produced" leaves it out."""
+    from siam.bench import _simulation_stats
+
+    def row(model):
+        return {"success": False, "attempts": 1, "error": None, "wall_s": 1.0, "fraction": None, "model": model}
+    rows = [row({"siam": {"movable_joints": 1}}), row({"siam": {"movable_joints": 0}}),
+            row({"siam": {"error": "NoMotionError: nothing moved"}}), row({"siam": {}})]
+    assert _simulation_stats(rows)["model_rate"] == 0.5

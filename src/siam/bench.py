@@ -376,11 +376,19 @@ def _model_variants(cfg: BenchConfig, capture: Path, out: Path, name: str) -> tu
             if variant == "siam" and cfg.verify and res.urdf is not None:
                 evaluation = replace(evaluation, metrics=replace(evaluation.metrics, verify=_verify_row(res.urdf)))
             evals[variant] = evaluation
-            results[variant] = evaluation.metrics.to_json()
+            results[variant] = {**evaluation.metrics.to_json(), "movable_joints": len(res.joints)}
         except SiamError as exc:
             evals[variant] = None
             results[variant] = {"error": f"{type(exc).__name__}: {exc}"}
     return results, evals
+
+
+def _modelled(row: dict) -> bool:
+    """``siam model`` wrote a model of the object with at least one movable joint (one that
+    explains a capture in which nothing moved has none; records from before the count was kept
+    count as modelled)."""
+    m = row["model"].get("siam", {"error": ""})
+    return "error" not in m and m.get("movable_joints", 1) > 0
 
 
 def _simulation_stats(rows: list[dict]) -> dict:
@@ -388,8 +396,7 @@ def _simulation_stats(rows: list[dict]) -> dict:
     return {"success_rate": float(np.mean([x["success"] for x in rows])) if rows else None,
             "first_attempt_rate": float(np.mean([x.get("first_attempt_success", False) for x in rows])) if rows else None,
             "attempts": _stats([x["attempts"] for x in rows if x.get("attempts")]),
-            "model_rate": (float(np.mean(["error" not in x["model"].get("siam", {"error": ""}) for x in modelled]))
-                           if modelled else None),
+            "model_rate": float(np.mean([_modelled(x) for x in modelled])) if modelled else None,
             "errors": sum(x["error"] is not None for x in rows),
             "wall_s": _stats([x["wall_s"] for x in rows if x["wall_s"] is not None]),
             "moved_fraction": _stats([x["fraction"] for x in rows if x["fraction"] is not None])}
