@@ -6,7 +6,7 @@ proposer, which sees the frame without labels, has chosen it.
 
     .venv/bin/python scripts/proposal_eval.py [--objects 4] [--views 3] [--weights PRIOR.pt]
 
-Prints, per split (seen / unseen categories): the views with a candidate,
+Prints, per split (seen / unseen categories) and per category: the views with a candidate,
 the share whose first candidate is on a movable part, the share with one among the first three,
 and the proposal time (median / max, s).
 """
@@ -92,6 +92,7 @@ def main() -> None:
                 for frame in _frames(category, SEED_BASE + k, args.views, Path(tmp)):
                     for s, proposer in proposers.items():
                         results[s][split].append(_score(proposer, frame))
+                        results[s].setdefault(category, []).append(results[s][split][-1])
     for s, by_split in results.items():
         for split, rows in by_split.items():
             had = [labels for labels, _ in rows if labels]
