@@ -272,3 +272,16 @@ def test_bench_grasp_sources_and_reuse_of_finished_runs(tmp_path):
     write_json(sub / "summary.json", {"prior_weights_sha256": "0" * 64})
     with pytest.raises(InvalidInputError, match="interaction-prior weights"):
         _finished_run(replace(done, grasp="learned"))
+
+
+def test_the_robot_decides_on_the_depth_its_capture_holds(tmp_path):
+    """The simulated robot proposes on its frame as the capture stores it (millimetre depth), so
+    `siam propose` on the written capture gives the grasp the robot executed from that frame
+    (sub-millimetre depth moved which points a 2,048-point sample kept, and with it the choice)."""
+    r = simulate(SimulateConfig(out=tmp_path / "cap", category="dishwasher", seed=2, views=0, width=320, height=240))
+    doc = json.loads((r.capture_dir / "capture.json").read_text())
+    first = doc["attempts"][0]
+    assert first["grasp_source"] == "learned" and not first.get("earlier_view", False)
+    pre = read_capture(r.capture_dir).pre
+    (best, *_) = propose_on_frame(Proposer("learned"), pre, CloudConfig(), np.random.default_rng(0))
+    np.testing.assert_allclose(best.point, first["grasp_point"], atol=1e-9)

@@ -47,9 +47,20 @@ TRAJECTORY_COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz", "gripper", "fo
 # --- images ---------------------------------------------------------------------------------
 
 
+def _depth_steps(depth: np.ndarray) -> np.ndarray:
+    """``depth`` (m) in whole ``DEPTH_SCALE_M`` steps, as the 16-bit depth PNG holds it."""
+    return np.clip(np.round(depth / DEPTH_SCALE_M), 0, 65535).astype(np.uint16)
+
+
+def as_stored_depth(depth: np.ndarray) -> np.ndarray:
+    """``depth`` (m) exactly as a capture writes it and reads it back (millimetre steps, as a
+    RealSense gives it): a simulated robot that decides on this depth decides as ``siam propose``
+    on its capture does."""
+    return _depth_steps(depth).astype(np.float32) * DEPTH_SCALE_M
+
+
 def _write_depth(path: Path, depth: np.ndarray) -> None:
-    mm = np.round(depth / DEPTH_SCALE_M)
-    Image.fromarray(np.clip(mm, 0, 65535).astype(np.uint16)).save(path)
+    Image.fromarray(_depth_steps(depth)).save(path)
 
 
 def _write_labels(path: Path, labels: np.ndarray) -> None:

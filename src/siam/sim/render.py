@@ -10,6 +10,7 @@ import numpy as np
 from scipy import ndimage
 
 from siam.camera import opengl_to_opencv
+from siam.capture import as_stored_depth
 from siam.config_check import check_config
 from siam.errors import SiamError
 from siam.sim.scene import Scene
@@ -139,6 +140,7 @@ class FrameRenderer:
             raise ValueError("render: a random generator is needed when depth noise or pose error is on")
         if noise is not None:
             depth, rgb = noise.apply(depth, rgb, self.scene.K, rng)
+        depth = as_stored_depth(depth)  # what the capture will hold: the robot acts on the same
         T_world_cam = self.camera_pose() if pose is None else pose.reported(self.camera_pose(), rng)
         labels = np.full(depth.shape, -1, dtype=np.int32)
         is_geom = (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & (seg[..., 0] >= 0)
