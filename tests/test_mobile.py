@@ -146,8 +146,8 @@ def test_a_lid_and_a_drop_down_door_stay_in_view_as_they_open(tmp_path):
 def test_a_heavy_door_pulled_open_is_still_open_in_the_post_frame(tmp_path):
     """The arm stops a full-size door it pulled open (at least 25% of its range); held until still
     before letting go, the door does not spring back off the gripper and swing shut before the
-    post frame (it did: 26% pulled, 1% observed)."""
-    r = simulate(SimulateConfig(out=tmp_path / "cap", category="door", seed=1000000, views=0))
+    post frame (this door did: 3% of its range observed; two of six doors, seeds 0-5)."""
+    r = simulate(SimulateConfig(out=tmp_path / "cap", category="door", seed=1, views=0))
     assert r.moved and r.moved_fraction >= 0.2
 
 
