@@ -543,7 +543,7 @@ def _shape_summary(ok: list[ObjectEval]) -> dict:
     def pooled(field: str) -> dict:
         return _stats([getattr(v, field) for v in split if getattr(v, field) is not None])
 
-    return {
+    return _surface_summary([m.shape.surface for m in shaped if m.shape.surface is not None]) | {
         "chamfer_visible_mm": pooled("chamfer_mm_visible_whole"),
         "chamfer_hidden_mm": pooled("chamfer_mm_hidden_whole"),
         "chamfer_visible_moving_parts_mm": _stats([x for v in split for k, x in v.chamfer_mm_visible_parts.items()
@@ -568,6 +568,35 @@ def _shape_summary(ok: list[ObjectEval]) -> dict:
         "time_reconstruction_export_s": _stats([m.timing_s["reconstruction_export"] for m in shaped
                                                 if "reconstruction_export" in m.timing_s]),
     }
+
+
+def _surface_summary(surfaces: list) -> dict:
+    """The sample-to-surface Chamfer distances (mm) over the objects that have them."""
+    if not surfaces:
+        return {}
+
+    def pooled(field: str) -> dict:
+        return _stats([getattr(v, field) for v in surfaces if getattr(v, field) is not None])
+
+    def moving(field: str) -> dict:
+        return _stats([x for v in surfaces for k, x in getattr(v, field).items() if k != "base" and x is not None])
+
+    return {"surface_chamfer_whole_mm": pooled("chamfer_mm_whole"),
+            "surface_chamfer_moving_parts_mm": moving("chamfer_mm_parts"),
+            "surface_chamfer_visible_mm": pooled("chamfer_mm_visible_whole"),
+            "surface_chamfer_hidden_mm": pooled("chamfer_mm_hidden_whole"),
+            "surface_chamfer_visible_moving_parts_mm": moving("chamfer_mm_visible_parts"),
+            "surface_truth_to_model_visible_mm": pooled("truth_to_model_mm_visible"),
+            "surface_model_to_truth_visible_mm": pooled("model_to_truth_mm_visible")}
+
+
+def _surface_cell(s: dict) -> str:
+    if not s or s.get("surface_chamfer_whole_mm", {}).get("mean") is None:
+        return "-"
+    mean = lambda key: _fmt(s.get(key, {}).get("mean"), ".1f")  # noqa: E731
+    return (f"{mean('surface_chamfer_moving_parts_mm')}, {mean('surface_chamfer_whole_mm')}; seen "
+            f"{mean('surface_chamfer_visible_mm')} ({mean('surface_truth_to_model_visible_mm')} / "
+            f"{mean('surface_model_to_truth_visible_mm')}), rest {mean('surface_chamfer_hidden_mm')}")
 
 
 def _fmt(v, spec: str) -> str:
@@ -620,6 +649,8 @@ def _cell_formats() -> list[tuple[str, object]]:
          "chamfer_whole_mm" not in s else
          f"{_fmt(s['chamfer_moving_parts_mm']['mean'], '.1f')}, {_fmt(s['chamfer_whole_mm']['mean'], '.1f')}"),
         ("Chamfer distance mean (mm) of the surface the frames saw / of the rest (share seen)", _visible_cell),
+        ("Surface Chamfer mean (mm; samples to the other mesh's surface, no sampling floor): moving parts, whole; "
+         "the surface the frames saw (truth to model / model to truth), the rest", _surface_cell),
         ("Appearance: the coloured model rendered from the pre and post cameras, PSNR mean (dB) / SSIM",
          lambda s: "-" if not s or s.get("appearance_psnr_db", {}).get("mean") is None else
          f"{_fmt(s['appearance_psnr_db']['mean'], '.1f')} / {_fmt(s['appearance_ssim']['mean'], '.2f')}"),

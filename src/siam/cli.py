@@ -79,6 +79,12 @@ def _print_shape(shape) -> None:
         v = shape.visible
         print(f"  of the surface the frames saw ({v.visible_share:.0%} of it): {_mm(v.chamfer_mm_visible_whole)} mm; "
               f"of the rest: {_mm(v.chamfer_mm_hidden_whole)} mm")
+    if shape.surface is not None:
+        u = shape.surface
+        parts = ", ".join(f"{k} {_mm(v)}" for k, v in u.chamfer_mm_parts.items())
+        print(f"surface Chamfer (samples to the other mesh's surface): whole {_mm(u.chamfer_mm_whole)} mm; parts {parts} mm; "
+              f"seen {_mm(u.chamfer_mm_visible_whole)} mm (truth to model {_mm(u.truth_to_model_mm_visible)}, "
+              f"model to truth {_mm(u.model_to_truth_mm_visible)}), rest {_mm(u.chamfer_mm_hidden_whole)} mm")
     print(f"watertight: {', '.join(f'{k} {v}' for k, v in shape.watertight.items())}")
 
 

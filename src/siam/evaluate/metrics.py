@@ -276,6 +276,46 @@ def chamfer_distance_mm(points_a: np.ndarray, points_b: np.ndarray) -> float:
     return float((_nearest_distances(a, b).mean() + _nearest_distances(b, a).mean()) / 2.0 * 1000.0)
 
 
+def distances_to_mesh(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """For each point, the L2 distance to the nearest point of the triangle mesh's surface (metres).
+
+    Exact (a bounding-volume hierarchy over the faces), so unlike a distance to the mesh's surface
+    samples it has no floor set by how densely the mesh was sampled.
+
+    Raises:
+        ContractError: the mesh has no face.
+    """
+    import open3d as o3d
+
+    p = _points("points", points)
+    v = np.asarray(vertices, np.float32).reshape(-1, 3)
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    if not len(f):
+        raise ContractError("faces: expected a mesh with at least one face, got none")
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(f.astype(np.uint32)))
+    return scene.compute_distance(o3d.core.Tensor(p.astype(np.float32))).numpy().astype(np.float64)
+
+
+def surface_chamfer_mm(points_a: np.ndarray, mesh_a: tuple[np.ndarray, np.ndarray], points_b: np.ndarray,
+                       mesh_b: tuple[np.ndarray, np.ndarray]) -> float:
+    """Surface Chamfer distance in millimetres: each mesh's surface samples against the other
+    mesh's exact surface, mean L2 distance, averaged both ways.
+
+    ``(mean_a d(a, B) + mean_b d(b, A)) / 2 * 1000``. The sample-to-sample
+    :func:`chamfer_distance_mm` cannot fall below about half the samples' spacing: 10,000 samples
+    of a 0.8 m cabinet lie about 2.6 cm apart, and two sample sets of the very same mesh are
+    12 mm apart by it. This variant is 0 for a perfect model at any size.
+
+    Args:
+        points_a: N x 3 samples of mesh A (metres).
+        mesh_a: (vertices V x 3, faces F x 3) of A.
+        points_b, mesh_b: the same for B.
+    """
+    return float((distances_to_mesh(points_a, *mesh_b).mean() + distances_to_mesh(points_b, *mesh_a).mean())
+                 / 2.0 * 1000.0)
+
+
 def chamfer_l2_unit_x1000(points_a: np.ndarray, points_b: np.ndarray, diagonal: float) -> float:
     """Squared-L2 Chamfer ×1000 on unit-diagonal scale, the convention other papers report.
 

@@ -24,6 +24,7 @@ from siam.evaluate.scores import (
     ObjectMetrics,
     SegmentationScores,
     ShapeScores,
+    SurfaceScores,
     VisibleSplit,
     finite_or_none,
 )
@@ -137,7 +138,8 @@ def evaluate_shape(parts: dict[str, object], whole, part_labels: dict[str, int],
                    point_part: np.ndarray, gt: GroundTruth, seed: int = 0,
                    frames: tuple[list, int] | None = None) -> ShapeScores:
     """Chamfer distances of the reconstruction against the ground-truth meshes (pre configuration),
-    and, given the capture's frames, the same split into the surface they saw and the rest.
+    and, given the capture's frames, the same split into the surface they saw and the rest; each
+    both sample to sample (DESIGN.md) and sample to surface (:class:`SurfaceScores`).
 
     Each reconstructed moving part is compared with the ground-truth part most of its points lie
     on; the base with every ground-truth part no moving part took (a door that did not move is
@@ -169,13 +171,44 @@ def evaluate_shape(parts: dict[str, object], whole, part_labels: dict[str, int],
             chamfer_parts[link] = M.chamfer_distance_mm(a, b.points)
             unit_parts[link] = M.chamfer_l2_unit_x1000(a, b.points, diagonal)
     clean = finite_or_none
-    visible = None if frames is None else _visible_split(whole_a, gt_whole, samples, gt, frames, diagonal)
+    seen = None if frames is None else _seen_masks(gt_whole, samples, gt, frames[0])
+    visible = None if seen is None else _visible_split(whole_a, gt_whole, samples, seen, frames, diagonal)
+    surface = _surface_scores(parts, whole, whole_a, gt_whole, gt.meshes, truth, samples, seen)
     names = {p.id: p.name for p in gt.parts}
     return ShapeScores(clean(M.chamfer_distance_mm(whole_a, gt_whole.points)), clean(chamfer_parts),
                        clean(M.chamfer_l2_unit_x1000(whole_a, gt_whole.points, diagonal)), clean(unit_parts),
                        {link: bool(m.is_watertight and m.is_winding_consistent) for link, m in parts.items()},
                        {link: names[pid] for link, pid in matched.items()} | {"base": "base + parts no moving part took"},
-                       visible)
+                       visible, surface)
+
+
+def _faces(mesh) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
+def _concatenated(meshes: dict[int, object]) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    return _faces(trimesh.util.concatenate(list(meshes.values())))
+
+
+def _surface_scores(parts: dict[str, object], whole, whole_a: np.ndarray, gt_whole: V.SurfaceSamples,
+                    gt_meshes: dict[int, object], truth: dict[str, dict], samples: dict,
+                    seen: tuple[np.ndarray, dict] | None) -> SurfaceScores:
+    """The sample-to-surface Chamfer distances, whole and per part, and split by what was seen."""
+    gt_mesh = _concatenated(gt_meshes)
+    whole_mesh = _faces(whole)
+    parts_mm = {link: M.surface_chamfer_mm(a, _faces(parts[link]), b.points, _concatenated(truth[link]))
+                for link, (a, b) in samples.items()}
+    split, split_parts = {}, {}
+    if seen is not None:
+        split = V.split_surface_chamfer(whole_a, whole_mesh, gt_whole.points, gt_mesh, seen[0])
+        split_parts = {link: V.split_surface_chamfer(a, _faces(parts[link]), b.points, _concatenated(truth[link]),
+                                                     seen[1][link])["visible"] for link, (a, b) in samples.items()}
+    clean = finite_or_none
+    return SurfaceScores(clean(M.surface_chamfer_mm(whole_a, whole_mesh, gt_whole.points, gt_mesh)), clean(parts_mm),
+                         clean(split.get("visible")), clean(split.get("hidden")), clean(split_parts),
+                         clean(split.get("visible_truth_to_model")), clean(split.get("visible_model_to_truth")))
 
 
 def _matched_parts(part_labels: dict[str, int], point_gt: np.ndarray, point_part: np.ndarray) -> dict[str, int]:
@@ -190,14 +223,19 @@ def _matched_parts(part_labels: dict[str, int], point_gt: np.ndarray, point_part
     return matched
 
 
-def _visible_split(whole_a: np.ndarray, gt_whole: V.SurfaceSamples, samples: dict, gt: GroundTruth,
+def _seen_masks(gt_whole: V.SurfaceSamples, samples: dict, gt: GroundTruth, known: list
+                ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Which ground-truth samples some frame saw: of the whole, and of each link's truth."""
+    return V.seen_mask(gt_whole, gt, known), {link: V.seen_mask(b, gt, known) for link, (_, b) in samples.items()}
+
+
+def _visible_split(whole_a: np.ndarray, gt_whole: V.SurfaceSamples, samples: dict, seen: tuple[np.ndarray, dict],
                    frames: tuple[list, int], diagonal: float) -> VisibleSplit:
     known, left_out = frames
-    seen = V.seen_mask(gt_whole, gt, known)
-    whole = V.split_chamfer(whole_a, gt_whole.points, seen, diagonal)
-    parts = {link: V.split_chamfer(a, b.points, V.seen_mask(b, gt, known), diagonal) for link, (a, b) in samples.items()}
+    whole = V.split_chamfer(whole_a, gt_whole.points, seen[0], diagonal)
+    parts = {link: V.split_chamfer(a, b.points, seen[1][link], diagonal) for link, (a, b) in samples.items()}
     clean = finite_or_none
     return VisibleSplit(clean(whole["visible"][0]), clean(whole["hidden"][0]),
                         clean({k: v["visible"][0] for k, v in parts.items()}),
                         clean({k: v["hidden"][0] for k, v in parts.items()}),
-                        clean(whole["visible"][1]), clean(whole["hidden"][1]), float(seen.mean()), len(known), left_out)
+                        clean(whole["visible"][1]), clean(whole["hidden"][1]), float(seen[0].mean()), len(known), left_out)

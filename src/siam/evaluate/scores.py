@@ -86,6 +86,24 @@ class VisibleSplit:
 
 
 @dataclass(frozen=True)
+class SurfaceScores:
+    """Surface Chamfer distances (mm): each mesh's samples against the other mesh's exact surface
+    (``siam.evaluate.metrics.surface_chamfer_mm``), which a perfect model meets at 0 whatever its
+    size; the sample-to-sample distances of :class:`ShapeScores` cannot fall below about half the
+    samples' spacing (12 mm for a perfect 0.8 m cabinet)."""
+
+    chamfer_mm_whole: float | None
+    chamfer_mm_parts: dict[str, float | None]
+    chamfer_mm_visible_whole: float | None
+    chamfer_mm_hidden_whole: float | None
+    chamfer_mm_visible_parts: dict[str, float | None]
+    truth_to_model_mm_visible: float | None
+    """How far the surface some frame saw is from the model (what the model misses of it)."""
+    model_to_truth_mm_visible: float | None
+    """How far the model's surface on that side is from the truth (what the model adds)."""
+
+
+@dataclass(frozen=True)
 class ShapeScores:
     """Chamfer distances against the ground-truth meshes (pre configuration), per URDF link."""
 
@@ -97,6 +115,8 @@ class ShapeScores:
     matched_gt_part: dict[str, str]
     visible: VisibleSplit | None = None
     """The same distances for the surface a frame saw and the surface none saw."""
+    surface: SurfaceScores | None = None
+    """The surface Chamfer distances, whole, per part and split the same way."""
 
 
 @dataclass(frozen=True)
@@ -168,6 +188,8 @@ class ObjectMetrics:
                     "watertight": s.watertight, "matched_gt_part": s.matched_gt_part}
             if s.visible is not None:
                 doc["chamfer_visible_hidden"] = asdict(s.visible)
+            if s.surface is not None:
+                doc["chamfer_surface_mm"] = asdict(s.surface)
         if self.appearance is not None:
             doc["appearance"] = {"psnr_db": self.appearance.psnr_db, "ssim": self.appearance.ssim,
                                  "frames": [asdict(f) for f in self.appearance.frames]}
@@ -186,7 +208,8 @@ class ObjectMetrics:
             shape = ShapeScores(doc["chamfer_mm"]["whole"], doc["chamfer_mm"]["parts"],
                                 doc["chamfer_l2_unit_x1000"]["whole"], doc["chamfer_l2_unit_x1000"]["parts"],
                                 doc["watertight"], doc["matched_gt_part"],
-                                VisibleSplit(**doc["chamfer_visible_hidden"]) if "chamfer_visible_hidden" in doc else None)
+                                VisibleSplit(**doc["chamfer_visible_hidden"]) if "chamfer_visible_hidden" in doc else None,
+                                SurfaceScores(**doc["chamfer_surface_mm"]) if "chamfer_surface_mm" in doc else None)
         return cls(SegmentationScores(**doc["segmentation"]), [JointScore(**j) for j in doc["joints"]], flow,
                    doc["timing_s"], shape,
                    ConsistencyScore(**doc["consistency"]) if "consistency" in doc else None,

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from siam.camera import project_pixels
+from siam.evaluate.metrics import distances_to_mesh
 from siam.geometry import apply, joint_transform
 from siam.types import GroundTruth, RGBDFrame
 
@@ -128,4 +129,26 @@ def split_chamfer(model: np.ndarray, truth: np.ndarray, seen: np.ndarray, diagon
         a, b = to_model[t_sel], to_truth[m_sel]
         out[name] = (float((a.mean() + b.mean()) / 2 * 1000),
                      float((np.mean((a / diagonal) ** 2) + np.mean((b / diagonal) ** 2)) * 1000))
+    return out
+
+
+def split_surface_chamfer(model: np.ndarray, model_mesh: tuple[np.ndarray, np.ndarray], truth: np.ndarray,
+                          truth_mesh: tuple[np.ndarray, np.ndarray], seen: np.ndarray) -> dict[str, float | None]:
+    """The surface Chamfer (mm; :func:`siam.evaluate.metrics.surface_chamfer_mm`) of the visible
+    and of the hidden ground-truth surface, and the visible side's two directions.
+
+    Sides are split as :func:`split_chamfer` splits them (a model sample is on the side of its
+    nearest ground-truth sample); the distances are to the other mesh's exact surface:
+    ``{"visible", "hidden", "visible_truth_to_model", "visible_model_to_truth"}``, None where a
+    side has no samples.
+    """
+    to_model = distances_to_mesh(truth, *model_mesh)
+    to_truth = distances_to_mesh(model, *truth_mesh)
+    model_side = seen[cKDTree(truth).query(model)[1]]
+    out: dict[str, float | None] = {}
+    for name, t_sel, m_sel in (("visible", seen, model_side), ("hidden", ~seen, ~model_side)):
+        ok = t_sel.any() and m_sel.any()
+        out[name] = float((to_model[t_sel].mean() + to_truth[m_sel].mean()) / 2 * 1000) if ok else None
+    out["visible_truth_to_model"] = float(to_model[seen].mean() * 1000) if seen.any() else None
+    out["visible_model_to_truth"] = float(to_truth[model_side].mean() * 1000) if model_side.any() else None
     return out

@@ -80,6 +80,10 @@ class ReconstructConfig:
     wall_thickness: float | None = 0.02
     """Hollow-shell prior: cabinets, safes, ovens, pots are panels round an empty inside, so
     unseen space deeper than this behind the surface is empty (None: solid)."""
+    evidence_walls: bool = True
+    """The hollow-shell walls stand only behind the surfaces there is evidence for (the observed
+    surface, the extent's faces), not where carving stopped in mid-air (off: behind every
+    boundary of the unseen space, as before 2026-12-21)."""
     seal_voxels: int = 3
     """Openings narrower than about twice this many voxels do not connect a cavity to the outside."""
     min_cavity_m3: float = 2e-4
@@ -300,6 +304,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
 
     t = time.perf_counter()
     field, measured = _field(g, free, observed_tsdf, cut, cfg)
+    outside = ~g.inside.reshape(g.shape) if cfg.evidence_walls else None
     solid = mesh_from_field(field, g.origin, g.voxel)  # the surface the proposal points vote on
     timing["mesh"] = time.perf_counter() - t
 
@@ -313,8 +318,10 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
                 out |= _seen_past(f.frame, apply(f.motions[part], where), cfg)
         return out
 
-    parts = split_parts(field, measured, g.origin, g.voxel, solid, points, point_labels, moving, cfg, seen_empty)
-    whole = mesh_from_field(hollow(field, measured, g.voxel, cfg.wall_thickness, cfg.trunc_voxels), g.origin, g.voxel)
+    parts = split_parts(field, measured, g.origin, g.voxel, solid, points, point_labels, moving, cfg, seen_empty,
+                        outside)
+    whole = mesh_from_field(hollow(field, measured, g.voxel, cfg.wall_thickness, cfg.trunc_voxels, outside),
+                            g.origin, g.voxel)
     timing["split"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -7,13 +7,24 @@ from scipy import ndimage
 
 
 def hollow(field: np.ndarray, measured: np.ndarray, voxel: float, wall_thickness: float | None,
-           trunc_voxels: float) -> np.ndarray:
+           trunc_voxels: float, outside: np.ndarray | None = None) -> np.ndarray:
     """The hollow-shell prior: unseen space deeper than ``wall_thickness`` (m; None: solid) behind
     the surface of ``field < 0`` is empty (measured voxels keep their value); the field ramps
-    over ``trunc_voxels`` voxels."""
+    over ``trunc_voxels`` voxels.
+
+    With ``outside`` (voxels beyond the object's extent), depth counts only from the surfaces
+    there is evidence for: the observed surface (a measured voxel on the empty side) and the
+    extent's faces. Where carving stopped in mid-air (the inside of a cabinet seen through its
+    opening, up to where the opening's edge hides it) no wall is made: that boundary is only where
+    the rays ended."""
     if wall_thickness is None:
         return field
-    depth_in = ndimage.distance_transform_edt(field < 0) * voxel
+    solid = field < 0
+    if outside is None:
+        depth_in = ndimage.distance_transform_edt(solid) * voxel
+    else:
+        anchor = ~solid & (measured | outside)
+        depth_in = ndimage.distance_transform_edt(~anchor) * voxel
     inner = np.clip((depth_in - wall_thickness) / (trunc_voxels * voxel), -1.0, 1.0).astype(np.float32)
     out = field.copy()
     out[~measured] = np.maximum(field[~measured], inner[~measured])

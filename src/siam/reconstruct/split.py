@@ -107,10 +107,12 @@ def _largest_pieces(mesh, share: float):
 
 def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, voxel: float, whole, points: np.ndarray,
                 point_labels: np.ndarray, moving: dict[int, JointEstimate], cfg,
-                seen_empty: Callable[[int, np.ndarray], np.ndarray] | None = None) -> dict[int, object]:
+                seen_empty: Callable[[int, np.ndarray], np.ndarray] | None = None,
+                outside: np.ndarray | None = None) -> dict[int, object]:
     """Closed mesh per part (0 = static base, k = moving part) from the fused solid field
-    (``measured``: voxels the TSDF observed; each part is hollowed on its own; ``seen_empty``: see
-    ``voxel_labels``)."""
+    (``measured``: voxels the TSDF observed; each part is hollowed on its own, its walls behind
+    the observed surface, the extent's faces (``outside``, see ``meshing.hollow``) and the other
+    parts; ``seen_empty``: see ``voxel_labels``)."""
 
     labels = [STATIC] + sorted(moving)
     vlab = vertex_labels(np.asarray(whole.vertices), points, point_labels, labels, cfg.mesh_vote_neighbours,
@@ -149,7 +151,9 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
         # Voids enclosed by the part are inside it (a closed drawer holds no observed cavity).
         filled = ndimage.binary_fill_holes(f < 0)
         f[filled & (f >= 0)] = -1.0
-        mesh = mesh_from_field(hollow(f, measured[crop], voxel, cfg.wall_thickness, cfg.trunc_voxels), origin + lo * voxel, voxel)
+        evidence = None if outside is None else outside[crop] | (~own[crop] & (field[crop] < 0))
+        mesh = mesh_from_field(hollow(f, measured[crop], voxel, cfg.wall_thickness, cfg.trunc_voxels, evidence),
+                               origin + lo * voxel, voxel)
         parts[p] = _largest_pieces(mesh, cfg.min_component_share)
     return parts
 
