@@ -166,3 +166,13 @@ def test_help_of_one_group_and_of_everything(capsys):
 
     root = str(Path(siam.__file__).resolve().parents[2])
     assert root not in text and str(Path.home()) not in text, "a default shows a path of this machine"
+
+
+def test_top_level_help_names_every_command(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0
+    text = capsys.readouterr().out
+    for word in ("demo", "simulate", "propose", "model", "verify", "bench", "siam train {segmenter,prior}",
+                 "siam import {rosbag,folder}"):
+        assert word in text

@@ -13,6 +13,7 @@ from siam.evaluate.metrics import (
     joint_state_error,
     line_distance,
     mask_iou,
+    surface_chamfer_mm,
 )
 from siam.types import JointType
 
@@ -250,6 +251,30 @@ def test_chamfer_directions_are_averaged_or_summed():
     assert chamfer_distance_mm(a, b) == pytest.approx(250.0)
     # Diagonal 2: a -> b mean(0, 0.5²) = 0.125; b -> a 0. Summed, times 1000.
     assert chamfer_l2_unit_x1000(a, b, diagonal=2.0) == pytest.approx(125.0)
+
+
+def test_surface_chamfer_has_no_sampling_floor():
+    import trimesh
+
+    # Two sample sets of the very same 0.8 m cube: sample to sample they are centimetres apart,
+    # sample to surface they are not apart at all.
+    cube = trimesh.creation.box(extents=(0.8, 0.8, 0.8))
+    a = trimesh.sample.sample_surface(cube, 10_000, seed=1)[0]
+    b = trimesh.sample.sample_surface(cube, 10_000, seed=2)[0]
+    mesh = (cube.vertices, cube.faces)
+    assert chamfer_distance_mm(a, b) > 4.0
+    assert surface_chamfer_mm(a, mesh, b, mesh) < 1e-3
+
+
+def test_surface_chamfer_of_a_cube_grown_by_5mm():
+    import trimesh
+
+    small, big = trimesh.creation.box(extents=(0.4, 0.4, 0.4)), trimesh.creation.box(extents=(0.41, 0.41, 0.41))
+    a = trimesh.sample.sample_surface(small, 5000, seed=1)[0]
+    b = trimesh.sample.sample_surface(big, 5000, seed=2)[0]
+    # Every face is 5 mm from its twin; near the edges and corners of the big cube a little more.
+    d = surface_chamfer_mm(a, (small.vertices, small.faces), b, (big.vertices, big.faces))
+    assert 5.0 <= d < 5.3
 
 
 def test_chamfer_rejects_bad_input():

@@ -115,6 +115,31 @@ def test_hollow_prior_adds_an_inner_wall():
     assert shell.parts[0].volume < 0.6 * solid.parts[0].volume  # a 2 cm shell round a 30-40 cm box
 
 
+def test_no_wall_where_carving_stopped_in_mid_air():
+    from siam.reconstruct.meshing import hollow
+
+    # A 40-voxel cube, its front face observed (measured), carving reaching in through a slot
+    # and stopping 15 voxels deep: the slot's end is where the rays ended, not a surface.
+    n, v = 40, 0.01
+    field = np.full((n + 8, n + 8, n + 8), 1.0, np.float32)
+    field[4:-4, 4:-4, 4:-4] = -1.0
+    field[4:19, 20:28, 20:28] = 1.0  # the carved slot, from the front face (x = 4) inwards
+    measured = np.zeros(field.shape, bool)
+    measured[2:7, 4:-4, 4:-4] = True  # the front surface's band
+    measured[4:19, 20:28, 20:28] = False
+    outside = np.ones(field.shape, bool)
+    outside[4:-4, 4:-4, 4:-4] = False
+    old = hollow(field, measured, v, 0.02, 2.0)
+    new = hollow(field, measured, v, 0.02, 2.0, outside)
+    end = (slice(19, 20), slice(22, 26), slice(22, 26))  # the voxels just beyond the slot's end
+    assert (old[end] < 0).all()  # every boundary of the unseen space made a wall
+    assert (new[end] > 0).all()  # only evidence does
+    # The walls behind the observed front and the extent's faces stand either way.
+    for f in (old, new):
+        assert (f[5, 10:15, 10:15] < 0).all() and f[30, 4, 30] < 0 and f[30, 30, -5] < 0
+        assert (f[25, 12:30, 12:30] > 0).all()  # the hollow inside
+
+
 def test_drawer_is_split_from_its_carcass_and_mapped_back():
     carcass = box((0.3, -0.2, 0.0), (0.6, 0.2, 0.3))
     front = box((0.6, -0.18, 0.05), (0.62, 0.18, 0.25))  # a drawer front proud of the carcass

@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
         if named is not None:
             cmd = tyro.cli(named[argv[1]], args=argv[2:], prog=f"siam {argv[0]} {argv[1]}")
         else:
-            cmd = tyro.cli(Command, args=argv)
+            cmd = _parse_command(argv)
         return _run(cmd)
     except ConfigError as exc:
         print(f"siam: error: {_config_message(exc, argv)}", file=sys.stderr)
@@ -280,6 +280,17 @@ def main(argv: list[str] | None = None) -> int:
     except SiamError as exc:
         print(f"siam: error: {exc}", file=sys.stderr)
         return exc.exit_code
+
+
+def _parse_command(argv: list[str]):
+    """The one-word commands; ``siam --help`` also names the two-word ones (train, import)."""
+    try:
+        return tyro.cli(Command, args=argv)
+    except SystemExit as exit_:
+        if exit_.code == 0 and argv[:1] in (["-h"], ["--help"]):
+            for word, named in SUBCOMMANDS.items():
+                print(f"  siam {word} {{{','.join(named)}}} ...  (siam {word} NAME --help for its options)")
+        raise
 
 
 def entry() -> None:
