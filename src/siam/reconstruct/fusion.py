@@ -221,14 +221,15 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     n = len(x)
     if not f.moved:
         return np.zeros(n, np.int64)
-    T_pre = np.linalg.inv(pre.T_world_cam)
     labels = [STATIC] + list(f.motions)
     cost = np.full((n, len(labels)), np.inf)
     allowed = np.zeros((n, len(labels)), bool)
     for i, lab in enumerate(labels):
         y = x if lab == STATIC else apply(np.linalg.inv(f.motions[lab]), x)
-        seen, z = observed_depth(pre, y, T_pre)
-        allowed[:, i] = ~((seen > 0) & (seen > z + cfg.near))
+        # Ruled out where the pre camera saw past the point by more than its noise at that range
+        # (the carving margin): at 2.3 m a wall revealed beside an opened door reads 1.5-3 cm behind
+        # where the pre frame saw it, which a fixed 1.5 cm took for "seen past".
+        allowed[:, i] = ~_seen_past(pre, y, cfg)
         d, _ = refs[lab].query(y, distance_upper_bound=cfg.near) if lab in refs else (np.full(n, np.inf), None)
         cost[:, i] = np.where(allowed[:, i], d, np.inf)
     out = np.where(np.isfinite(cost.min(axis=1)), np.asarray(labels)[np.argmin(cost, axis=1)], -1)
