@@ -25,7 +25,8 @@ def test_model_writes_folder_and_metrics(small_capture, small_model):
     assert doc["n_points"] == 2048 and set(doc["timing_s"]) >= {"flow", "segmentation", "kinematics"}
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics) == {"segmentation", "joints", "flow", "timing_s", "chamfer_mm", "chamfer_l2_unit_x1000",
-                            "watertight", "matched_gt_part", "chamfer_visible_hidden", "appearance", "consistency"}
+                            "watertight", "matched_gt_part", "chamfer_visible_hidden", "chamfer_surface_mm", "appearance",
+                            "consistency"}
     # The coloured model, rendered from the pre and post cameras, against their RGB.
     looks = metrics["appearance"]
     assert [f["frame"] for f in looks["frames"]] == ["pre", "post"] and all(f["covered"] > 0.9 for f in looks["frames"])

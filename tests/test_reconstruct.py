@@ -256,3 +256,27 @@ def test_the_mesh_takes_the_colours_the_frames_saw():
     assert not np.all(colours[back] == 128)
     off = ReconstructConfig(wall_thickness=None, colour=False)
     assert reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT, cfg=off).colours == {}
+
+
+def test_a_surface_within_the_sensors_noise_of_where_the_pre_frame_saw_it_stays_static():
+    from scipy.spatial import cKDTree
+
+    from siam.camera import backproject
+    from siam.reconstruct.fusion import STATIC, _Frame, _segment
+
+    # A wall 2.3 m ahead. A later view reads part of it 2 cm nearer than the pre frame did (the
+    # noise of a depth sensor at that range is about that), where no pre surface lies within
+    # 1.5 cm. A moving part, mapped back, could explain it only behind the wall, where the pre
+    # camera saw nothing. Static it is: the pre camera did not see past it by more than its noise.
+    T = look_at(np.array([0.0, 0.0, 1.0]), [1.0, 0.0, 1.0])
+    wall = box((2.3, -3.0, -2.0), (2.4, 3.0, 4.0))
+    pre = frame([wall], T)
+    wall_points, _ = backproject(pre)
+    nearer = wall_points[::50] + np.array([-0.02, 0.0, 0.0])
+    door = box((2.25, 1.0, 0.0), (2.3, 1.8, 2.0))  # a part's pre surface, off to the side
+    M = np.eye(4)
+    M[:3, 3] = [-0.5, 0.0, 0.0]  # the part's motion from pre to the view: towards the camera
+    view = _Frame("view 000", frame([wall], T, t=5.0), {1: M}, moved=True, points=nearer)
+    refs = {STATIC: cKDTree(wall_points), 1: cKDTree(sample(door, 2000))}
+    labels = _segment(view, refs, pre, ReconstructConfig())
+    assert (labels == STATIC).mean() > 0.99

@@ -105,6 +105,25 @@ def _largest_pieces(mesh, share: float):
     return trimesh.util.concatenate(keep)
 
 
+def _detached(own: np.ndarray, solid: np.ndarray, part_points: np.ndarray, origin: np.ndarray, voxel: float,
+              reach_voxels: float = 2.0, min_share: float = 0.1) -> np.ndarray:
+    """The pieces of a moving part's solid that hold under ``min_share`` of its proposal points
+    (a point belongs to the piece it lies in or within ``reach_voxels`` of): a corner of the base
+    that a few stray proposal points or the nearest-vertex labelling handed the part. A rigid part
+    is one piece; these stay with the base."""
+    pieces, n = ndimage.label(own & solid, structure=np.ones((3, 3, 3), bool))
+    if n <= 1 or not len(part_points):
+        return np.zeros(own.shape, bool)
+    ijk = np.round((part_points - origin) / voxel).astype(np.int64)
+    ijk = ijk[np.all((ijk >= 0) & (ijk < np.array(own.shape)), axis=1)]
+    gap, nearest = ndimage.distance_transform_edt(pieces == 0, return_indices=True)
+    at = tuple(ijk.T)
+    owner = np.where(gap[at] <= reach_voxels, pieces[tuple(nearest[:, ijk[:, 0], ijk[:, 1], ijk[:, 2]])], 0)
+    counts = np.bincount(owner, minlength=n + 1)[1:]
+    stray = np.flatnonzero(counts < min_share * max(len(part_points), 1)) + 1
+    return np.isin(pieces, stray)
+
+
 def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, voxel: float, whole, points: np.ndarray,
                 point_labels: np.ndarray, moving: dict[int, JointEstimate], cfg,
                 seen_empty: Callable[[int, np.ndarray], np.ndarray] | None = None,
@@ -133,6 +152,8 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
             front = (label_grid == k) & ~deep
             label_grid[(label_grid == k) & deep] = STATIC
             label_grid[_swept(front, j.axis, origin, voxel, reach) & deep & (label_grid == STATIC)] = k
+    for k in moving:
+        label_grid[_detached(label_grid == k, field < 0, points[point_labels == k], origin, voxel)] = STATIC
     parts = {}
     for p in labels:
         own = label_grid == p
