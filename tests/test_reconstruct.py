@@ -280,3 +280,23 @@ def test_a_surface_within_the_sensors_noise_of_where_the_pre_frame_saw_it_stays_
     refs = {STATIC: cKDTree(wall_points), 1: cKDTree(sample(door, 2000))}
     labels = _segment(view, refs, pre, ReconstructConfig())
     assert (labels == STATIC).mean() > 0.99
+
+
+def test_a_far_piece_with_a_few_stray_part_points_stays_with_the_base():
+    from siam.reconstruct.split import _detached
+
+    # A moving part's solid in two pieces: its door (190 of its proposal points) and, 40 voxels
+    # away, a corner of the base that 10 stray points were proposed on.
+    v, origin = 0.01, np.zeros(3)
+    own = np.zeros((60, 20, 20), bool)
+    own[2:12, 2:18, 2:18] = True
+    own[50:56, 5:10, 5:10] = True
+    solid = own.copy()
+    rng = np.random.default_rng(0)
+    door = rng.uniform([0.03, 0.03, 0.03], [0.11, 0.17, 0.17], (190, 3))
+    stray = rng.uniform([0.51, 0.06, 0.06], [0.55, 0.09, 0.09], (10, 3))
+    out = _detached(own, solid, np.vstack([door, stray]), origin, v)
+    assert out[50:56, 5:10, 5:10].all() and not out[2:12].any()
+    # Two pieces that each hold a good share are both the part's.
+    half = rng.uniform([0.51, 0.06, 0.06], [0.55, 0.09, 0.09], (100, 3))
+    assert not _detached(own, solid, np.vstack([door, half]), origin, v).any()
