@@ -106,11 +106,12 @@ def _largest_pieces(mesh, share: float):
 
 
 def _detached(own: np.ndarray, solid: np.ndarray, part_points: np.ndarray, origin: np.ndarray, voxel: float,
-              reach_voxels: float = 2.0, min_share: float = 0.1) -> np.ndarray:
-    """The pieces of a moving part's solid that hold under ``min_share`` of its proposal points
-    (a point belongs to the piece it lies in or within ``reach_voxels`` of): a corner of the base
-    that a few stray proposal points or the nearest-vertex labelling handed the part. A rigid part
-    is one piece; these stay with the base."""
+              reach_voxels: float = 2.0, min_share: float = 0.1, gap_m: float = 0.05) -> np.ndarray:
+    """The pieces of a moving part's solid that hold under ``min_share`` of its proposal points (a
+    point belongs to the piece it lies in or within ``reach_voxels`` of) and lie over ``gap_m``
+    from the piece holding most: a corner of the base that a few stray proposal points or the
+    nearest-vertex labelling handed the part. A rigid part is one piece (a thin lid may fall
+    into fragments a voxel or two apart, which stay its own); these stay with the base."""
     pieces, n = ndimage.label(own & solid, structure=np.ones((3, 3, 3), bool))
     if n <= 1 or not len(part_points):
         return np.zeros(own.shape, bool)
@@ -120,7 +121,9 @@ def _detached(own: np.ndarray, solid: np.ndarray, part_points: np.ndarray, origi
     at = tuple(ijk.T)
     owner = np.where(gap[at] <= reach_voxels, pieces[tuple(nearest[:, ijk[:, 0], ijk[:, 1], ijk[:, 2]])], 0)
     counts = np.bincount(owner, minlength=n + 1)[1:]
-    stray = np.flatnonzero(counts < min_share * max(len(part_points), 1)) + 1
+    from_main = ndimage.distance_transform_edt(pieces != int(np.argmax(counts)) + 1) * voxel
+    near = ndimage.minimum(from_main, pieces, np.arange(1, n + 1))
+    stray = np.flatnonzero((counts < min_share * max(len(part_points), 1)) & (np.asarray(near) > gap_m)) + 1
     return np.isin(pieces, stray)
 
 
