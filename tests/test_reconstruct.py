@@ -300,3 +300,10 @@ def test_a_far_piece_with_a_few_stray_part_points_stays_with_the_base():
     # Two pieces that each hold a good share are both the part's.
     half = rng.uniform([0.51, 0.06, 0.06], [0.55, 0.09, 0.09], (100, 3))
     assert not _detached(own, solid, np.vstack([door, half]), origin, v).any()
+    # A fragment a voxel from the main piece (a thin lid cut by the voxels) stays the part's,
+    # however few points it holds.
+    own[13:16, 2:18, 2:18] = True
+    solid = own.copy()
+    few = rng.uniform([0.135, 0.05, 0.05], [0.155, 0.15, 0.15], (5, 3))
+    out = _detached(own, solid, np.vstack([door, stray, few]), origin, v)
+    assert not out[13:16].any() and out[50:56, 5:10, 5:10].all()
