@@ -112,11 +112,26 @@ def _detached(own: np.ndarray, solid: np.ndarray, part_points: np.ndarray, origi
     from the piece holding most: a corner of the base that a few stray proposal points or the
     nearest-vertex labelling handed the part. A rigid part is one piece (a thin lid may fall
     into fragments a voxel or two apart, which stay its own); these stay with the base."""
-    pieces, n = ndimage.label(own & solid, structure=np.ones((3, 3, 3), bool))
-    if n <= 1 or not len(part_points):
-        return np.zeros(own.shape, bool)
+    out = np.zeros(own.shape, bool)
+    cells = np.argwhere(own & solid)
+    if not len(cells) or not len(part_points):
+        return out
+    pad = int(np.ceil(reach_voxels)) + 1
+    lo, hi = np.maximum(cells.min(axis=0) - pad, 0), np.minimum(cells.max(axis=0) + pad + 1, own.shape)
+    crop = tuple(slice(a, b) for a, b in zip(lo, hi))
+    out[crop] = _detached_in(own[crop] & solid[crop], part_points, origin + lo * voxel, voxel, reach_voxels,
+                             min_share, gap_m)
+    return out
+
+
+def _detached_in(mine: np.ndarray, part_points: np.ndarray, origin: np.ndarray, voxel: float, reach_voxels: float,
+                 min_share: float, gap_m: float) -> np.ndarray:
+    """:func:`_detached` on a grid cropped round the part."""
+    pieces, n = ndimage.label(mine, structure=np.ones((3, 3, 3), bool))
+    if n <= 1:
+        return np.zeros(mine.shape, bool)
     ijk = np.round((part_points - origin) / voxel).astype(np.int64)
-    ijk = ijk[np.all((ijk >= 0) & (ijk < np.array(own.shape)), axis=1)]
+    ijk = ijk[np.all((ijk >= 0) & (ijk < np.array(mine.shape)), axis=1)]
     gap, nearest = ndimage.distance_transform_edt(pieces == 0, return_indices=True)
     at = tuple(ijk.T)
     owner = np.where(gap[at] <= reach_voxels, pieces[tuple(nearest[:, ijk[:, 0], ijk[:, 1], ijk[:, 2]])], 0)
