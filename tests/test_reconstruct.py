@@ -307,3 +307,20 @@ def test_a_far_piece_with_a_few_stray_part_points_stays_with_the_base():
     few = rng.uniform([0.135, 0.05, 0.05], [0.155, 0.15, 0.15], (5, 3))
     out = _detached(own, solid, np.vstack([door, stray, few]), origin, v)
     assert not out[13:16].any() and out[50:56, 5:10, 5:10].all()
+
+
+def test_a_drawer_keeps_the_inside_it_sweeps():
+    # Hollow carcass prior on: the drawer owns the unseen inside behind its front, swept against its
+    # axis. That inside holds none of the drawer's proposal points and is the drawer's all the same.
+    carcass = box((0.3, -0.2, 0.0), (0.6, 0.2, 0.3))
+    front = box((0.6, -0.18, 0.05), (0.62, 0.18, 0.25))
+    delta = 0.08
+    moved = front.copy()
+    moved.apply_translation((delta, 0, 0))
+    capture = make_capture([carcass, front, FLOOR], [carcass, moved, FLOOR], [])
+    points = object_points(capture)
+    labels = np.where(points[:, 0] > 0.6 - 1e-3, 1, 0)
+    joint = JointEstimate(type=JointType.PRISMATIC, axis=np.array([1.0, 0, 0]), origin=None, delta=delta,
+                          residual=0.0, status=SolverStatus.CONVERGED)
+    rec = reconstruct(capture, points, labels, {1: joint}, CUT)
+    assert rec.parts[1].bounds[0, 0] < 0.45  # reaches well into the 30 cm deep carcass

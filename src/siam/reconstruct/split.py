@@ -161,6 +161,9 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
     coarse_labels = np.full(coarse.shape, -1, np.int64)
     coarse_labels[tuple(ijk.T)] = lab
     label_grid = np.repeat(np.repeat(np.repeat(coarse_labels, 2, 0), 2, 1), 2, 2)[:field.shape[0], :field.shape[1], :field.shape[2]]
+    # Before the drawers' sweep: the swept inside holds no proposal point, and is the drawer's by construction.
+    for k in moving:
+        label_grid[_detached(label_grid == k, field < 0, points[point_labels == k], origin, voxel)] = STATIC
     drawers = {k: j for k, j in moving.items() if j.type is JointType.PRISMATIC and abs(j.axis[2]) < DRAWER_MAX_SIN_TILT}
     if cfg.prismatic_sweep and drawers:
         depth_in = ndimage.distance_transform_edt(field < 0) * voxel
@@ -170,8 +173,6 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
             front = (label_grid == k) & ~deep
             label_grid[(label_grid == k) & deep] = STATIC
             label_grid[_swept(front, j.axis, origin, voxel, reach) & deep & (label_grid == STATIC)] = k
-    for k in moving:
-        label_grid[_detached(label_grid == k, field < 0, points[point_labels == k], origin, voxel)] = STATIC
     parts = {}
     for p in labels:
         own = label_grid == p
