@@ -282,33 +282,6 @@ def test_a_surface_within_the_sensors_noise_of_where_the_pre_frame_saw_it_stays_
     assert (labels == STATIC).mean() > 0.99
 
 
-def test_a_far_piece_with_a_few_stray_part_points_stays_with_the_base():
-    from siam.reconstruct.split import _detached
-
-    # A moving part's solid in two pieces: its door (190 of its proposal points) and, 40 voxels
-    # away, a corner of the base that 10 stray points were proposed on.
-    v, origin = 0.01, np.zeros(3)
-    own = np.zeros((60, 20, 20), bool)
-    own[2:12, 2:18, 2:18] = True
-    own[50:56, 5:10, 5:10] = True
-    solid = own.copy()
-    rng = np.random.default_rng(0)
-    door = rng.uniform([0.03, 0.03, 0.03], [0.11, 0.17, 0.17], (190, 3))
-    stray = rng.uniform([0.51, 0.06, 0.06], [0.55, 0.09, 0.09], (10, 3))
-    out = _detached(own, solid, np.vstack([door, stray]), origin, v)
-    assert out[50:56, 5:10, 5:10].all() and not out[2:12].any()
-    # Two pieces that each hold a good share are both the part's.
-    half = rng.uniform([0.51, 0.06, 0.06], [0.55, 0.09, 0.09], (100, 3))
-    assert not _detached(own, solid, np.vstack([door, half]), origin, v).any()
-    # A fragment a voxel from the main piece (a thin lid cut by the voxels) stays the part's,
-    # however few points it holds.
-    own[13:16, 2:18, 2:18] = True
-    solid = own.copy()
-    few = rng.uniform([0.135, 0.05, 0.05], [0.155, 0.15, 0.15], (5, 3))
-    out = _detached(own, solid, np.vstack([door, stray, few]), origin, v)
-    assert not out[13:16].any() and out[50:56, 5:10, 5:10].all()
-
-
 def test_a_drawer_keeps_the_inside_it_sweeps():
     # Hollow carcass prior on: the drawer owns the unseen inside behind its front, swept against its
     # axis. That inside holds none of the drawer's proposal points and is the drawer's all the same.

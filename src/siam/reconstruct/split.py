@@ -105,43 +105,6 @@ def _largest_pieces(mesh, share: float):
     return trimesh.util.concatenate(keep)
 
 
-def _detached(own: np.ndarray, solid: np.ndarray, part_points: np.ndarray, origin: np.ndarray, voxel: float,
-              reach_voxels: float = 2.0, min_share: float = 0.1, gap_m: float = 0.05) -> np.ndarray:
-    """The pieces of a moving part's solid that hold under ``min_share`` of its proposal points (a
-    point belongs to the piece it lies in or within ``reach_voxels`` of) and lie over ``gap_m``
-    from the piece holding most: a corner of the base that a few stray proposal points or the
-    nearest-vertex labelling handed the part. A rigid part is one piece (a thin lid may fall
-    into fragments a voxel or two apart, which stay its own); these stay with the base."""
-    out = np.zeros(own.shape, bool)
-    cells = np.argwhere(own & solid)
-    if not len(cells) or not len(part_points):
-        return out
-    pad = int(np.ceil(reach_voxels)) + 1
-    lo, hi = np.maximum(cells.min(axis=0) - pad, 0), np.minimum(cells.max(axis=0) + pad + 1, own.shape)
-    crop = tuple(slice(a, b) for a, b in zip(lo, hi))
-    out[crop] = _detached_in(own[crop] & solid[crop], part_points, origin + lo * voxel, voxel, reach_voxels,
-                             min_share, gap_m)
-    return out
-
-
-def _detached_in(mine: np.ndarray, part_points: np.ndarray, origin: np.ndarray, voxel: float, reach_voxels: float,
-                 min_share: float, gap_m: float) -> np.ndarray:
-    """:func:`_detached` on a grid cropped round the part."""
-    pieces, n = ndimage.label(mine, structure=np.ones((3, 3, 3), bool))
-    if n <= 1:
-        return np.zeros(mine.shape, bool)
-    ijk = np.round((part_points - origin) / voxel).astype(np.int64)
-    ijk = ijk[np.all((ijk >= 0) & (ijk < np.array(mine.shape)), axis=1)]
-    gap, nearest = ndimage.distance_transform_edt(pieces == 0, return_indices=True)
-    at = tuple(ijk.T)
-    owner = np.where(gap[at] <= reach_voxels, pieces[tuple(nearest[:, ijk[:, 0], ijk[:, 1], ijk[:, 2]])], 0)
-    counts = np.bincount(owner, minlength=n + 1)[1:]
-    from_main = ndimage.distance_transform_edt(pieces != int(np.argmax(counts)) + 1) * voxel
-    near = ndimage.minimum(from_main, pieces, np.arange(1, n + 1))
-    stray = np.flatnonzero((counts < min_share * max(len(part_points), 1)) & (np.asarray(near) > gap_m)) + 1
-    return np.isin(pieces, stray)
-
-
 def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, voxel: float, whole, points: np.ndarray,
                 point_labels: np.ndarray, moving: dict[int, JointEstimate], cfg,
                 seen_empty: Callable[[int, np.ndarray], np.ndarray] | None = None,
@@ -161,9 +124,6 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
     coarse_labels = np.full(coarse.shape, -1, np.int64)
     coarse_labels[tuple(ijk.T)] = lab
     label_grid = np.repeat(np.repeat(np.repeat(coarse_labels, 2, 0), 2, 1), 2, 2)[:field.shape[0], :field.shape[1], :field.shape[2]]
-    # Before the drawers' sweep: the swept inside holds no proposal point, and is the drawer's by construction.
-    for k in moving:
-        label_grid[_detached(label_grid == k, field < 0, points[point_labels == k], origin, voxel)] = STATIC
     drawers = {k: j for k, j in moving.items() if j.type is JointType.PRISMATIC and abs(j.axis[2]) < DRAWER_MAX_SIN_TILT}
     if cfg.prismatic_sweep and drawers:
         depth_in = ndimage.distance_transform_edt(field < 0) * voxel
