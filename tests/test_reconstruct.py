@@ -140,9 +140,11 @@ def test_no_wall_where_carving_stopped_in_mid_air():
         assert (f[25, 12:30, 12:30] > 0).all()  # the hollow inside
 
 
-def test_drawer_is_split_from_its_carcass_and_mapped_back():
+def drawer_fixture():
+    """A carcass and a drawer front proud of it, pulled 8 cm out: (carcass, front, capture, points,
+    labels, joint)."""
     carcass = box((0.3, -0.2, 0.0), (0.6, 0.2, 0.3))
-    front = box((0.6, -0.18, 0.05), (0.62, 0.18, 0.25))  # a drawer front proud of the carcass
+    front = box((0.6, -0.18, 0.05), (0.62, 0.18, 0.25))
     delta = 0.08
     moved = front.copy()
     moved.apply_translation((delta, 0, 0))
@@ -151,6 +153,11 @@ def test_drawer_is_split_from_its_carcass_and_mapped_back():
     labels = np.where(points[:, 0] > 0.6 - 1e-3, 1, 0)
     joint = JointEstimate(type=JointType.PRISMATIC, axis=np.array([1.0, 0, 0]), origin=None, delta=delta,
                           residual=0.0, status=SolverStatus.CONVERGED)
+    return carcass, front, capture, points, labels, joint
+
+
+def test_drawer_is_split_from_its_carcass_and_mapped_back():
+    carcass, front, capture, points, labels, joint = drawer_fixture()
     rec = reconstruct(capture, points, labels, {1: joint}, CUT, cfg=ReconstructConfig(wall_thickness=None))
     assert set(rec.parts) == {0, 1}
     for mesh in rec.parts.values():
@@ -285,15 +292,6 @@ def test_a_surface_within_the_sensors_noise_of_where_the_pre_frame_saw_it_stays_
 def test_a_drawer_keeps_the_inside_it_sweeps():
     # Hollow carcass prior on: the drawer owns the unseen inside behind its front, swept against its
     # axis. That inside holds none of the drawer's proposal points and is the drawer's all the same.
-    carcass = box((0.3, -0.2, 0.0), (0.6, 0.2, 0.3))
-    front = box((0.6, -0.18, 0.05), (0.62, 0.18, 0.25))
-    delta = 0.08
-    moved = front.copy()
-    moved.apply_translation((delta, 0, 0))
-    capture = make_capture([carcass, front, FLOOR], [carcass, moved, FLOOR], [])
-    points = object_points(capture)
-    labels = np.where(points[:, 0] > 0.6 - 1e-3, 1, 0)
-    joint = JointEstimate(type=JointType.PRISMATIC, axis=np.array([1.0, 0, 0]), origin=None, delta=delta,
-                          residual=0.0, status=SolverStatus.CONVERGED)
+    _, _, capture, points, labels, joint = drawer_fixture()
     rec = reconstruct(capture, points, labels, {1: joint}, CUT)
     assert rec.parts[1].bounds[0, 0] < 0.45  # reaches well into the 30 cm deep carcass
