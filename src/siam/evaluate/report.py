@@ -195,19 +195,23 @@ def _concatenated(meshes: dict[int, object]) -> tuple[np.ndarray, np.ndarray]:
 def _surface_scores(parts: dict[str, object], whole, whole_a: np.ndarray, gt_whole: V.SurfaceSamples,
                     gt_meshes: dict[int, object], truth: dict[str, dict], samples: dict,
                     seen: tuple[np.ndarray, dict] | None) -> SurfaceScores:
-    """The sample-to-surface Chamfer distances, whole and per part, and split by what was seen."""
-    gt_mesh = _concatenated(gt_meshes)
-    whole_mesh = _faces(whole)
-    parts_mm = {link: M.surface_chamfer_mm(a, _faces(parts[link]), b.points, _concatenated(truth[link]))
-                for link, (a, b) in samples.items()}
-    split, split_parts = {}, {}
-    if seen is not None:
+    """The sample-to-surface Chamfer distances, whole and per part, and split by what was seen
+    (each mesh pair's distances computed once)."""
+    gt_mesh, whole_mesh = _concatenated(gt_meshes), _faces(whole)
+    truth_mesh = {link: _concatenated(truth[link]) for link in samples}
+    if seen is None:
+        split, split_parts = {}, {}
+        whole_mm = M.surface_chamfer_mm(whole_a, whole_mesh, gt_whole.points, gt_mesh)
+        parts_mm = {link: M.surface_chamfer_mm(a, _faces(parts[link]), b.points, truth_mesh[link])
+                    for link, (a, b) in samples.items()}
+    else:
         split = V.split_surface_chamfer(whole_a, whole_mesh, gt_whole.points, gt_mesh, seen[0])
-        split_parts = {link: V.split_surface_chamfer(a, _faces(parts[link]), b.points, _concatenated(truth[link]),
-                                                     seen[1][link])["visible"] for link, (a, b) in samples.items()}
+        split_parts = {link: V.split_surface_chamfer(a, _faces(parts[link]), b.points, truth_mesh[link], seen[1][link])
+                       for link, (a, b) in samples.items()}
+        whole_mm, parts_mm = split["all"], {link: v["all"] for link, v in split_parts.items()}
     clean = finite_or_none
-    return SurfaceScores(clean(M.surface_chamfer_mm(whole_a, whole_mesh, gt_whole.points, gt_mesh)), clean(parts_mm),
-                         clean(split.get("visible")), clean(split.get("hidden")), clean(split_parts),
+    return SurfaceScores(clean(whole_mm), clean(parts_mm), clean(split.get("visible")), clean(split.get("hidden")),
+                         clean({link: v["visible"] for link, v in split_parts.items()}),
                          clean(split.get("visible_truth_to_model")), clean(split.get("visible_model_to_truth")))
 
 

@@ -140,7 +140,7 @@ def split_surface_chamfer(model: np.ndarray, model_mesh: tuple[np.ndarray, np.nd
     Sides are split as :func:`split_chamfer` splits them (a model sample is on the side of its
     nearest ground-truth sample); the distances are to the other mesh's exact surface:
     ``{"visible", "hidden", "visible_truth_to_model", "visible_model_to_truth"}``, None where a
-    side has no samples.
+    side has no samples; and ``"all"``, both sides together (the unsplit surface Chamfer).
     """
     to_model = distances_to_mesh(truth, *model_mesh)
     to_truth = distances_to_mesh(model, *truth_mesh)
@@ -149,6 +149,7 @@ def split_surface_chamfer(model: np.ndarray, model_mesh: tuple[np.ndarray, np.nd
     for name, t_sel, m_sel in (("visible", seen, model_side), ("hidden", ~seen, ~model_side)):
         ok = t_sel.any() and m_sel.any()
         out[name] = float((to_model[t_sel].mean() + to_truth[m_sel].mean()) / 2 * 1000) if ok else None
+    out["all"] = float((to_model.mean() + to_truth.mean()) / 2 * 1000)
     out["visible_truth_to_model"] = float(to_model[seen].mean() * 1000) if seen.any() else None
     out["visible_model_to_truth"] = float(to_truth[model_side].mean() * 1000) if model_side.any() else None
     return out
