@@ -140,6 +140,58 @@ def test_no_wall_where_carving_stopped_in_mid_air():
         assert (f[25, 12:30, 12:30] > 0).all()  # the hollow inside
 
 
+def test_a_solid_no_frame_measured_is_dropped_however_large():
+    from siam.reconstruct.meshing import drop_unseen, hollow
+
+    # Two boxes of one field: the first seen (its front measured) and hollowed into a shell
+    # round an empty inside, the second unseen space that no observation touches (behind the
+    # object, where the rays ran out of range), a third of the first's volume.
+    v = 0.01
+    field = np.full((44, 30, 30), 1.0, np.float32)
+    field[4:24, 4:26, 4:26] = -1.0
+    field[30:38, 4:26, 8:22] = -1.0
+    measured = np.zeros(field.shape, bool)
+    measured[2:7, 4:26, 4:26] = True  # the first box's front band
+    shell = hollow(field, measured, v, 0.02, 2.0)
+    assert shell[14, 15, 15] > 0 and shell[34, 15, 15] > 0  # both hollow: the shell's inner surface is unmeasured
+    kept = drop_unseen(shell, measured, 0.02)
+    assert (kept[5, 5:25, 5:25] < 0).all() and (kept[14, 15, 15] > 0)  # the seen shell, still hollow
+    assert not (kept[28:, :, :] < 0).any()  # the unseen box is gone
+    assert (drop_unseen(shell, measured, 0.0) == shell).all()
+    # With nothing measured at all, the solid with the most measured surface (here: any) stays.
+    assert (drop_unseen(shell, np.zeros_like(measured), 0.02) < 0).any()
+
+
+def test_space_seen_past_after_the_motion_is_not_static():
+    from siam.reconstruct.meshing import mesh_from_field
+    from siam.reconstruct.split import split_parts
+
+    # A 30-voxel block under a 4-voxel lid; the post frame saw past the block's top 6 voxels (the
+    # space under an opened lid), but not past where the lid's motion carried them: they may be
+    # lid or empty, never static.
+    v = 0.01
+    field = np.full((40, 40, 48), 1.0, np.float32)
+    field[5:35, 5:35, 5:35] = -1.0
+    field[5:35, 5:35, 35:39] = -1.0  # the lid, directly on top
+    measured = np.zeros(field.shape, bool)
+    whole = mesh_from_field(field, np.zeros(3), v)
+    verts = np.asarray(whole.vertices)
+    points = verts[::7]
+    labels = np.where(points[:, 2] > 0.345, 1, 0)
+    joint = JointEstimate(type=JointType.REVOLUTE, axis=np.array([0.0, 1.0, 0.0]), origin=np.array([0.35, 0.2, 0.39]),
+                          delta=np.radians(40), residual=0.0, status=SolverStatus.CONVERGED)
+    not_static = np.zeros(field.shape, bool)
+    not_static[8:32, 8:32, 29:35] = True
+    cfg = ReconstructConfig(wall_thickness=None)
+    before, none = split_parts(field, measured, np.zeros(3), v, whole, points, labels, {1: joint}, cfg)
+    parts, unclaimed = split_parts(field, measured, np.zeros(3), v, whole, points, labels, {1: joint}, cfg,
+                                   not_static=not_static)
+    assert not none.any() and unclaimed.any() and not (unclaimed & ~not_static).any()
+    # The base loses the slab (what the lid claims within its reach is the lid's).
+    assert parts[0].volume < before[0].volume - 0.5 * unclaimed.sum() * v ** 3
+    assert parts[0].contains([[0.2, 0.2, 0.33]]).tolist() == [False] and before[0].contains([[0.2, 0.2, 0.33]]).tolist() == [True]
+
+
 def drawer_fixture():
     """A carcass and a drawer front proud of it, pulled 8 cm out: (carcass, front, capture, points,
     labels, joint)."""

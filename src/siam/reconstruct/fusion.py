@@ -29,7 +29,7 @@ from siam.config_check import check_config
 from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform
 from siam.reconstruct.colour import part_label_image, vertex_colours
-from siam.reconstruct.meshing import hollow, mesh_from_field
+from siam.reconstruct.meshing import drop_unseen, hollow, mesh_from_field
 from siam.reconstruct.split import split_parts
 from siam.registration import grasp_interval, position_at
 from siam.types import Capture, DepthCut, JointEstimate, JointType, RGBDFrame
@@ -44,7 +44,7 @@ class ReconstructConfig:
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"max_voxels", "mesh_vote_neighbours", "min_voxel",
                                                     "outlier_neighbours", "trunc_voxels"})
-    SHARES: ClassVar[frozenset[str]] = frozenset({"min_component_share"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"min_component_share", "min_evidence_share"})
 
     min_voxel: float = 0.004
     """Finest voxel; larger objects get larger voxels so the grid stays within max_voxels."""
@@ -99,6 +99,9 @@ class ReconstructConfig:
     run nearly the carcass's depth). A part lifting off upwards (a pot's lid) is not swept."""
     min_component_share: float = 0.02
     """Mesh pieces smaller than this share of a part's largest piece (by volume) are dropped."""
+    min_evidence_share: float = 0.02
+    """Solids with less than this share of their surface where a frame measured it are dropped:
+    unseen space that no observation touches (rays that ran out of range) is not object."""
     colour: bool = True
     """Colour the part meshes from the frames' RGB (``siam.reconstruct.colour``); off: no colours."""
 
@@ -300,7 +303,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     timing["tsdf"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    free = _carve(frames, g, pre_pts, pre_labels, bool(moving), cfg)
+    free, not_static = _carve(frames, g, pre_pts, pre_labels, bool(moving), cfg)
     timing["carve"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -319,10 +322,10 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
                 out |= _seen_past(f.frame, apply(f.motions[part], where), cfg)
         return out
 
-    parts = split_parts(field, measured, g.origin, g.voxel, solid, points, point_labels, moving, cfg, seen_empty,
-                        outside)
-    whole = mesh_from_field(hollow(field, measured, g.voxel, cfg.wall_thickness, cfg.trunc_voxels, outside),
-                            g.origin, g.voxel)
+    parts, unclaimed = split_parts(field, measured, g.origin, g.voxel, solid, points, point_labels, moving, cfg,
+                                   seen_empty, outside, not_static.reshape(g.shape))
+    shell = hollow(np.where(unclaimed, 1.0, field), measured, g.voxel, cfg.wall_thickness, cfg.trunc_voxels, outside)
+    whole = mesh_from_field(drop_unseen(shell, measured, cfg.min_evidence_share), g.origin, g.voxel)
     timing["split"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -473,15 +476,19 @@ def _fuse_tsdf(frames: list[_Frame], g: _Grid, pre: RGBDFrame, cut: DepthCut, cf
 
 
 def _carve(frames: list[_Frame], g: _Grid, pre_pts: np.ndarray, pre_labels: np.ndarray, any_moving: bool,
-           cfg: ReconstructConfig) -> np.ndarray:
-    """Space carving: every depth pixel proves the space in front of it empty (V bool).
+           cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Space carving: every depth pixel proves the space in front of it empty (V bool), and
+    which voxels cannot be static (V bool).
 
     Near a moving part's old place a frame taken after it moved proves a voxel empty only when
     it sees past both where the voxel is (no static surface there) and where each moving part's
     motion has carried it (no part surface either): the space a lid covered, seen from below
-    once it opened.
+    once it opened. Seeing past where the voxel is, but not past where the motion carried it,
+    proves only that it is not static: it is part (the lid's thickness) or empty (the box's
+    inside under the lid), which the camera cannot tell when it sees the opened lid's top.
     """
     free = np.zeros(len(g.points), bool)
+    not_static = np.zeros(len(g.points), bool)
     protected = np.zeros(g.shape, bool)
     if any_moving:
         seeds = np.zeros(g.shape, bool)
@@ -495,10 +502,11 @@ def _carve(frames: list[_Frame], g: _Grid, pre_pts: np.ndarray, pre_labels: np.n
         empty = _seen_past(f.frame, g.points[test], cfg)
         if f.moved:
             near = protected[test]
+            not_static[test[near & empty]] = True
             for M in f.motions.values():
                 empty[near] &= _seen_past(f.frame, apply(M, g.points[test[near]]), cfg)
         free[test[empty]] = True
-    return free
+    return free, not_static & ~free
 
 
 def _field(g: _Grid, free: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,

@@ -31,6 +31,28 @@ def hollow(field: np.ndarray, measured: np.ndarray, voxel: float, wall_thickness
     return out
 
 
+def drop_unseen(field: np.ndarray, measured: np.ndarray, min_share: float) -> np.ndarray:
+    """``field`` without the solids (connected ``field < 0``) no frame saw: under ``min_share`` of
+    their surface voxels measured, a solid is unseen space the hollow-shell walls closed (behind a
+    refrigerator, where the rays ran out of range), not the object. The solid with the most
+    measured surface always stays."""
+    solid = field < 0
+    labels, n = ndimage.label(solid)
+    if n <= 1 or min_share <= 0:
+        return field
+    surface = solid & ~ndimage.binary_erosion(solid)
+    index = np.arange(1, n + 1)
+    total = ndimage.sum_labels(surface, labels, index)
+    seen = ndimage.sum_labels(surface & measured, labels, index)
+    keep = seen >= min_share * np.maximum(total, 1)
+    keep[int(np.argmax(seen))] = True
+    if keep.all():
+        return field
+    out = field.copy()
+    out[solid & ~np.concatenate([[True], keep])[labels]] = 1.0
+    return out
+
+
 def mesh_from_field(field: np.ndarray, origin: np.ndarray, voxel: float):
     """Closed, outward-wound triangle mesh of ``field < 0`` (marching cubes on a padded copy)."""
     import trimesh

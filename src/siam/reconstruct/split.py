@@ -12,7 +12,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from siam.reconstruct.meshing import hollow, mesh_from_field
+from siam.reconstruct.meshing import drop_unseen, hollow, mesh_from_field
 from siam.types import JointEstimate, JointType
 
 STATIC = 0
@@ -108,11 +108,12 @@ def _largest_pieces(mesh, share: float):
 def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, voxel: float, whole, points: np.ndarray,
                 point_labels: np.ndarray, moving: dict[int, JointEstimate], cfg,
                 seen_empty: Callable[[int, np.ndarray], np.ndarray] | None = None,
-                outside: np.ndarray | None = None) -> dict[int, object]:
+                outside: np.ndarray | None = None, not_static: np.ndarray | None = None) -> tuple[dict[int, object], np.ndarray]:
     """Closed mesh per part (0 = static base, k = moving part) from the fused solid field
     (``measured``: voxels the TSDF observed; each part is hollowed on its own, its walls behind
     the observed surface, the extent's faces (``outside``, see ``meshing.hollow``) and the other
-    parts; ``seen_empty``: see ``voxel_labels``)."""
+    parts; ``seen_empty``: see ``voxel_labels``), and the voxels no part owns: those of
+    ``not_static`` (a frame after the motion saw past them) that no moving part claimed."""
 
     labels = [STATIC] + sorted(moving)
     vlab = vertex_labels(np.asarray(whole.vertices), points, point_labels, labels, cfg.mesh_vote_neighbours,
@@ -133,6 +134,8 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
             front = (label_grid == k) & ~deep
             label_grid[(label_grid == k) & deep] = STATIC
             label_grid[_swept(front, j.axis, origin, voxel, reach) & deep & (label_grid == STATIC)] = k
+    unclaimed = np.zeros(field.shape, bool) if not_static is None else (label_grid == STATIC) & not_static
+    label_grid[unclaimed] = -1
     parts = {}
     for p in labels:
         own = label_grid == p
@@ -151,10 +154,10 @@ def split_parts(field: np.ndarray, measured: np.ndarray, origin: np.ndarray, vox
         # Voids enclosed by the part are inside it (a closed drawer holds no observed cavity).
         filled = ndimage.binary_fill_holes(f < 0)
         f[filled & (f >= 0)] = -1.0
-        evidence = None if outside is None else outside[crop] | (~own[crop] & (field[crop] < 0))
-        mesh = mesh_from_field(hollow(f, measured[crop], voxel, cfg.wall_thickness, cfg.trunc_voxels, evidence),
-                               origin + lo * voxel, voxel)
+        evidence = None if outside is None else outside[crop] | (~own[crop] & ~unclaimed[crop] & (field[crop] < 0))
+        shell = hollow(f, measured[crop], voxel, cfg.wall_thickness, cfg.trunc_voxels, evidence)
+        mesh = mesh_from_field(drop_unseen(shell, measured[crop], cfg.min_evidence_share), origin + lo * voxel, voxel)
         parts[p] = _largest_pieces(mesh, cfg.min_component_share)
-    return parts
+    return parts, unclaimed
 
 
