@@ -36,9 +36,11 @@ def drop_unseen(field: np.ndarray, measured: np.ndarray, min_share: float) -> np
     their surface voxels measured, a solid is unseen space the hollow-shell walls closed (behind a
     refrigerator, where the rays ran out of range), not the object. The solid with the most
     measured surface always stays."""
+    if min_share <= 0:
+        return field
     solid = field < 0
     labels, n = ndimage.label(solid)
-    if n <= 1 or min_share <= 0:
+    if n <= 1:
         return field
     surface = solid & ~ndimage.binary_erosion(solid)
     index = np.arange(1, n + 1)
