@@ -5,6 +5,7 @@ import math
 import os
 import re
 import signal
+import sys
 import time
 
 import pytest
@@ -338,7 +339,7 @@ def _hang_in_gravity(channel):
     channel.start("load")
     channel.add(LOADED)
     channel.start("gravity")
-    time.sleep(60)
+    time.sleep(600)
 
 
 def _raise(channel):
@@ -363,12 +364,19 @@ def test_a_crash_in_the_engine_process_is_a_failed_row_naming_the_check():
 
 def test_a_hung_engine_process_is_killed_and_fails_the_check_it_was_in():
     start = time.monotonic()
-    # The limit covers the child's start-up (imports), which a busy machine slows to seconds.
-    rows = run_isolated("mujoco", _hang_in_gravity, timeout_s=8.0)
+    # The limit counts from the moment the child starts the target, so a busy machine's slow
+    # interpreter start-up does not eat into it; the child would sleep 600 s.
+    rows = run_isolated("mujoco", _hang_in_gravity, timeout_s=3.0)
     assert rows == [LOADED, CheckRow("mujoco", "gravity", False, None, "",
-                                     "engine process did not finish within 8 s (killed)")]
-    assert time.monotonic() - start < 40
+                                     "engine process did not finish within 3 s (killed)")]
+    assert time.monotonic() - start < 300
     assert run_isolated("mujoco", _finish, [LOADED], timeout_s=60.0) == [LOADED]  # a finished one is untouched
+
+
+def test_an_engine_process_that_does_not_start_in_time_is_killed(monkeypatch):
+    monkeypatch.setattr(sys.modules["siam.export.verify"], "STARTUP_LIMIT_S", 0.05)  # no interpreter starts that fast
+    rows = run_isolated("mujoco", _finish, [LOADED], timeout_s=0.0)
+    assert rows == [CheckRow("mujoco", "load", False, None, "", "engine process did not start within 0.05 s (killed)")]
 
 
 def test_the_engine_process_returns_rows_and_raises_what_it_raised():

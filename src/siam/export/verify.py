@@ -631,6 +631,9 @@ class _ChildTraceback(Exception):
 # The child is a fresh interpreter (``python -c``), not a fork: a fork would inherit this
 # process's threads and GL state, and multiprocessing's spawn would re-run the caller's script.
 _CHILD_CODE = "from siam.export.verify import _child_main; _child_main()"
+# Seconds an engine process may take to start (the interpreter and the imports ``target``
+# needs) before the limit of ``run_isolated``'s ``timeout_s`` begins.
+STARTUP_LIMIT_S = 300.0
 
 
 def run_isolated(engine: str, target: Callable[..., None], *args, timeout_s: float | None = None) -> list[CheckRow]:
@@ -646,8 +649,11 @@ def run_isolated(engine: str, target: Callable[..., None], *args, timeout_s: flo
         engine: the engine name the rows are for.
         target: a function picklable by reference, called as ``target(channel, *args)``.
         *args: picklable arguments.
-        timeout_s: wall-clock seconds the child may take; past them it is killed and the check
-            it was in fails ("did not finish within ... s"). None: no limit.
+        timeout_s: wall-clock seconds ``target`` may take; past them the child is killed and the
+            check it was in fails ("did not finish within ... s"). They count from the moment the
+            child has imported ``target`` and starts it: the interpreter's start-up, which a busy
+            machine slows to many seconds, has its own limit (``STARTUP_LIMIT_S``, or
+            ``timeout_s`` when longer). None: no limit.
 
     Returns:
         The rows, in the order reported.
@@ -658,9 +664,6 @@ def run_isolated(engine: str, target: Callable[..., None], *args, timeout_s: flo
     # sys.path first, as its own pickle: the child needs it to import ``target``'s module.
     payload = pickle.dumps(list(sys.path)) + pickle.dumps((target, args), protocol=pickle.HIGHEST_PROTOCOL)
     read_fd, write_fd = os.pipe()
-    rows: list[CheckRow] = []
-    check, outcome, hung = "load", None, False
-    deadline = None if timeout_s is None else time.monotonic() + timeout_s
     # Unbuffered: select() must see every report the child wrote, none held in a read-ahead buffer.
     with os.fdopen(read_fd, "rb", buffering=0) as reports:
         try:
@@ -672,36 +675,62 @@ def run_isolated(engine: str, target: Callable[..., None], *args, timeout_s: flo
             with contextlib.suppress(BrokenPipeError):  # a child that died before reading it
                 child.stdin.write(payload)
                 child.stdin.close()
-            while outcome is None:
-                if deadline is not None and not select.select([reports], [], [], max(0.0, deadline - time.monotonic()))[0]:
-                    hung = True
-                    break
-                try:
-                    kind, item = pickle.load(reports)
-                except (EOFError, pickle.UnpicklingError):
-                    break
-                if kind == "start":
-                    check = item
-                elif kind == "row":
-                    rows.append(item)
-                else:
-                    outcome = (kind, item)
-            if hung:
+            reader = _Reports(reports, timeout_s)
+            reader.read_all()
+            if reader.hung:
                 child.kill()
             child.wait()
         finally:
             if child.poll() is None:  # interrupted: take the engine down with us
                 child.kill()
                 child.wait()
-    if outcome is not None and outcome[0] == "error":
-        exc, text = outcome[1]
-        raise exc from _ChildTraceback(text)
-    if hung:
-        rows.append(CheckRow(engine, check, False, None, "", f"engine process did not finish within {timeout_s:g} s "
-                                                               "(killed)"))
-    elif outcome is None:
-        rows.append(CheckRow(engine, check, False, None, "", _death(child.returncode)))
-    return rows
+    return reader.rows_for(engine, child.returncode)
+
+
+class _Reports:
+    """The parent's end: reads the child's reports until it finishes, dies or runs out of time."""
+
+    def __init__(self, stream, timeout_s: float | None) -> None:
+        self._stream, self._timeout_s = stream, timeout_s
+        self.rows: list[CheckRow] = []
+        self.check, self.outcome, self.hung, self.ready = "load", None, False, False
+        self._deadline = None if timeout_s is None else time.monotonic() + max(timeout_s, STARTUP_LIMIT_S)
+
+    def read_all(self) -> None:
+        while self.outcome is None:
+            wait = None if self._deadline is None else max(0.0, self._deadline - time.monotonic())
+            if wait is not None and not select.select([self._stream], [], [], wait)[0]:
+                self.hung = True
+                return
+            try:
+                kind, item = pickle.load(self._stream)
+            except (EOFError, pickle.UnpicklingError):
+                return
+            if kind == "ready":  # start-up is over: the target's own limit begins
+                self.ready = True
+                self._deadline = None if self._timeout_s is None else time.monotonic() + self._timeout_s
+            elif kind == "start":
+                self.check = item
+            elif kind == "row":
+                self.rows.append(item)
+            else:
+                self.outcome = (kind, item)
+
+    def rows_for(self, engine: str, returncode: int) -> list[CheckRow]:
+        """The rows reported, plus a failed row for the check the child was in when it ended
+        unfinished; re-raises what the target raised."""
+        if self.outcome is not None and self.outcome[0] == "error":
+            exc, text = self.outcome[1]
+            raise exc from _ChildTraceback(text)
+        if self.hung and self.ready:
+            detail = f"engine process did not finish within {self._timeout_s:g} s (killed)"
+        elif self.hung:
+            detail = f"engine process did not start within {max(self._timeout_s, STARTUP_LIMIT_S):g} s (killed)"
+        elif self.outcome is None:
+            detail = _death(returncode)
+        else:
+            return self.rows
+        return [*self.rows, CheckRow(engine, self.check, False, None, "", detail)]
 
 
 def _death(returncode: int) -> str:
@@ -722,6 +751,7 @@ def _child_main() -> None:
     with os.fdopen(int(sys.argv[1]), "wb") as stream:
         channel = _PipeChannel(stream)
         target, args = pickle.load(stdin)
+        channel.send(("ready", None))
         try:
             target(channel, *args)
         except BaseException as exc:  # everything goes back to the parent, which re-raises it
