@@ -100,6 +100,30 @@ def test_screw_reads_translation_as_prismatic():
     assert np.allclose(rigid_fit(pts, np.tile([0.1, 0, 0], (50, 1))), T)
 
 
+def _turn_about(point, angle_deg):
+    """A rotation by ``angle_deg`` about the vertical line through ``point``."""
+    return joint_transform(JointType.REVOLUTE, np.array([0.0, 0.0, 1.0]), np.asarray(point, float), np.radians(angle_deg))
+
+
+def test_a_drawer_metres_away_travels_what_its_points_travel():
+    """A drawer 2.4 m from the world origin, pulled 0.19 m sideways (-y), its fit turning 1 degree
+    about the drawer itself: the translation of that transform is 42 mm longer along the pull than
+    the drawer's travel; the joint reads the travel."""
+    rng = np.random.default_rng(5)
+    centre, axis = np.array([2.4, 0.0, 0.6]), np.array([0.0, -1.0, 0.0])
+    box = centre + rng.uniform(-0.2, 0.2, (2000, 3)) * [1.0, 0.1, 0.4]  # a 0.4 x 0.04 x 0.16 m front
+    box[:, 1] = np.where(rng.random(2000) < 0.5, box[:, 1].min(), box[:, 1])  # a dense front face
+    T = _turn_about(centre, 1.0)
+    T[:3, 3] += 0.19 * axis
+    assert T[:3, 3] @ axis > 0.23  # the translation alone says 23 cm
+    s = screw_from_motion(T, box.mean(axis=0), 4.0)
+    assert s.type is JointType.PRISMATIC and s.delta == pytest.approx(0.19, abs=0.002)
+    assert M.axis_angle_error_deg(s.axis, axis) < 1.0
+    joint = JointEstimate(JointType.PRISMATIC, axis, None, 0.18, 0.0, SolverStatus.CONVERGED)  # the flow's, 1 cm short
+    refined, info = refine_joint(joint, box, apply(T, box), KinematicsConfig())
+    assert info["kept"] and refined.delta == pytest.approx(0.19, abs=0.003)
+
+
 def test_bad_inputs_raise():
     with pytest.raises(EstimationError, match="at least 6"):
         estimate_joint(np.zeros((3, 3)), np.zeros((3, 3)))

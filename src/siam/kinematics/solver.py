@@ -97,7 +97,7 @@ def rigid_fit(points: np.ndarray, flow: np.ndarray) -> np.ndarray:
 
 def screw_from_motion(T: np.ndarray, centroid: np.ndarray, min_rotation_deg: float) -> Screw:
     """Read a rigid motion as a revolute joint (axis through the point nearest ``centroid``) or,
-    when it barely rotates, as a prismatic one along its translation."""
+    when it barely rotates, as a prismatic one along the displacement of ``centroid``."""
     rotvec = Rotation.from_matrix(T[:3, :3]).as_rotvec()
     angle = float(np.linalg.norm(rotvec))
     t = T[:3, 3]
@@ -108,6 +108,9 @@ def screw_from_motion(T: np.ndarray, centroid: np.ndarray, min_rotation_deg: flo
         c = np.linalg.pinv(np.eye(3) - T[:3, :3]) @ (t - np.dot(n, t) * n)
         c = c + np.dot(centroid - c, n) * n
         return Screw(JointType.REVOLUTE, n, c, angle, np.degrees(angle))
+    # The travel is how far the part's own points go: the small rotation left in the motion
+    # turns it about the world origin, which puts t metres away from that for an object 2 m out.
+    t = T[:3, :3] @ centroid + t - centroid
     d = float(np.linalg.norm(t))
     n = t / d if d > 0 else np.array([1.0, 0.0, 0.0])
     return Screw(JointType.PRISMATIC, n, None, d, np.degrees(angle))
@@ -302,9 +305,11 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
         if screw.type is not JointType.REVOLUTE or axis @ joint.axis < 0.9:
             return joint, {"kept": False, "reason": "the fit stopped rotating about the estimated axis"}
     else:
-        # A drawer front is a plane ICP can slide along, sideways: only the travel is refined.
+        # A drawer front is a plane ICP can slide along, sideways: only the travel is refined,
+        # read from how far the fit carries the part's own points (a fit that also turns a
+        # little, about the world origin metres away, has a translation far from that).
         axis, origin = joint.axis, None
-        delta = float(T[:3, 3] @ axis)
+        delta = float((apply(T, centroid[None])[0] - centroid) @ axis)
     turn = axis_angle_error_deg(axis, joint.axis)
     shift = line_distance(origin, axis, joint.origin, joint.axis) if origin is not None else 0.0
     if turn > cfg.refine_max_turn_deg or shift > cfg.refine_max_shift_m or abs(delta - joint.delta) > 0.5 * joint.delta:
