@@ -140,6 +140,27 @@ def test_split_by_motion_separates_a_mixed_proposal():
     assert not any((m & moving).any() and (m & ~moving).sum() >= 20 for m in out.masks)
 
 
+def test_moved_points_no_proposal_holds_become_proposals_of_their_own():
+    """Two fronts side by side, the right one pulled: the network's only proposal is the left
+    front; the right front's moved points become one proposal, the left's few moved points none."""
+    from siam.perceive.segment import motion_groups
+    from siam.types import JointType, PartProposals
+
+    y, z = np.meshgrid(np.linspace(-0.4, 0.4, 40), np.linspace(0.0, 0.2, 10))
+    points = np.c_[np.zeros(y.size), y.ravel(), z.ravel()]
+    left, right = points[:, 1] < -0.01, points[:, 1] > 0.01
+    moving = right.copy()
+    moving[np.nonzero(left)[0][:5]] = True  # a few left points that flow noise called moving
+    semantic = np.where(right, 2, 0)
+    semantic[np.nonzero(right)[0][:10]] = 1  # the network unsure of the type on some points
+    props = PartProposals(left[None], [JointType.PRISMATIC], np.array([0.4]))
+    cfg = ProposalConfig(min_proposal_points=20)
+    (mask, jtype), = motion_groups(props, points, moving, semantic, cfg)
+    assert (mask == right).all() and jtype is JointType.PRISMATIC
+    held = PartProposals(np.stack([left, right]), [JointType.PRISMATIC] * 2, np.array([0.4, 0.3]))
+    assert motion_groups(held, points, moving, semantic, cfg) == []  # the network found it: nothing added
+
+
 def test_a_part_moving_straight_at_the_camera_is_seen_moving():
     """A drawer front pulled straight towards a camera on its axis leaves nothing the post camera
     sees past (only points arrive): one-sided evidence still gives the motion."""

@@ -264,6 +264,14 @@ class Segmenter:
         scores = self.net_.score_proposals(feats[0], torch.as_tensor(masks)).numpy().astype(np.float64)
         return PartProposals(masks, [CLASS_TYPES[g[1]] for g in groups], scores), semantic
 
+    @torch.no_grad()
+    def score(self, flow: SceneFlow, masks: np.ndarray) -> np.ndarray:
+        """The network's scores in [0, 1] of K proposals (K x N bool masks over ``flow.points``)."""
+        self._check()
+        feats, _, _ = self.net_(torch.as_tensor(flow.points, dtype=torch.float32)[None],
+                                torch.as_tensor(flow.flow, dtype=torch.float32)[None])
+        return self.net_.score_proposals(feats[0], torch.as_tensor(masks)).numpy().astype(np.float64)
+
 
 def split_by_motion(proposals: PartProposals, moving: np.ndarray, min_points: int, min_share: float = 0.25) -> PartProposals:
     """Split proposals that mix points which followed the observed motion with points which did
@@ -287,3 +295,40 @@ def split_by_motion(proposals: PartProposals, moving: np.ndarray, min_points: in
     if not masks:
         return proposals
     return PartProposals(np.stack(masks), semantic, np.asarray(scores, float))
+
+
+def motion_groups(proposals: PartProposals, points: np.ndarray, moving: np.ndarray, semantic: np.ndarray,
+                  cfg: ProposalConfig, min_share: float = 0.5) -> list[tuple[np.ndarray, JointType]]:
+    """Connected groups of points that followed the observed motion and that no proposal holds.
+
+    The network can miss a part the robot moved (its offsets pointing at a neighbour's centre
+    scatter the part's points into groups too small to keep), yet points that moved together are
+    a part: that is the motion half of motion-and-geometry segmentation. A proposal holds its
+    points when at least ``min_share`` of them moved. Points are connected within the clustering
+    ball (``cfg``); a group needs ``cfg.min_proposal_points``. Its type is the movable class most
+    of its points have in ``semantic`` (kinematic induction decides it from the motion anyway).
+
+    Returns:
+        ``(mask, joint type)`` of each group.
+    """
+    held = np.zeros(len(points), bool)
+    for m in proposals.masks:
+        if m.any() and moving[m].mean() >= min_share:
+            held |= m
+    idx = np.nonzero(moving & ~held)[0]
+    if len(idx) < cfg.min_proposal_points:
+        return []
+    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+    radius = max(cfg.ball_radius, cfg.ball_spacing * spacing)
+    pairs = cKDTree(points[idx]).query_pairs(radius, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(idx), len(idx)))
+    _, comp = connected_components(graph, directed=False)
+    out = []
+    for k in np.unique(comp):
+        members = idx[comp == k]
+        if len(members) >= cfg.min_proposal_points:
+            mask = np.zeros(len(points), bool)
+            mask[members] = True
+            votes = {c: int((semantic[members] == c).sum()) for c in CLASS_TYPES}
+            out.append((mask, CLASS_TYPES[max(votes, key=votes.get)]))
+    return out

@@ -15,7 +15,7 @@ from siam.errors import InvalidInputError, NoMotionError
 from siam.outputs import config_doc
 from siam.perceive.cloud import CloudConfig, ObjectCloud, object_cloud
 from siam.perceive.flow import FlowConfig, FlowEstimate, estimate_flow
-from siam.perceive.segment import ProposalConfig, Segmenter, split_by_motion
+from siam.perceive.segment import ProposalConfig, Segmenter, motion_groups, split_by_motion
 from siam.truth import true_flow, true_instances
 from siam.types import Capture, GroundTruth, PartProposals, SceneFlow, SolverStatus
 
@@ -32,6 +32,9 @@ class SegmentConfig:
     ships, siam/weights/segmenter.pt)."""
     split_by_motion: bool = True
     """Split a proposal whose points partly moved and partly did not (one rigid part cannot)."""
+    motion_proposals: bool = True
+    """Points that followed the observed motion and that no proposal holds become proposals of
+    their own, one per connected group (the network missed the part the robot moved)."""
     proposals: ProposalConfig = ProposalConfig()
 
     def __post_init__(self) -> None:
@@ -124,9 +127,16 @@ def _propose(cfg: PerceiveConfig, points: np.ndarray, flow: np.ndarray, point_mo
         return PartProposals(np.stack([m for _, m, _ in inst]) if inst else np.zeros((0, len(points)), bool),
                              [jt for _, _, jt in inst], np.ones(len(inst)))
     segmenter = _segmenter(cfg.segment)
-    proposals, _ = segmenter.predict(SceneFlow(points=points, flow=flow))
+    scene = SceneFlow(points=points, flow=flow)
+    proposals, semantic = segmenter.predict(scene)
     if cfg.segment.split_by_motion:
         proposals = split_by_motion(proposals, point_moving, segmenter.cfg.proposals.min_proposal_points)
+    groups = motion_groups(proposals, points, point_moving, semantic, segmenter.cfg.proposals) \
+        if cfg.segment.motion_proposals else []
+    if groups:
+        masks = np.stack([m for m, _ in groups])
+        proposals = PartProposals(np.concatenate([proposals.masks, masks]), [*proposals.semantic, *(t for _, t in groups)],
+                                  np.concatenate([proposals.scores, segmenter.score(scene, masks)]))
     return proposals
 
 
