@@ -5,6 +5,7 @@ import pytest
 import trimesh
 
 from siam.evaluate.metrics import chamfer_distance_mm
+from siam.geometry import joint_transform
 from siam.kinematics.parts import part_labels, same_motion
 from siam.perceive.cloud import CloudConfig
 from siam.reconstruct import ReconstructConfig, reconstruct
@@ -59,8 +60,8 @@ def frame(meshes, T, t=0.0) -> RGBDFrame:
                      K=K, t=t)
 
 
-def make_capture(pre_meshes, post_meshes, view_meshes_poses, grasp_point=(0.6, 0.0, 0.2)) -> Capture:
-    T = look_at(np.array([1.2, -0.5, 0.9]), [0.45, 0.0, 0.15])
+def make_capture(pre_meshes, post_meshes, view_meshes_poses, grasp_point=(0.6, 0.0, 0.2), T=None) -> Capture:
+    T = look_at(np.array([1.2, -0.5, 0.9]), [0.45, 0.0, 0.15]) if T is None else T
     views = [frame(m, Tv, t=1.0 + i) for i, (m, Tv) in enumerate(view_meshes_poses)]
     n = 5
     trajectory = EETrajectory(t=np.linspace(0, 10, n), positions=np.tile([1.5, 0.0, 1.0], (n, 1)),
@@ -347,3 +348,33 @@ def test_a_drawer_keeps_the_inside_it_sweeps():
     _, _, capture, points, labels, joint = drawer_fixture()
     rec = reconstruct(capture, points, labels, {1: joint}, CUT)
     assert rec.parts[1].bounds[0, 0] < 0.45  # reaches well into the 30 cm deep carcass
+
+
+def test_a_cavity_the_pre_frame_never_saw_behind_is_kept():
+    """An oven-like carcass seen level from the front: before, only its closed door; after the door
+    swings open, the back wall 0.4 m behind it. The post cloud bounds the object too, so the back
+    wall is not cut away as lying outside the pre cloud's box."""
+    from siam.perceive.cloud import object_cloud
+
+    carcass = [box((0.0, -0.2, 0.0), (0.02, 0.2, 0.3)), box((0.0, -0.2, 0.0), (0.4, -0.18, 0.3)),
+               box((0.0, 0.18, 0.0), (0.4, 0.2, 0.3)), box((0.0, -0.2, 0.0), (0.4, 0.2, 0.02)),
+               box((0.0, -0.2, 0.28), (0.4, 0.2, 0.3))]
+    door = box((0.4, -0.2, 0.0), (0.42, 0.2, 0.3))
+    axis, origin, angle = np.array([0.0, 0.0, 1.0]), np.array([0.42, -0.2, 0.0]), np.radians(-80.0)
+    opened = door.copy().apply_transform(joint_transform(JointType.REVOLUTE, axis, origin, angle))
+    T = look_at(np.array([1.4, 0.05, 0.15]), [0.0, 0.0, 0.15])  # level with the cavity: no top in view
+    capture = make_capture([*carcass, door, FLOOR], [*carcass, opened, FLOOR], [], grasp_point=(0.42, 0.15, 0.15), T=T)
+    points = object_points(capture)
+    assert points[:, 0].min() > 0.39  # the pre frame saw the door alone
+    labels = np.ones(len(points), np.int64)
+    joint = JointEstimate(JointType.REVOLUTE, axis, origin, angle, 0.0, SolverStatus.CONVERGED)
+    post_points = object_cloud(capture.post).dense.points
+    cfg = ReconstructConfig(wall_thickness=None)
+
+    def back_wall_hit(rec) -> float:
+        hits, _, _ = rec.parts[0].ray.intersects_location([T[:3, 3]], [[-1.0, -0.05 / 1.4, 0.0]])
+        return float(hits[:, 0].min()) if len(hits) else np.inf  # the deepest surface along the ray
+
+    assert back_wall_hit(reconstruct(capture, points, labels, {1: joint}, CUT, cfg)) > 0.1  # no back wall
+    rec = reconstruct(capture, points, labels, {1: joint}, CUT, cfg, post_points=post_points)
+    assert back_wall_hit(rec) == pytest.approx(0.0, abs=0.012)  # the wall's back face, at x = 0

@@ -276,7 +276,8 @@ def _below_observed(points: np.ndarray, grid: np.ndarray, lo_idx: np.ndarray, sh
 
 
 def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints: dict[int, JointEstimate],
-                cut: DepthCut, cfg: ReconstructConfig = ReconstructConfig()) -> Reconstruction:
+                cut: DepthCut, cfg: ReconstructConfig = ReconstructConfig(),
+                post_points: np.ndarray | None = None) -> Reconstruction:
     """Closed whole-object and per-part meshes of one capture.
 
     Args:
@@ -285,6 +286,9 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
         point_labels: N part labels of ``points``: 0 static, k a moving part (``part_labels``).
         joints: moving part -> its estimated joint (world frame).
         cut: which depth readings are object (the cut perception made).
+        post_points: the post-interaction object cloud (world), whose surfaces count as the
+            object too: an oven's back wall seen through its opened door lies 0.6 m behind
+            anything the pre frame saw (None: the pre cloud alone bounds the object).
 
     Raises:
         EstimationError: nothing to reconstruct (no occupied voxel).
@@ -294,7 +298,8 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     t = time.perf_counter()
     moving = {k: j for k, j in joints.items() if np.any(point_labels == k)}
     frames = _frames_in_motion(capture, points, point_labels, moving, cfg, notes)
-    pre_pts, pre_labels = _segment_frames(frames, capture, points, point_labels, cut, cfg)
+    extent = points if post_points is None or not len(post_points) else np.vstack([points, post_points])
+    pre_pts, pre_labels = _segment_frames(frames, capture, points, point_labels, cut, cfg, extent)
     timing["segment_frames"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -380,11 +385,12 @@ def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.nda
 
 
 def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, point_labels: np.ndarray,
-                    cut: DepthCut, cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Cut each frame's object points and label them by part, against reference surfaces: the
-    dense pre cloud, each point labelled like its nearest sampled point (returned)."""
+                    cut: DepthCut, cfg: ReconstructConfig, extent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cut each frame's object points (within a margin of the box round ``extent``, the object
+    clouds) and label them by part, against reference surfaces: the dense pre cloud, each point
+    labelled like its nearest sampled point (returned)."""
     pre = capture.pre
-    loose = _upright_box(points, cut.floor_z, pre.T_world_cam[:3, 3], cfg.frame_margin)
+    loose = _upright_box(extent, cut.floor_z, pre.T_world_cam[:3, 3], cfg.frame_margin)
     for f in frames:
         gripper = None
         if capture.trajectory is not None and f.name.startswith("view"):
@@ -515,7 +521,7 @@ def _field(g: _Grid, free: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,
 
     Measured TSDF where observed; elsewhere occupied unless carved, smoothed over a voxel so
     unseen faces come out flat rather than stair-stepped; cut to the extent box by its signed
-    distance; the floor band (removed from the clouds) continues the column above it; small
+    distance (measured voxels a truncation band beyond it); the floor band (removed from the clouds) continues the column above it; small
     closed pockets filled.
 
     Raises:
@@ -532,7 +538,11 @@ def _field(g: _Grid, free: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,
     field[measured] = observed_tsdf[measured]
     q = g.box.local(g.points)
     box_sdf = np.max(np.maximum(g.box.lo - q, q - g.box.hi), axis=1).reshape(shape)  # > 0 outside (inexact near edges)
-    field = np.maximum(field, np.clip(box_sdf / (cfg.trunc_voxels * voxel), -1.0, 1.0))
+    # A surface seen from inside the object (a back wall through an opened door) is the farthest
+    # thing observed and the box ends on it: measured voxels are cut a truncation band further
+    # out, so the wall keeps the thickness the TSDF gives it behind its surface.
+    trunc = cfg.trunc_voxels * voxel
+    field = np.maximum(field, np.clip((box_sdf - np.where(measured, trunc, 0.0)) / trunc, -1.0, 1.0))
     if not (field < 0).any():
         raise EstimationError("reconstruction: no occupied voxel; the object was not observed")
     _fill_small_pockets(field, voxel, cfg)

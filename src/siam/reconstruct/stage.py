@@ -20,7 +20,8 @@ def run(capture: Capture, perception: Perception, kinematics: KinematicModel, cf
         EstimationError: nothing to reconstruct (no occupied voxel).
     """
     t = time.perf_counter()
-    recon = reconstruct(capture, perception.points, kinematics.part_labels, kinematics.part_joints, perception.cut, cfg)
+    recon = reconstruct(capture, perception.points, kinematics.part_labels, kinematics.part_joints, perception.cut, cfg,
+                        post_points=perception.dense_post)
     return replace(recon, timing_s=recon.timing_s | {"total": time.perf_counter() - t}, config=config_of(capture, cfg))
 
 
