@@ -352,8 +352,9 @@ def test_a_drawer_keeps_the_inside_it_sweeps():
 
 def test_a_cavity_the_pre_frame_never_saw_behind_is_kept():
     """An oven-like carcass seen level from the front: before, only its closed door; after the door
-    swings open, the back wall 0.4 m behind it. The post cloud bounds the object too, so the back
-    wall is not cut away as lying outside the pre cloud's box."""
+    swings open, the back wall 0.4 m behind it. The surfaces the motion revealed bound the object
+    too, a wall's thickness behind them, so the back wall is not cut away as lying outside the
+    pre cloud's box."""
     from siam.perceive.cloud import object_cloud
 
     carcass = [box((0.0, -0.2, 0.0), (0.02, 0.2, 0.3)), box((0.0, -0.2, 0.0), (0.4, -0.18, 0.3)),
@@ -369,7 +370,7 @@ def test_a_cavity_the_pre_frame_never_saw_behind_is_kept():
     labels = np.ones(len(points), np.int64)
     joint = JointEstimate(JointType.REVOLUTE, axis, origin, angle, 0.0, SolverStatus.CONVERGED)
     post_points = object_cloud(capture.post).dense.points
-    cfg = ReconstructConfig(wall_thickness=None)
+    cfg = ReconstructConfig()  # 2 cm walls
 
     def back_wall_hit(rec) -> float:
         hits, _, _ = rec.parts[0].ray.intersects_location([T[:3, 3]], [[-1.0, -0.05 / 1.4, 0.0]])
@@ -377,4 +378,4 @@ def test_a_cavity_the_pre_frame_never_saw_behind_is_kept():
 
     assert back_wall_hit(reconstruct(capture, points, labels, {1: joint}, CUT, cfg)) > 0.1  # no back wall
     rec = reconstruct(capture, points, labels, {1: joint}, CUT, cfg, post_points=post_points)
-    assert back_wall_hit(rec) == pytest.approx(0.0, abs=0.012)  # the wall's back face, at x = 0
+    assert back_wall_hit(rec) == pytest.approx(0.0, abs=0.006)  # a wall's thickness behind its inside face

@@ -286,9 +286,10 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
         point_labels: N part labels of ``points``: 0 static, k a moving part (``part_labels``).
         joints: moving part -> its estimated joint (world frame).
         cut: which depth readings are object (the cut perception made).
-        post_points: the post-interaction object cloud (world), whose surfaces count as the
-            object too: an oven's back wall seen through its opened door lies 0.6 m behind
-            anything the pre frame saw (None: the pre cloud alone bounds the object).
+        post_points: the post-interaction object cloud (world); the surfaces in it that the
+            motion revealed bound the object too, a wall's thickness behind them (an oven's
+            back wall, seen through its opened door, lies 0.6 m behind anything the pre frame
+            saw; None: the pre cloud alone bounds the object).
 
     Raises:
         EstimationError: nothing to reconstruct (no occupied voxel).
@@ -298,12 +299,13 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     t = time.perf_counter()
     moving = {k: j for k, j in joints.items() if np.any(point_labels == k)}
     frames = _frames_in_motion(capture, points, point_labels, moving, cfg, notes)
-    extent = points if post_points is None or not len(post_points) else np.vstack([points, post_points])
-    pre_pts, pre_labels = _segment_frames(frames, capture, points, point_labels, cut, cfg, extent)
+    revealed, behind = _revealed_walls(post_points, capture.pre, capture.post, cfg)
+    pre_pts, pre_labels = _segment_frames(frames, capture, points, point_labels, cut, cfg,
+                                          np.vstack([points, revealed, behind]))
     timing["segment_frames"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    g = _extent_grid(frames, moving, capture.pre, cut, cfg)
+    g = _extent_grid(frames, moving, capture.pre, cut, cfg, behind)
     observed_tsdf = _fuse_tsdf(frames, g, capture.pre, cut, cfg)
     timing["tsdf"] = time.perf_counter() - t
 
@@ -384,6 +386,24 @@ def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.nda
     return frames
 
 
+def _revealed_walls(post_points: np.ndarray | None, pre: RGBDFrame, post: RGBDFrame,
+                    cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The post points the motion revealed inside the object, and where the wall behind them ends.
+
+    A post point the pre camera saw something in front of (an oven's back wall behind the closed
+    door) is the object's inside, and a wall seen from the inside has its thickness
+    (``cfg.wall_thickness``) behind it, along the post camera's ray. A post point where the pre
+    camera saw past (an opened lid standing in what was free space) or saw nothing is neither.
+    """
+    if post_points is None or not len(post_points):
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    seen, _ = observed_depth(pre, post_points, np.linalg.inv(pre.T_world_cam))
+    revealed = post_points[(seen > 0) & ~_seen_past(pre, post_points, cfg)]
+    ray = revealed - post.T_world_cam[:3, 3]
+    ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
+    return revealed, revealed + (cfg.wall_thickness or 0.0) * ray
+
+
 def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, point_labels: np.ndarray,
                     cut: DepthCut, cfg: ReconstructConfig, extent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Cut each frame's object points (within a margin of the box round ``extent``, the object
@@ -419,11 +439,12 @@ class _Grid:
 
 
 def _extent_grid(frames: list[_Frame], moving: dict[int, JointEstimate], pre: RGBDFrame, cut: DepthCut,
-                 cfg: ReconstructConfig) -> _Grid:
+                 cfg: ReconstructConfig, behind: np.ndarray) -> _Grid:
     """The observed extent in the pre-interaction configuration (pre and post points, post part
-    points mapped back) and the grid round it."""
+    points mapped back, and ``behind``: where the walls the motion revealed end) and the grid
+    round it."""
     post = frames[1]
-    back = [frames[0].points, post.points[post.labels == STATIC]]
+    back = [frames[0].points, post.points[post.labels == STATIC], behind]
     back += [apply(np.linalg.inv(post.motions[k]), post.points[post.labels == k]) for k in moving]
     back = np.vstack(back)
     # Stray points (depth edges, a mislabelled sliver) must not stretch the extent: keep points
@@ -521,7 +542,7 @@ def _field(g: _Grid, free: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,
 
     Measured TSDF where observed; elsewhere occupied unless carved, smoothed over a voxel so
     unseen faces come out flat rather than stair-stepped; cut to the extent box by its signed
-    distance (measured voxels a truncation band beyond it); the floor band (removed from the clouds) continues the column above it; small
+    distance; the floor band (removed from the clouds) continues the column above it; small
     closed pockets filled.
 
     Raises:
@@ -538,11 +559,7 @@ def _field(g: _Grid, free: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,
     field[measured] = observed_tsdf[measured]
     q = g.box.local(g.points)
     box_sdf = np.max(np.maximum(g.box.lo - q, q - g.box.hi), axis=1).reshape(shape)  # > 0 outside (inexact near edges)
-    # A surface seen from inside the object (a back wall through an opened door) is the farthest
-    # thing observed and the box ends on it: measured voxels are cut a truncation band further
-    # out, so the wall keeps the thickness the TSDF gives it behind its surface.
-    trunc = cfg.trunc_voxels * voxel
-    field = np.maximum(field, np.clip((box_sdf - np.where(measured, trunc, 0.0)) / trunc, -1.0, 1.0))
+    field = np.maximum(field, np.clip(box_sdf / (cfg.trunc_voxels * voxel), -1.0, 1.0))
     if not (field < 0).any():
         raise EstimationError("reconstruction: no occupied voxel; the object was not observed")
     _fill_small_pockets(field, voxel, cfg)
