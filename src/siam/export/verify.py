@@ -203,8 +203,8 @@ class VerifyConfig:
     crop_margin_m: float = 0.05
     """The replay compares points inside the observed cloud's bounding box grown by this, metres."""
     engine_timeout_s: float = 600.0
-    """Wall-clock seconds one engine's checks may take; past them the engine counts as hung and
-    its check fails."""
+    """Wall-clock seconds one engine's checks may take, from when its process has started (the
+    start-up has its own 300 s); past them the engine counts as hung and its check fails."""
 
     def __post_init__(self) -> None:
         _check_config(self)
