@@ -694,7 +694,8 @@ class _Reports:
         self._stream, self._timeout_s = stream, timeout_s
         self.rows: list[CheckRow] = []
         self.check, self.outcome, self.hung, self.ready = "load", None, False, False
-        self._deadline = None if timeout_s is None else time.monotonic() + max(timeout_s, STARTUP_LIMIT_S)
+        self._startup_s = None if timeout_s is None else max(timeout_s, STARTUP_LIMIT_S)
+        self._deadline = None if timeout_s is None else time.monotonic() + self._startup_s
 
     def read_all(self) -> None:
         while self.outcome is None:
@@ -725,7 +726,7 @@ class _Reports:
         if self.hung and self.ready:
             detail = f"engine process did not finish within {self._timeout_s:g} s (killed)"
         elif self.hung:
-            detail = f"engine process did not start within {max(self._timeout_s, STARTUP_LIMIT_S):g} s (killed)"
+            detail = f"engine process did not start within {self._startup_s:g} s (killed)"
         elif self.outcome is None:
             detail = _death(returncode)
         else:

@@ -162,6 +162,13 @@ def offset_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -
 # --- clustering -----------------------------------------------------------------------------
 
 
+def _ball_radius(points: np.ndarray, cfg: ProposalConfig) -> float:
+    """The clustering ball: ``cfg.ball_radius``, or ``cfg.ball_spacing`` times the cloud's median
+    point spacing where that is larger."""
+    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1])) if len(points) > 1 else 0.0
+    return max(cfg.ball_radius, cfg.ball_spacing * spacing)
+
+
 def cluster_proposals(points: np.ndarray, flow: np.ndarray, semantic: np.ndarray, offsets: np.ndarray,
                       cfg: ProposalConfig) -> list[tuple[np.ndarray, int]]:
     """Ball query on offset-shifted points within each movable class, filtered by flow agreement;
@@ -172,8 +179,7 @@ def cluster_proposals(points: np.ndarray, flow: np.ndarray, semantic: np.ndarray
     """
     out = []
     shifted = points + offsets
-    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1])) if len(points) > 1 else 0.0
-    radius = max(cfg.ball_radius, cfg.ball_spacing * spacing)
+    radius = _ball_radius(points, cfg)
     length_diff = cfg.max_flow_length_diff * radius / cfg.ball_radius
     f_len = np.linalg.norm(flow, axis=1)
     cos_max = np.cos(np.radians(cfg.max_flow_angle_deg))
@@ -318,9 +324,7 @@ def motion_groups(proposals: PartProposals, points: np.ndarray, moving: np.ndarr
     idx = np.nonzero(moving & ~held)[0]
     if len(idx) < cfg.min_proposal_points:
         return []
-    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
-    radius = max(cfg.ball_radius, cfg.ball_spacing * spacing)
-    pairs = cKDTree(points[idx]).query_pairs(radius, output_type="ndarray")
+    pairs = cKDTree(points[idx]).query_pairs(_ball_radius(points, cfg), output_type="ndarray")
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(idx), len(idx)))
     _, comp = connected_components(graph, directed=False)
     out = []

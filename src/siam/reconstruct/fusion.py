@@ -253,7 +253,13 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
 def _seen_past(frame: RGBDFrame, where: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
     """Which points the frame's camera saw past (a depth reading beyond them by the carve margin)."""
     seen, z = observed_depth(frame, where, np.linalg.inv(frame.T_world_cam))
-    return (seen > 0) & (z < seen - (cfg.carve_margin + cfg.carve_margin_per_m2 * seen ** 2))
+    return (seen > 0) & (z < seen - _carve_margin(seen, cfg))
+
+
+def _carve_margin(seen: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
+    """How far (m) in front of a depth reading a point must lie to count as seen past: the
+    sensor's noise at that range."""
+    return cfg.carve_margin + cfg.carve_margin_per_m2 * seen ** 2
 
 
 def _voxel_index(points: np.ndarray, lo_idx: np.ndarray, shape: tuple, voxel: float) -> tuple[np.ndarray, np.ndarray]:
@@ -397,8 +403,8 @@ def _revealed_walls(post_points: np.ndarray | None, pre: RGBDFrame, post: RGBDFr
     """
     if post_points is None or not len(post_points):
         return np.zeros((0, 3)), np.zeros((0, 3))
-    seen, _ = observed_depth(pre, post_points, np.linalg.inv(pre.T_world_cam))
-    revealed = post_points[(seen > 0) & ~_seen_past(pre, post_points, cfg)]
+    seen, z = observed_depth(pre, post_points, np.linalg.inv(pre.T_world_cam))
+    revealed = post_points[(seen > 0) & (z >= seen - _carve_margin(seen, cfg))]
     ray = revealed - post.T_world_cam[:3, 3]
     ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
     return revealed, revealed + (cfg.wall_thickness or 0.0) * ray
