@@ -379,3 +379,29 @@ def test_a_cavity_the_pre_frame_never_saw_behind_is_kept():
     assert back_wall_hit(reconstruct(capture, points, labels, {1: joint}, CUT, cfg)) > 0.1  # no back wall
     rec = reconstruct(capture, points, labels, {1: joint}, CUT, cfg, post_points=post_points)
     assert back_wall_hit(rec) == pytest.approx(0.0, abs=0.006)  # a wall's thickness behind its inside face
+
+
+def test_a_revealed_wall_ends_where_the_pre_frame_saw_the_outside():
+    """A thin-walled carcass (6 mm panels) seen from above: the pre frame saw its top, which reaches
+    the back. The back wall's inside, revealed through the opened door, gets no wall past the box
+    the pre cloud already bounds: the model's back stays at the true back, not 2 cm behind the
+    inside face."""
+    from siam.perceive.cloud import object_cloud
+
+    t = 0.006
+    carcass = [box((0.0, -0.2, 0.0), (t, 0.2, 0.3)), box((0.0, -0.2, 0.0), (0.4, -0.2 + t, 0.3)),
+               box((0.0, 0.2 - t, 0.0), (0.4, 0.2, 0.3)), box((0.0, -0.2, 0.0), (0.4, 0.2, t)),
+               box((0.0, -0.2, 0.3 - t), (0.4, 0.2, 0.3))]
+    door = box((0.4, -0.2, 0.0), (0.4 + t, 0.2, 0.3))
+    axis, origin, angle = np.array([0.0, 0.0, 1.0]), np.array([0.4 + t, -0.2, 0.0]), np.radians(-80.0)
+    opened = door.copy().apply_transform(joint_transform(JointType.REVOLUTE, axis, origin, angle))
+    T = look_at(np.array([1.2, 0.05, 0.7]), [0.2, 0.0, 0.15])  # from above: the top is in view
+    capture = make_capture([*carcass, door, FLOOR], [*carcass, opened, FLOOR], [], grasp_point=(0.4 + t, 0.15, 0.15), T=T)
+    points = object_points(capture)
+    labels = np.where(points[:, 0] > 0.39, 1, 0)
+    joint = JointEstimate(JointType.REVOLUTE, axis, origin, angle, 0.0, SolverStatus.CONVERGED)
+    post_points = object_cloud(capture.post).dense.points
+    seen_back = post_points[post_points[:, 0] < 0.02]
+    assert len(seen_back) > 50  # the back wall's inside was revealed through the opening
+    rec = reconstruct(capture, points, labels, {1: joint}, CUT, ReconstructConfig(), post_points=post_points)
+    assert rec.whole.bounds[0, 0] > -0.007  # the true back is at x = 0 (a 2 cm wall behind the inside face: -0.020)

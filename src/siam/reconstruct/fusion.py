@@ -305,7 +305,8 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     t = time.perf_counter()
     moving = {k: j for k, j in joints.items() if np.any(point_labels == k)}
     frames = _frames_in_motion(capture, points, point_labels, moving, cfg, notes)
-    revealed, behind = _revealed_walls(post_points, capture.pre, capture.post, cfg)
+    pre_box = _upright_box(points, cut.floor_z, capture.pre.T_world_cam[:3, 3], cfg.extent_margin)
+    revealed, behind = _revealed_walls(post_points, capture.pre, capture.post, pre_box, cfg)
     pre_pts, pre_labels = _segment_frames(frames, capture, points, point_labels, cut, cfg,
                                           np.vstack([points, revealed, behind]))
     timing["segment_frames"] = time.perf_counter() - t
@@ -392,13 +393,15 @@ def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.nda
     return frames
 
 
-def _revealed_walls(post_points: np.ndarray | None, pre: RGBDFrame, post: RGBDFrame,
+def _revealed_walls(post_points: np.ndarray | None, pre: RGBDFrame, post: RGBDFrame, pre_box: _Box,
                     cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
     """The post points the motion revealed inside the object, and where the wall behind them ends.
 
     A post point the pre camera saw something in front of (an oven's back wall behind the closed
-    door) is the object's inside, and a wall seen from the inside has its thickness
-    (``cfg.wall_thickness``) behind it, along the post camera's ray. A post point where the pre
+    door) is the object's inside, and a wall seen from the inside has a thickness behind it, along
+    the post camera's ray: up to the face of ``pre_box`` (the box round the pre-interaction cloud),
+    where the object's outside was already seen, and ``cfg.wall_thickness`` where the revealed
+    surface lies beyond that box (no frame saw that wall's outside). A post point where the pre
     camera saw past (an opened lid standing in what was free space) or saw nothing is neither.
     """
     if post_points is None or not len(post_points):
@@ -407,7 +410,18 @@ def _revealed_walls(post_points: np.ndarray | None, pre: RGBDFrame, post: RGBDFr
     revealed = post_points[(seen > 0) & (z >= seen - _carve_margin(seen, cfg))]
     ray = revealed - post.T_world_cam[:3, 3]
     ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
-    return revealed, revealed + (cfg.wall_thickness or 0.0) * ray
+    depth = np.minimum(cfg.wall_thickness or 0.0, _exit_distance(pre_box, revealed, ray))
+    return revealed, revealed + depth[:, None] * ray
+
+
+def _exit_distance(box: _Box, points: np.ndarray, ray: np.ndarray) -> np.ndarray:
+    """How far each point travels along its unit ``ray`` before it leaves ``box`` (inf for a point
+    outside the box: nothing bounds it there)."""
+    q, d = box.local(points), box.local(ray)
+    inside = np.all((q >= box.lo) & (q <= box.hi), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        to_face = np.where(d > 0, (box.hi - q) / d, np.where(d < 0, (box.lo - q) / d, np.inf))
+    return np.where(inside, to_face.min(axis=1), np.inf)
 
 
 def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, point_labels: np.ndarray,
