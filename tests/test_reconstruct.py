@@ -405,3 +405,27 @@ def test_a_revealed_wall_ends_where_the_pre_frame_saw_the_outside():
     assert len(seen_back) > 50  # the back wall's inside was revealed through the opening
     rec = reconstruct(capture, points, labels, {1: joint}, CUT, ReconstructConfig(), post_points=post_points)
     assert rec.whole.bounds[0, 0] > -0.007  # the true back is at x = 0 (a 2 cm wall behind the inside face: -0.020)
+
+
+def test_only_what_lay_behind_the_pre_surface_counts_as_revealed():
+    """A post point the pre frame saw at its own depth (a surface both frames saw alike) was not
+    revealed by the motion and gets no wall behind it; one behind the pre surface was."""
+    from siam.perceive.cloud import object_cloud
+    from siam.reconstruct.fusion import _revealed_walls, _upright_box
+
+    carcass = [box((0.0, -0.2, 0.0), (0.02, 0.2, 0.3)), box((0.0, -0.2, 0.0), (0.4, -0.18, 0.3)),
+               box((0.0, 0.18, 0.0), (0.4, 0.2, 0.3)), box((0.0, -0.2, 0.0), (0.4, 0.2, 0.02)),
+               box((0.0, -0.2, 0.28), (0.4, 0.2, 0.3))]
+    door = box((0.4, -0.2, 0.0), (0.42, 0.2, 0.3))
+    opened = door.copy().apply_transform(joint_transform(JointType.REVOLUTE, np.array([0.0, 0.0, 1.0]),
+                                                         np.array([0.42, -0.2, 0.0]), np.radians(-80.0)))
+    T = look_at(np.array([1.4, 0.05, 0.15]), [0.0, 0.0, 0.15])
+    closed = make_capture([*carcass, door, FLOOR], [*carcass, door, FLOOR], [], T=T)
+    cfg = ReconstructConfig()
+    pre_points = object_cloud(closed.pre).sampled.points
+    pre_box = _upright_box(pre_points, 0.0, T[:3, 3], cfg.extent_margin)
+    same, _ = _revealed_walls(object_cloud(closed.post).dense.points, closed.pre, closed.post, pre_box, cfg)
+    assert len(same) == 0  # nothing moved, nothing revealed
+    moved = make_capture([*carcass, door, FLOOR], [*carcass, opened, FLOOR], [], T=T)
+    revealed, _ = _revealed_walls(object_cloud(moved.post).dense.points, moved.pre, moved.post, pre_box, cfg)
+    assert len(revealed) > 100 and revealed[:, 0].max() < 0.405  # the carcass behind where the door was (its front at 0.42)

@@ -407,7 +407,7 @@ def _revealed_walls(post_points: np.ndarray | None, pre: RGBDFrame, post: RGBDFr
     if post_points is None or not len(post_points):
         return np.zeros((0, 3)), np.zeros((0, 3))
     seen, z = observed_depth(pre, post_points, np.linalg.inv(pre.T_world_cam))
-    revealed = post_points[(seen > 0) & (z >= seen - _carve_margin(seen, cfg))]
+    revealed = post_points[(seen > 0) & (z > seen + _carve_margin(seen, cfg))]  # behind what the pre frame saw
     ray = revealed - post.T_world_cam[:3, 3]
     ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
     depth = np.minimum(cfg.wall_thickness or 0.0, _exit_distance(pre_box, revealed, ray))
