@@ -14,7 +14,8 @@ confident model.
   post frame saw surface (or something in front of it): the post camera may see past at most
   ``max_replay_contradicted`` of the moved points.
 - ``replay, post to pre``: the post cloud lies where the pre frame saw surface or could not see,
-  except the points the motion brought (its inverse carries them back onto the moved part): the
+  except the points the motion brought (its inverse carries them back onto the moved part, or
+  just behind it where the pre frame could not see: a door's inside face): the
   pre camera may see past at most ``max_arrival_contradicted`` of them.
 """
 
@@ -60,6 +61,11 @@ class SelfCheckConfig:
     """Largest share of the moved pre points the post frame may see past (31 simulated captures
     of the ten categories: at most 0.126; drop-down doors modelled without a trajectory, right
     to 1-2 degrees: 0.16-0.17)."""
+    arrival_depth_m: float = 0.05
+    """A post point that a part's inverse motion carries to within this (m) of the part's pre
+    points, to where the pre camera did not see past it, arrived with the part too: a surface of
+    the part the pre frame could not see (a door's inside face, seen once it swung open, lands a
+    door's thickness behind the front the pre frame saw)."""
     max_arrival_contradicted: float = 0.1
     """Largest share of the post points, other than those the motion brought, the pre frame may
     see past (31 simulated captures: at most 0.023; a post frame of another object, camera pose
@@ -145,14 +151,20 @@ def held_point_checks(trajectory: EETrajectory, pre: RGBDFrame, post: RGBDFrame,
     return checks
 
 
+def _seen_past(points: np.ndarray, frame: RGBDFrame, surface_m: float, surface_z2: float) -> tuple[np.ndarray, np.ndarray]:
+    """(points with a depth reading in ``frame``, points it sees more than ``surface_m``, or
+    ``surface_z2 * depth**2`` where larger, past)."""
+    seen, z = observed_depth(frame, points)
+    read = seen > 0
+    return read, read & (seen > z + np.maximum(surface_m, surface_z2 * z**2))
+
+
 def _seen_past_share(points: np.ndarray, frame: RGBDFrame, surface_m: float, surface_z2: float,
                      excused: np.ndarray | None = None) -> tuple[float, int, int]:
     """Share of ``points`` with a depth reading in ``frame`` that it sees more than ``surface_m``
     (or ``surface_z2 * depth**2``, where larger) past (``excused`` points never count against),
     with the two counts."""
-    seen, z = observed_depth(frame, points)
-    read = seen > 0
-    past = read & (seen > z + np.maximum(surface_m, surface_z2 * z**2))
+    read, past = _seen_past(points, frame, surface_m, surface_z2)
     if excused is not None:
         past &= ~excused
     return float(past.sum() / max(1, read.sum())), int(past.sum()), int(read.sum())
@@ -166,7 +178,8 @@ def replay_checks(pre_points: np.ndarray, part_of: np.ndarray, motions: dict[int
     -> 4x4 world motion pre -> post; parts without one stay), against what the post frame saw
     along the same rays. Backward: the dense post cloud against what the pre frame saw, a post
     point being excused when some part's inverse motion carries it back onto that part's pre
-    points (it arrived with the part). A surface the motion revealed or hid contradicts nothing;
+    points, or to within ``arrival_depth_m`` of them where the pre frame did not see past it (it
+    arrived with the part: a face of it the pre frame saw, or one it could not see). A surface the motion revealed or hid contradicts nothing;
     a model of another object, camera pose or depth image does.
     """
     predicted = pre_points.copy()
@@ -178,8 +191,12 @@ def replay_checks(pre_points: np.ndarray, part_of: np.ndarray, motions: dict[int
         predicted[mine] = apply(T, pre_points[mine])
         if mine.any():
             back = apply(np.linalg.inv(T), post_points)
-            d = cKDTree(pre_points[mine]).query(back, distance_upper_bound=float(near.max()))[0]
+            d = cKDTree(pre_points[mine]).query(back, distance_upper_bound=max(float(near.max()), cfg.arrival_depth_m))[0]
             arrived |= d <= near
+            behind = (d <= cfg.arrival_depth_m) & ~arrived
+            if behind.any():
+                _, past = _seen_past(back[behind], pre, cfg.replay_surface_m, cfg.replay_surface_z2)
+                arrived[np.flatnonzero(behind)[~past]] = True
     checks = []
     for name, share, n_past, n_read, frame, tolerance in (
             ("replay, pre to post", *_seen_past_share(predicted, post, cfg.replay_surface_m, cfg.replay_surface_z2), "post",
