@@ -140,6 +140,20 @@ def test_split_by_motion_separates_a_mixed_proposal():
     assert not any((m & moving).any() and (m & ~moving).sum() >= 20 for m in out.masks)
 
 
+def test_split_by_motion_separates_two_doors_that_turned_apart():
+    """Two doors grouped as one proposal, each moved by a motion of its own (labels 1 and 2),
+    with a few still points along one hinge: two parts, the still points with the larger."""
+    from siam.perceive.segment import split_by_motion
+    from siam.types import JointType, PartProposals
+
+    masks = np.ones((1, 100), bool)
+    motion = np.zeros(100, np.int64)
+    motion[:55], motion[55:97] = 1, 2
+    out = split_by_motion(PartProposals(masks, [JointType.REVOLUTE], np.array([0.9])), motion, min_points=20)
+    assert sorted(int(m.sum()) for m in out.masks) == [42, 58]
+    assert all(len(np.unique(motion[m][motion[m] > 0])) == 1 for m in out.masks)
+
+
 def test_moved_points_no_proposal_holds_become_proposals_of_their_own():
     """Two fronts side by side, the right one pulled: the network's only proposal is the left
     front; the right front's moved points become one proposal, the left's few moved points none."""
@@ -223,3 +237,53 @@ def test_a_held_point_that_swept_an_arc_rules_out_a_slide_to_the_same_end():
     straight = screw_path(slide, grasp, 40)
     assert path_deviation(straight, slide) < 1e-3
     assert path_deviation(straight, hinge) > 0.5 * sagitta
+
+
+def _double_door(left_deg: float, right_deg: float):
+    """Pre and post frames of a cabinet with two doors, and the left handle's path (world)."""
+    from siam.geometry import joint_transform, screw_path
+    from siam.types import EETrajectory, JointType
+    from test_reconstruct import box, frame, look_at
+
+    floor = box((-2, -2, -0.02), (2, 2, 0.0))
+    carcass = [box((0.0, -0.3, 0.0), (0.02, 0.3, 0.5)), box((0.0, -0.3, 0.0), (0.4, -0.28, 0.5)),
+               box((0.0, 0.28, 0.0), (0.4, 0.3, 0.5)), box((0.0, -0.3, 0.0), (0.4, 0.3, 0.02)),
+               box((0.0, -0.3, 0.48), (0.4, 0.3, 0.5))]
+    doors = [box((0.4, -0.3, 0.02), (0.42, -0.002, 0.48)), box((0.4, 0.002, 0.02), (0.42, 0.3, 0.48))]
+    hinges = [joint_transform(JointType.REVOLUTE, np.array([0.0, 0.0, -1.0]), np.array([0.42, -0.3, 0.0]), np.radians(left_deg)),
+              joint_transform(JointType.REVOLUTE, np.array([0.0, 0.0, 1.0]), np.array([0.42, 0.3, 0.0]), np.radians(right_deg))]
+    T = look_at(np.array([1.5, -0.1, 1.0]), [0.3, 0.0, 0.25])
+    pre = frame([floor, *carcass, *doors], T)
+    post = frame([floor, *carcass, *(d.copy().apply_transform(H) for d, H in zip(doors, hinges))], T, t=1.0)
+    path = screw_path(hinges[0], np.array([0.43, -0.05, 0.25]), 40)
+    n = len(path)
+    trajectory = EETrajectory(t=np.linspace(0, 1, n), positions=path, quaternions=np.tile([1.0, 0, 0, 0], (n, 1)),
+                              gripper=np.ones(n), force=np.zeros(n))
+    cfg = CloudConfig(floor_margin=0.01)
+    return object_cloud(pre, cfg), object_cloud(post, cfg), pre, post, trajectory, hinges
+
+
+def test_a_second_door_that_opened_with_the_first_gets_its_own_motion():
+    """The right door of a double door turns with the left one, which the gripper pulled (one
+    handle opens both). The change the pulled door's motion leaves unexplained is registered on
+    its own: a turn of the same size the other way, which the right door's points follow."""
+    pre, post, pre_frame, post_frame, trajectory, hinges = _double_door(-35.0, 35.0)
+    est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())
+    assert est.coupled is not None
+    R = est.coupled[:3, :3]
+    angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+    assert angle == pytest.approx(35.0, abs=2.0) and R[1, 0] - R[0, 1] > 0  # about +z
+    x, y, _ = pre.sampled.points.T
+    right = (x > 0.405) & (y > 0.02)
+    carried = pre.sampled.points[right] + est.flow.flow[right]
+    expected = pre.sampled.points[right] @ hinges[1][:3, :3].T + hinges[1][:3, 3]
+    assert np.median(np.linalg.norm(carried - expected, axis=1)) < 0.01
+    assert not est.moving[x < 0.39].any()  # the carcass stays
+
+
+def test_one_door_pulled_alone_has_no_second_motion():
+    pre, post, pre_frame, post_frame, trajectory, _ = _double_door(-35.0, 0.0)
+    est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())
+    assert est.coupled is None
+    x, y, _ = pre.sampled.points.T
+    assert not est.moving[(x > 0.405) & (y > 0.02)].any()

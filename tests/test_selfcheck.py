@@ -1,12 +1,12 @@
 """The replay checks of ``siam model``'s self-check, on rendered fixtures."""
 
 import numpy as np
-from test_reconstruct import FLOOR, box, frame, look_at
 
 from siam.geometry import joint_transform
 from siam.perceive.cloud import object_cloud
 from siam.selfcheck import SelfCheckConfig, replay_checks
 from siam.types import JointType
+from test_reconstruct import FLOOR, box, frame, look_at
 
 CARCASS = [box((0.0, -0.2, 0.0), (0.02, 0.2, 0.5)), box((0.0, -0.2, 0.0), (0.4, -0.18, 0.5)),
            box((0.0, 0.18, 0.0), (0.4, 0.2, 0.5)), box((0.0, -0.2, 0.0), (0.4, 0.2, 0.02)),

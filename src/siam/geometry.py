@@ -63,6 +63,22 @@ def screw_path(T: np.ndarray, point: np.ndarray, n: int = 1024) -> np.ndarray:
     return rotated + centre + fractions[:, None] * along
 
 
+def one_joint_motion(T: np.ndarray, min_rotation_deg: float) -> np.ndarray:
+    """The motion nearest ``T`` that one joint can make: a turn about a fixed axis (``T``'s screw
+    without its slide along the axis) when ``T`` turns at least ``min_rotation_deg``, otherwise
+    ``T``'s translation alone."""
+    R, t = T[:3, :3], T[:3, 3]
+    angle = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+    out = np.eye(4)
+    if np.degrees(angle) < min_rotation_deg:
+        out[:3, 3] = t
+        return out
+    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    axis = unit_vector("rotation axis", skew) if angle < np.pi - 1e-3 else _axis_near_half_turn(R)
+    out[:3, :3], out[:3, 3] = R, t - (t @ axis) * axis
+    return out
+
+
 def _axis_near_half_turn(R: np.ndarray) -> np.ndarray:
     """The rotation axis of ``R`` when its angle is near 180° (the antisymmetric part vanishes)."""
     vals, vecs = np.linalg.eigh((R + R.T) / 2)

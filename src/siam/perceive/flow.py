@@ -32,11 +32,11 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from siam.camera import observed_depth
 from siam.config_check import check_config
-from siam.geometry import apply, joint_transform, screw_path
+from siam.geometry import apply, joint_transform, one_joint_motion, screw_path
 from siam.perceive.cloud import ObjectCloud
 from siam.registration import grasp_path, pin_to_grasp, trimmed_icp
 from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStatus, unit
@@ -81,6 +81,23 @@ class FlowConfig:
     """How far (m) a motion may carry the grasped point from where the gripper took it."""
     icp_seed: int = 0
     """Seed of the ICP point subsets."""
+    coupled_motion: bool = True
+    """Look for a second part that moved by a motion of its own (a double door whose second
+    leaf follows the first, one handle opening both) in the change the first motion leaves
+    unexplained (off: one moving part)."""
+    coupled_min_support: float = 0.6
+    """... accepted when it explains that change at least this well (the score of the module
+    docstring, without the grasp terms: nobody held it) ..."""
+    coupled_min_points: int = 20
+    """... and moves at least this many sampled points that the first motion does not."""
+    coupled_min_rotation_deg: float = 4.0
+    """... a turn about a fixed axis when it turns at least this much, otherwise a slide."""
+    coupled_hinge_m: float = 0.04
+    """... and a turn's axis passes within this (m) of the part's changed points (nobody held the
+    part: a turn about a line shifted along a door's own face explains its change as well, but
+    a hinge lies on its part)."""
+    coupled_clearance_m: float = 0.03
+    """Change within this of the first moving part (before or after its motion) is its own."""
     grasp_pin: float = 0.005
     """When the motion carries the grasped point farther than this (m), but no farther than
     ``grasp_tolerance``, from where the gripper let go, it is shifted to carry it there exactly
@@ -104,6 +121,8 @@ class FlowEstimate:
     status: SolverStatus
     changed_centroid: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where change was seen
     n_arrived: int = 0  # dense post points the pre camera saw past (they arrived)
+    coupled: np.ndarray | None = None  # 4 x 4 motion of a second part that moved too (None: none)
+    motion_of: np.ndarray | None = None  # N int: which motion each point follows (0 none, 1 T_motion, 2 coupled)
 
 
 def _circle_rotation(path: np.ndarray) -> np.ndarray | None:
@@ -232,8 +251,81 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
         T, name = T_pinned, f"{name} + grasp pin"
         moving = _assign(P, T, post_frame, tree_post, cfg)
     flow = np.where(moving[:, None], apply(T, P) - P, 0.0)
-    return FlowEstimate(SceneFlow(points=P, flow=flow), moving, T, len(left), float(support), name,
-                        SolverStatus.CONVERGED, centroid, len(arrived))
+    coupled = _coupled_motion(P, moving, T, left, arrived, pre, post, pre_frame, post_frame, rng, cfg) \
+        if cfg.coupled_motion else None
+    motion_of = moving.astype(np.int64)
+    if coupled is not None:
+        T2, support2, follows = coupled
+        flow = np.where(follows[:, None], apply(T2, P) - P, flow)
+        motion_of[follows] = 2
+        name = f"{name}; a second part moved too (support {support2:.2f})"
+    return FlowEstimate(SceneFlow(points=P, flow=flow), motion_of > 0, T, len(left), float(support), name,
+                        SolverStatus.CONVERGED, centroid, len(arrived),
+                        coupled=None if coupled is None else coupled[0], motion_of=motion_of)
+
+
+def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.ndarray, arrived: np.ndarray,
+                    pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, post_frame: RGBDFrame,
+                    rng: np.random.Generator, cfg: FlowConfig) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """(motion, score, sampled points that follow it) of a second part that moved, or None.
+
+    The change the first motion ``T`` leaves unexplained (what left and is neither on the first
+    moving part nor carried onto the post surface by ``T``; what arrived and is neither on the
+    moved part nor carried back onto the pre surface) is registered like the first: the shift
+    between its two sides, refined by ICP, scored both ways. Nobody held this part, so there is
+    no grasp path to seed or judge it; both sides of the change must be seen."""
+    pre_dense, post_dense = pre.dense.points, post.dense.points
+    if not moving.any():
+        return None
+    tree_pre, tree_post = cKDTree(pre_dense), cKDTree(post_dense)
+    by_first = _evidence(apply(T, P), post_frame, tree_post, cfg)
+    own = moving & (by_first == EXPLAINED)  # the first part's points its motion lands on surface
+    if not own.any():
+        return None
+    first, first_moved = cKDTree(P[own]), cKDTree(apply(T, P[own]))
+    far_l = first.query(left)[0] > cfg.coupled_clearance_m
+    rest_left = left[far_l & (_evidence(apply(T, left), post_frame, tree_post, cfg) != EXPLAINED)]
+    far_a = first_moved.query(arrived)[0] > cfg.coupled_clearance_m
+    rest_arrived = arrived[far_a & (_evidence(apply(np.linalg.inv(T), arrived), pre_frame, tree_pre, cfg) != EXPLAINED)]
+    if min(len(rest_left), len(rest_arrived)) < cfg.min_changed_points:
+        return None
+    sub = [a if len(a) <= cfg.max_icp_points else a[rng.choice(len(a), cfg.max_icp_points, replace=False)]
+           for a in (rest_left, rest_arrived)]
+    # The part's sampled points near what left: scored too, so that a motion must carry the whole
+    # part onto what the post camera saw, not only what left (a door turned about a line shifted
+    # along its own face carries what left onto the same plane).
+    region = P[~own & (cKDTree(rest_left).query(P)[0] < cfg.coupled_clearance_m)
+               & (_evidence(P, post_frame, tree_post, cfg) != EXPLAINED)]
+    score = _MotionScore(np.vstack([sub[0], region]), sub[1], pre_frame, post_frame, tree_pre, tree_post, None, cfg)
+    seeds = _coupled_seeds(T, rest_left, rest_arrived, region)
+    # Nothing held this part to pin its motion: an ICP fit may slide a door along its own hinge
+    # line. Each candidate is taken as the one-joint motion nearest it.
+    candidates = seeds + [trimmed_icp(sub[0], tree_post, post_dense, T0, cfg.icp_iterations, cfg.icp_trim) for T0 in seeds]
+    candidates = [one_joint_motion(c, cfg.coupled_min_rotation_deg) for c in candidates]
+    candidates = [c for c in candidates if _hinge_gap(c, region) <= cfg.coupled_hinge_m]
+    if not candidates:
+        return None
+    support, T2 = max(((score(c), c) for c in candidates), key=lambda sc: sc[0])
+    if support < cfg.coupled_min_support:
+        return None
+    T_ref, s_ref, _, _ = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T2, support, "", score, rng,
+                                         cfg, among=~own)
+    T_ref = one_joint_motion(T_ref, cfg.coupled_min_rotation_deg)
+    if T_ref is not T2 and _hinge_gap(T_ref, region) <= cfg.coupled_hinge_m and score(T_ref) >= support:
+        T2, support = T_ref, score(T_ref)
+    # A point of the second part that the first motion carries out of sight was counted as
+    # following it (hidden beats seen past): it follows whichever motion the post frame supports.
+    by_second = _evidence(apply(T2, P), post_frame, tree_post, cfg)
+    follows = _assign(P, T2, post_frame, tree_post, cfg) & (~moving | (by_second < by_first))
+    if follows.sum() < cfg.coupled_min_points:
+        return None
+    # The first motion's points it does not land on surface (hidden either way) go with the
+    # part they lie on: the nearer of the two.
+    unsure = np.flatnonzero(moving & ~own & ~follows)
+    if len(unsure):
+        nearer = cKDTree(P[follows]).query(P[unsure])[0] < first.query(P[unsure])[0]
+        follows[unsure[nearer]] = True
+    return T2, support, follows
 
 
 def _hypotheses(left: np.ndarray, arrived: np.ndarray, path: np.ndarray | None, tree_pre: cKDTree,
@@ -302,12 +394,60 @@ def path_deviation(path: np.ndarray, T: np.ndarray, share: float = 90.0) -> floa
     return float(np.percentile(distance, share))
 
 
+def _hinge_gap(T: np.ndarray, region: np.ndarray) -> float:
+    """How far (m) the axis a turn ``T`` is made about passes from the nearest of the part's
+    points ``region`` (0 for a slide, or without points): a hinge lies on its part."""
+    R = T[:3, :3]
+    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if np.linalg.norm(skew) < 1e-9 or not len(region):
+        return 0.0
+    axis = skew / np.linalg.norm(skew)
+    centre = np.linalg.lstsq(np.eye(3) - R, T[:3, 3] - (T[:3, 3] @ axis) * axis, rcond=None)[0]
+    off = region - centre
+    return float(np.min(np.linalg.norm(off - np.outer(off @ axis, axis), axis=1)))
+
+
+def _coupled_seeds(T: np.ndarray, rest_left: np.ndarray, rest_arrived: np.ndarray, region: np.ndarray) -> list[np.ndarray]:
+    """First guesses of a second part's motion: the shift between what left and what arrived, and
+    the first part's turn and its mirror (coupled parts turn alike or opposite), about the
+    change's own centre and about each edge of the part (a hinge lies on its part's edge: the
+    corners of the part's outline seen along the axis)."""
+    c_left, c_arrived = rest_left.mean(axis=0), rest_arrived.mean(axis=0)
+    seeds = []
+    for R in (np.eye(3), T[:3, :3], T[:3, :3].T):
+        T0 = np.eye(4)
+        T0[:3, :3], T0[:3, 3] = R, c_arrived - R @ c_left
+        seeds.append(T0)
+    if len(region) < 4 or one_joint_motion(T, 0.0)[:3, :3].trace() > 3 - 1e-9:
+        return seeds
+    for R in (T[:3, :3], T[:3, :3].T):
+        skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        if np.linalg.norm(skew) < 1e-6:
+            continue
+        axis = skew / np.linalg.norm(skew)
+        e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        flat = np.stack([region @ e1, region @ np.cross(axis, e1)], axis=1)
+        try:
+            corners = region[ConvexHull(flat).vertices]
+        except QhullError:
+            continue
+        for v in corners:
+            T0 = np.eye(4)
+            T0[:3, :3], T0[:3, 3] = R, v - R @ v
+            seeds.append(T0)
+    return seeds
+
+
 def _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T, support, name, score, rng,
-                    cfg: FlowConfig) -> tuple[np.ndarray, float, str, np.ndarray]:
+                    cfg: FlowConfig, among: np.ndarray | None = None) -> tuple[np.ndarray, float, str, np.ndarray]:
     """Refine the motion on the whole moving part (the changed points alone miss what slid along
-    itself), keeping the refinement only when it explains the changes at least as well; the
-    motion, its score and name, and the points it moves."""
+    itself; ``among``: of these sampled points only), keeping the refinement only when it
+    explains the changes at least as well; the motion, its score and name, and the points it
+    moves."""
     moving = _assign(P, T, post_frame, tree_post, cfg)
+    if among is not None:
+        moving &= among
     near = cKDTree(P).query(pre_dense)[1]
     part = pre_dense[moving[near]]
     if len(part) >= cfg.min_changed_points:
@@ -318,4 +458,6 @@ def _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T, support,
         if s_ref >= support:
             T, support, name = T_ref, s_ref, f"{name} + part refinement"
             moving = _assign(P, T, post_frame, tree_post, cfg)
+            if among is not None:
+                moving &= among
     return T, support, name, moving

@@ -280,24 +280,28 @@ class Segmenter:
 
 
 def split_by_motion(proposals: PartProposals, moving: np.ndarray, min_points: int, min_share: float = 0.25) -> PartProposals:
-    """Split proposals that mix points which followed the observed motion with points which did
-    not: one rigid part cannot do both (two adjacent fronts grouped as one, one of them pulled).
+    """Split proposals that mix points which followed different motions (``moving``: N bool,
+    followed the observed motion or not; or N int, which motion each point followed, 0 none):
+    one rigid part cannot do both (two adjacent fronts grouped as one, one of them pulled; two
+    doors that turned opposite ways).
 
     A side is split off only when it holds at least ``min_points`` points and ``min_share`` of
-    the proposal, so that a door keeps the few still points along its hinge.
+    the proposal, so that a door keeps the few still points along its hinge; smaller sides stay
+    with the largest.
     """
+    motion = np.asarray(moving).astype(np.int64)
     masks, semantic, scores = [], [], []
     for m, sem, score in zip(proposals.masks, proposals.semantic, proposals.scores):
-        mv, st = m & moving, m & ~moving
-        small = min(mv.sum(), st.sum())
-        if small >= min_points and small >= min_share * m.sum():
-            masks += [mv, st]
-            semantic += [sem, sem]
-            scores += [score, score]
+        sides = [m & (motion == k) for k in np.unique(motion[m])]
+        big = [side for side in sides if side.sum() >= min_points and side.sum() >= min_share * m.sum()]
+        if len(big) < 2:
+            big = [m]
         else:
-            masks.append(m)
-            semantic.append(sem)
-            scores.append(score)
+            largest = int(np.argmax([side.sum() for side in big]))
+            big[largest] = big[largest] | (m & ~np.any(big, axis=0))
+        masks += big
+        semantic += [sem] * len(big)
+        scores += [score] * len(big)
     if not masks:
         return proposals
     return PartProposals(np.stack(masks), semantic, np.asarray(scores, float))
@@ -305,7 +309,8 @@ def split_by_motion(proposals: PartProposals, moving: np.ndarray, min_points: in
 
 def motion_groups(proposals: PartProposals, points: np.ndarray, moving: np.ndarray, semantic: np.ndarray,
                   cfg: ProposalConfig, min_share: float = 0.5) -> list[tuple[np.ndarray, JointType]]:
-    """Connected groups of points that followed the observed motion and that no proposal holds.
+    """Connected groups of points that followed the observed motion and that no proposal holds
+    (``moving``: N bool, or N int: which motion each point followed, 0 none; a group follows one).
 
     The network can miss a part the robot moved (its offsets pointing at a neighbour's centre
     scatter the part's points into groups too small to keep), yet points that moved together are
@@ -317,6 +322,8 @@ def motion_groups(proposals: PartProposals, points: np.ndarray, moving: np.ndarr
     Returns:
         ``(mask, joint type)`` of each group.
     """
+    motion = np.asarray(moving).astype(np.int64)
+    moving = motion > 0
     held = np.zeros(len(points), bool)
     for m in proposals.masks:
         if m.any() and moving[m].mean() >= min_share:
@@ -325,6 +332,7 @@ def motion_groups(proposals: PartProposals, points: np.ndarray, moving: np.ndarr
     if len(idx) < cfg.min_proposal_points:
         return []
     pairs = cKDTree(points[idx]).query_pairs(_ball_radius(points, cfg), output_type="ndarray")
+    pairs = pairs[motion[idx][pairs[:, 0]] == motion[idx][pairs[:, 1]]]  # points that moved alike
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(idx), len(idx)))
     _, comp = connected_components(graph, directed=False)
     out = []

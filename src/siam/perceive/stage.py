@@ -97,14 +97,16 @@ def run(capture: Capture, gt: GroundTruth | None, cfg: PerceiveConfig, what: str
     else:
         _require_motion(est, pre, post, cfg.flow, what)
         flow, point_moving = est.flow.flow, est.moving
+    motion_of = est.motion_of if not cfg.gt_flow and est.motion_of is not None else point_moving
     timing["flow"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    proposals = _propose(cfg, points, flow, point_moving, labels, gt)
+    proposals = _propose(cfg, points, flow, motion_of, labels, gt)
     timing["segmentation"] = time.perf_counter() - t
     summary = {"source": "ground truth" if cfg.gt_flow else "estimated", "hypothesis": est.hypothesis,
                "support": est.support, "n_changed_points": est.n_changed, "T_motion": est.T_motion.tolist(),
-               "n_moving_points": int(point_moving.sum())}
+               "n_moving_points": int(point_moving.sum()),
+               "coupled_motion": None if est.coupled is None or cfg.gt_flow else est.coupled.tolist()}
     source = "ground truth" if cfg.gt_segmentation else str(cfg.segment.weights_file)
     return Perception(points, labels, flow, point_moving, proposals, pre.dense.points, post.dense.points,
                       cfg.cloud.cut, summary, source, timing, config_doc(cfg))
@@ -119,9 +121,10 @@ def _require_motion(est: FlowEstimate, pre: ObjectCloud, post: ObjectCloud, cfg:
             f"needed on either side), around {np.round(est.changed_centroid, 3).tolist()} in the world frame")
 
 
-def _propose(cfg: PerceiveConfig, points: np.ndarray, flow: np.ndarray, point_moving: np.ndarray,
+def _propose(cfg: PerceiveConfig, points: np.ndarray, flow: np.ndarray, motion_of: np.ndarray,
              labels: np.ndarray | None, gt: GroundTruth | None) -> PartProposals:
-    """Part proposals: the network's (split where a proposal partly moved), or the true ones."""
+    """Part proposals: the network's (split where a proposal mixes points that followed different
+    motions, ``motion_of``: N bool or int), or the true ones."""
     if cfg.gt_segmentation:
         inst = true_instances(labels, gt)
         return PartProposals(np.stack([m for _, m, _ in inst]) if inst else np.zeros((0, len(points)), bool),
@@ -130,8 +133,8 @@ def _propose(cfg: PerceiveConfig, points: np.ndarray, flow: np.ndarray, point_mo
     scene = SceneFlow(points=points, flow=flow)
     proposals, semantic = segmenter.predict(scene)
     if cfg.segment.split_by_motion:
-        proposals = split_by_motion(proposals, point_moving, segmenter.cfg.proposals.min_proposal_points)
-    groups = motion_groups(proposals, points, point_moving, semantic, segmenter.cfg.proposals) \
+        proposals = split_by_motion(proposals, motion_of, segmenter.cfg.proposals.min_proposal_points)
+    groups = motion_groups(proposals, points, motion_of, semantic, segmenter.cfg.proposals) \
         if cfg.segment.motion_proposals else []
     if groups:
         masks = np.stack([m for m, _ in groups])
