@@ -84,6 +84,8 @@ def handle_grasp(scene: Scene, asset: Asset, pre: RGBDFrame, rng: np.random.Gene
     return GraspProposal(point=point, approach=-normal, pull=pull, source=GraspSource.ORACLE, part=link.name)
 
 
+FREE_EDGE_BAND_M = 0.04
+"""A handle-less hinged part is grasped within this of its farthest visible point from the hinge."""
 MAX_SURFACE_QUERIES = 4000
 """Visible pixels of a part matched to its surface (more exhaust trimesh's proximity query)."""
 
@@ -113,7 +115,13 @@ def surface_grasp(scene: Scene, pre: RGBDFrame, rng: np.random.Generator, part_n
         axis, anchor = unit(d.xaxis[j]), d.xanchor[j]
         rel = closest - anchor
         dist = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
-        i = int(np.argmax(np.where(facing & opens, dist, -np.inf)))
+        ok = facing & opens
+        # The free edge's middle: the farthest band from the hinge, halfway along it (its ends
+        # meet the carcass round the part, where the fingers would close on both).
+        edge = np.nonzero(ok & (dist >= dist[ok].max() - FREE_EDGE_BAND_M))[0]
+        along = rel @ axis
+        middle = (along[ok].min() + along[ok].max()) / 2
+        i = int(edge[np.argmin(np.abs(along[edge] - middle))])
         if dist[i] < MIN_LEVER_M:  # a grasp at the hinge cannot turn the part, nor hold it still
             raise NotVisibleError(f"part {scene.parts[part].name!r}: the faces in view that open towards the camera lie "
                                   f"within {dist[i] * 100:.1f} cm of its hinge (at least {MIN_LEVER_M * 100:.0f} cm needed)")
