@@ -324,3 +324,25 @@ def test_a_link_without_inertial_gets_the_mass_of_its_shape(tmp_path):
     slider = scene.model.body("object/slider").id
     panel = 400.0 * 0.04 * 0.25 * 0.15  # 0.6 kg; the hull adds the handle bar sticking out of it
     assert panel <= scene.model.body_mass[slider] < 1.5 * panel
+
+
+def test_the_oracle_grasps_a_handleless_door_at_the_middle_of_its_free_edge(tmp_path):
+    """Without handle annotations the oracle grasps the door's free edge; along that edge it takes
+    the middle, not an end where the fingers would close on the carcass's top or bottom too."""
+    from siam.sim.oracle import surface_grasp
+    from siam.types import RGBDFrame
+    from test_reconstruct import K, depth_image, look_at
+
+    path = tmp_path / "cabinet.xml"
+    path.write_text(WORLD_BASE_MJCF)
+    scene = build_scene(np.eye(4), K, mjcf=path)
+    meshes = scene.part_meshes()
+    T = look_at(np.array([1.0, 0.3, 0.8]), [0.1, 0.0, 0.2])  # from above the front: the top in view
+    depths = np.stack([depth_image([meshes[p.id]], T) for p in scene.parts])
+    depth = np.where(depths > 0, depths, np.inf).min(axis=0)
+    labels = np.where(np.isfinite(depth), np.where(depths > 0, depths, np.inf).argmin(axis=0), -1).astype(np.int32)
+    pre = RGBDFrame(rgb=np.zeros((K.height, K.width, 3), np.uint8), depth=np.where(np.isfinite(depth), depth, 0.0).astype(np.float32),
+                    T_world_cam=T, K=K, t=0.0, labels=labels)
+    grasp = surface_grasp(scene, pre, np.random.default_rng(0))
+    assert grasp.point[1] > 0.15  # the free edge (the hinge is at y = -0.2, the door 0.4 m wide)
+    assert abs(grasp.point[2] - 0.2) < 0.05, grasp.point  # the door spans z 0.01-0.39: the middle of its edge
