@@ -269,63 +269,70 @@ def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.n
                     rng: np.random.Generator, cfg: FlowConfig) -> tuple[np.ndarray, float, np.ndarray] | None:
     """(motion, score, sampled points that follow it) of a second part that moved, or None.
 
-    The change the first motion ``T`` leaves unexplained (what left and is neither on the first
-    moving part nor carried onto the post surface by ``T``; what arrived and is neither on the
-    moved part nor carried back onto the pre surface) is registered like the first: the shift
-    between its two sides, refined by ICP, scored both ways. Nobody held this part, so there is
-    no grasp path to seed or judge it; both sides of the change must be seen."""
-    pre_dense, post_dense = pre.dense.points, post.dense.points
-    if not moving.any():
-        return None
-    tree_pre, tree_post = cKDTree(pre_dense), cKDTree(post_dense)
-    by_first = _evidence(apply(T, P), post_frame, tree_post, cfg)
+    The change the first motion ``T`` leaves unexplained is registered like the first: seeds
+    (:func:`_coupled_seeds`), each refined by ICP and taken as the nearest one-joint motion,
+    scored both ways on that change and on the part's changed points. Nobody held this part, so
+    no grasp path seeds or judges it; both sides of the change must be seen, and a turn's axis
+    must pass by the part (a turn about a line shifted along a door's own face explains the
+    change as well)."""
+    trees = cKDTree(pre.dense.points), cKDTree(post.dense.points)
+    by_first = _evidence(apply(T, P), post_frame, trees[1], cfg)
     own = moving & (by_first == EXPLAINED)  # the first part's points its motion lands on surface
-    if not own.any():
+    change = _unexplained_change(P[own], T, left, arrived, pre_frame, post_frame, trees, cfg) if own.any() else None
+    if change is None:
         return None
-    first, first_moved = cKDTree(P[own]), cKDTree(apply(T, P[own]))
-    far_l = first.query(left)[0] > cfg.coupled_clearance_m
-    rest_left = left[far_l & (_evidence(apply(T, left), post_frame, tree_post, cfg) != EXPLAINED)]
-    far_a = first_moved.query(arrived)[0] > cfg.coupled_clearance_m
-    rest_arrived = arrived[far_a & (_evidence(apply(np.linalg.inv(T), arrived), pre_frame, tree_pre, cfg) != EXPLAINED)]
-    if min(len(rest_left), len(rest_arrived)) < cfg.min_changed_points:
-        return None
+    rest_left, rest_arrived = change
     sub = [a if len(a) <= cfg.max_icp_points else a[rng.choice(len(a), cfg.max_icp_points, replace=False)]
            for a in (rest_left, rest_arrived)]
-    # The part's sampled points near what left: scored too, so that a motion must carry the whole
-    # part onto what the post camera saw, not only what left (a door turned about a line shifted
-    # along its own face carries what left onto the same plane).
     region = P[~own & (cKDTree(rest_left).query(P)[0] < cfg.coupled_clearance_m)
-               & (_evidence(P, post_frame, tree_post, cfg) != EXPLAINED)]
-    score = _MotionScore(np.vstack([sub[0], region]), sub[1], pre_frame, post_frame, tree_pre, tree_post, None, cfg)
+               & (_evidence(P, post_frame, trees[1], cfg) != EXPLAINED)]
+    score = _MotionScore(np.vstack([sub[0], region]), sub[1], pre_frame, post_frame, *trees, None, cfg)
     seeds = _coupled_seeds(T, rest_left, rest_arrived, region)
-    # Nothing held this part to pin its motion: an ICP fit may slide a door along its own hinge
-    # line. Each candidate is taken as the one-joint motion nearest it.
-    candidates = seeds + [trimmed_icp(sub[0], tree_post, post_dense, T0, cfg.icp_iterations, cfg.icp_trim) for T0 in seeds]
-    candidates = [one_joint_motion(c, cfg.coupled_min_rotation_deg) for c in candidates]
+    fits = [trimmed_icp(sub[0], trees[1], post.dense.points, T0, cfg.icp_iterations, cfg.icp_trim) for T0 in seeds]
+    candidates = [one_joint_motion(c, cfg.coupled_min_rotation_deg) for c in seeds + fits]
     candidates = [c for c in candidates if _hinge_gap(c, region) <= cfg.coupled_hinge_m]
     if not candidates:
         return None
     support, T2 = max(((score(c), c) for c in candidates), key=lambda sc: sc[0])
     if support < cfg.coupled_min_support:
         return None
-    T_ref, s_ref, _, _ = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T2, support, "", score, rng,
-                                         cfg, among=~own)
+    T_ref = _refine_on_part(P, pre.dense.points, post.dense.points, trees[1], post_frame, T2, support, "", score, rng,
+                            cfg, among=~own)[0]
     T_ref = one_joint_motion(T_ref, cfg.coupled_min_rotation_deg)
-    if T_ref is not T2 and _hinge_gap(T_ref, region) <= cfg.coupled_hinge_m and score(T_ref) >= support:
+    if _hinge_gap(T_ref, region) <= cfg.coupled_hinge_m and score(T_ref) >= support:
         T2, support = T_ref, score(T_ref)
-    # A point of the second part that the first motion carries out of sight was counted as
-    # following it (hidden beats seen past): it follows whichever motion the post frame supports.
+    follows = _followers(P, moving, own, by_first, T2, post_frame, trees[1], cfg)
+    return None if follows.sum() < cfg.coupled_min_points else (T2, support, follows)
+
+
+def _unexplained_change(own: np.ndarray, T: np.ndarray, left: np.ndarray, arrived: np.ndarray, pre_frame: RGBDFrame,
+                        post_frame: RGBDFrame, trees: tuple[cKDTree, cKDTree], cfg: FlowConfig
+                        ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(what left, what arrived) that the first motion ``T`` does not explain: neither near the
+    first part (``own``: its points, before and after ``T``) nor carried by ``T`` (or its inverse)
+    onto the other frame's surface; None when either side is too small."""
+    far_l = cKDTree(own).query(left)[0] > cfg.coupled_clearance_m
+    rest_left = left[far_l & (_evidence(apply(T, left), post_frame, trees[1], cfg) != EXPLAINED)]
+    far_a = cKDTree(apply(T, own)).query(arrived)[0] > cfg.coupled_clearance_m
+    rest_arrived = arrived[far_a & (_evidence(apply(np.linalg.inv(T), arrived), pre_frame, trees[0], cfg) != EXPLAINED)]
+    if min(len(rest_left), len(rest_arrived)) < cfg.min_changed_points:
+        return None
+    return rest_left, rest_arrived
+
+
+def _followers(P: np.ndarray, moving: np.ndarray, own: np.ndarray, by_first: np.ndarray, T2: np.ndarray,
+               post_frame: RGBDFrame, tree_post: cKDTree, cfg: FlowConfig) -> np.ndarray:
+    """The sampled points that follow the second motion ``T2``: those the post frame supports it
+    for, and, of the first motion's points, those it explains better (a point of the second part
+    that the first motion carries out of sight counted as following it: hidden beats seen past)
+    or, hidden either way, that lie nearer the second part than the first."""
     by_second = _evidence(apply(T2, P), post_frame, tree_post, cfg)
     follows = _assign(P, T2, post_frame, tree_post, cfg) & (~moving | (by_second < by_first))
-    if follows.sum() < cfg.coupled_min_points:
-        return None
-    # The first motion's points it does not land on surface (hidden either way) go with the
-    # part they lie on: the nearer of the two.
     unsure = np.flatnonzero(moving & ~own & ~follows)
-    if len(unsure):
-        nearer = cKDTree(P[follows]).query(P[unsure])[0] < first.query(P[unsure])[0]
+    if len(unsure) and follows.any():
+        nearer = cKDTree(P[follows]).query(P[unsure])[0] < cKDTree(P[own]).query(P[unsure])[0]
         follows[unsure[nearer]] = True
-    return T2, support, follows
+    return follows
 
 
 def _hypotheses(left: np.ndarray, arrived: np.ndarray, path: np.ndarray | None, tree_pre: cKDTree,
@@ -394,14 +401,20 @@ def path_deviation(path: np.ndarray, T: np.ndarray, share: float = 90.0) -> floa
     return float(np.percentile(distance, share))
 
 
+def _turn_axis(R: np.ndarray) -> np.ndarray | None:
+    """The unit axis of the rotation ``R`` (None when it barely turns)."""
+    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    n = float(np.linalg.norm(skew))
+    return skew / n if n > 1e-6 else None
+
+
 def _hinge_gap(T: np.ndarray, region: np.ndarray) -> float:
     """How far (m) the axis a turn ``T`` is made about passes from the nearest of the part's
     points ``region`` (0 for a slide, or without points): a hinge lies on its part."""
-    R = T[:3, :3]
-    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if np.linalg.norm(skew) < 1e-9 or not len(region):
+    axis = _turn_axis(T[:3, :3])
+    if axis is None or not len(region):
         return 0.0
-    axis = skew / np.linalg.norm(skew)
+    R = T[:3, :3]
     centre = np.linalg.lstsq(np.eye(3) - R, T[:3, 3] - (T[:3, 3] @ axis) * axis, rcond=None)[0]
     off = region - centre
     return float(np.min(np.linalg.norm(off - np.outer(off @ axis, axis), axis=1)))
@@ -418,13 +431,10 @@ def _coupled_seeds(T: np.ndarray, rest_left: np.ndarray, rest_arrived: np.ndarra
         T0 = np.eye(4)
         T0[:3, :3], T0[:3, 3] = R, c_arrived - R @ c_left
         seeds.append(T0)
-    if len(region) < 4 or one_joint_motion(T, 0.0)[:3, :3].trace() > 3 - 1e-9:
-        return seeds
-    for R in (T[:3, :3], T[:3, :3].T):
-        skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-        if np.linalg.norm(skew) < 1e-6:
+    for R in (T[:3, :3], T[:3, :3].T) if len(region) >= 4 else ():
+        axis = _turn_axis(R)
+        if axis is None:
             continue
-        axis = skew / np.linalg.norm(skew)
         e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
         e1 /= np.linalg.norm(e1)
         flat = np.stack([region @ e1, region @ np.cross(axis, e1)], axis=1)
