@@ -287,3 +287,43 @@ def test_one_door_pulled_alone_has_no_second_motion():
     assert est.coupled is None
     x, y, _ = pre.sampled.points.T
     assert not est.moving[(x > 0.405) & (y > 0.02)].any()
+
+
+def test_the_one_joint_motion_nearest_a_screw_and_a_slide():
+    """A turn with a slide along its axis loses the slide; a pure slide stays a slide, also with
+    no turn threshold at all (no axis to read from an identity rotation)."""
+    from siam.geometry import joint_transform, one_joint_motion
+    from siam.types import JointType
+
+    turn = joint_transform(JointType.REVOLUTE, np.array([0.0, 0.0, 1.0]), np.array([0.4, 0.3, 0.0]), 0.6)
+    screw = turn.copy()
+    screw[2, 3] += 0.05
+    np.testing.assert_allclose(one_joint_motion(screw, 4.0), turn, atol=1e-9)
+    slide = np.eye(4)
+    slide[:3, 3] = [0.1, 0.0, 0.02]
+    for threshold in (4.0, 0.0):
+        np.testing.assert_allclose(one_joint_motion(slide, threshold), slide, atol=1e-12)
+
+
+def test_a_pulled_drawer_beside_a_revealed_inside_has_no_second_motion():
+    """A drawer pulled out of a cabinet reveals the inside behind it and leaves change the slide
+    does not explain; the search for a second moving part (no turn to mirror) finds none."""
+    from siam.types import EETrajectory
+    from test_reconstruct import box, frame, look_at
+
+    floor = box((-2, -2, -0.02), (2, 2, 0.0))
+    carcass = [box((0.0, -0.3, 0.0), (0.02, 0.3, 0.5)), box((0.0, -0.3, 0.0), (0.4, -0.28, 0.5)),
+               box((0.0, 0.28, 0.0), (0.4, 0.3, 0.5)), box((0.0, -0.3, 0.0), (0.4, 0.3, 0.02)),
+               box((0.0, -0.3, 0.48), (0.4, 0.3, 0.5)), box((0.02, -0.28, 0.25), (0.4, 0.28, 0.27))]
+    drawer = [box((0.38, -0.28, 0.27), (0.42, 0.28, 0.48)), box((0.05, -0.27, 0.27), (0.38, 0.27, 0.29))]
+    T = look_at(np.array([1.4, -0.3, 1.0]), [0.3, 0.0, 0.3])
+    pre_frame = frame([floor, *carcass, *drawer], T)
+    post_frame = frame([floor, *carcass, *(d.copy().apply_translation((0.15, 0, 0)) for d in drawer)], T, t=1.0)
+    path = np.array([0.43, 0.0, 0.4]) + np.linspace(0, 1, 30)[:, None] * np.array([0.15, 0.0, 0.0])
+    trajectory = EETrajectory(t=np.linspace(0, 1, 30), positions=path, quaternions=np.tile([1.0, 0, 0, 0], (30, 1)),
+                              gripper=np.ones(30), force=np.zeros(30))
+    cfg = CloudConfig(floor_margin=0.01)
+    pre, post = object_cloud(pre_frame, cfg), object_cloud(post_frame, cfg)
+    est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())
+    np.testing.assert_allclose(est.T_motion[:3, 3], [0.15, 0, 0], atol=0.01)
+    assert est.coupled is None

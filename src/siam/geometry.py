@@ -70,7 +70,7 @@ def one_joint_motion(T: np.ndarray, min_rotation_deg: float) -> np.ndarray:
     R, t = T[:3, :3], T[:3, 3]
     angle = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
     out = np.eye(4)
-    if np.degrees(angle) < min_rotation_deg:
+    if angle < 1e-9 or np.degrees(angle) < min_rotation_deg:
         out[:3, 3] = t
         return out
     skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
