@@ -85,7 +85,7 @@ class FlowConfig:
     """Look for a second part that moved by a motion of its own (a double door whose second
     leaf follows the first, one handle opening both) in the change the first motion leaves
     unexplained (off: one moving part)."""
-    coupled_min_support: float = 0.6
+    coupled_min_support: float = 0.85
     """... accepted when it explains that change at least this well (the score of the module
     docstring, without the grasp terms: nobody held it) ..."""
     coupled_min_points: int = 20
@@ -96,6 +96,9 @@ class FlowConfig:
     """... and a turn's axis passes within this (m) of the part's changed points (nobody held the
     part: a turn about a line shifted along a door's own face explains its change as well, but
     a hinge lies on its part)."""
+    coupled_distinct_m: float = 0.03
+    """... and carries its points, by the median, at least this far (m) from where the first
+    motion would: otherwise it is the first part's own motion again."""
     coupled_clearance_m: float = 0.03
     """Change within this of the first moving part (before or after its motion) is its own."""
     grasp_pin: float = 0.005
@@ -302,7 +305,12 @@ def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.n
     if _hinge_gap(T_ref, region) <= cfg.coupled_hinge_m and score(T_ref) >= support:
         T2, support = T_ref, score(T_ref)
     follows = _followers(P, moving, own, by_first, T2, post_frame, trees[1], cfg)
-    return None if follows.sum() < cfg.coupled_min_points else (T2, support, follows)
+    if follows.sum() < cfg.coupled_min_points:
+        return None
+    # A second motion that carries its points where the first one would is the first part's
+    # (change the first fit left unexplained at its edges), not another part.
+    apart = np.median(np.linalg.norm(apply(T2, P[follows]) - apply(T, P[follows]), axis=1))
+    return None if apart < cfg.coupled_distinct_m else (T2, support, follows)
 
 
 def _unexplained_change(own: np.ndarray, T: np.ndarray, left: np.ndarray, arrived: np.ndarray, pre_frame: RGBDFrame,
