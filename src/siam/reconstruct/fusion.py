@@ -307,8 +307,11 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     frames = _frames_in_motion(capture, points, point_labels, moving, cfg, notes)
     pre_box = _upright_box(points, cut.floor_z, capture.pre.T_world_cam[:3, 3], cfg.extent_margin)
     revealed, behind = _revealed_walls(post_points, capture.pre, capture.post, pre_box, cfg)
+    # Frames are cut to a box round both object clouds (an opened door stands outside the pre
+    # cloud's box) and the revealed walls.
+    clouds = [points] if post_points is None else [points, post_points]
     pre_pts, pre_labels = _segment_frames(frames, capture, points, point_labels, cut, cfg,
-                                          np.vstack([points, revealed, behind]))
+                                          np.vstack([*clouds, revealed, behind]))
     timing["segment_frames"] = time.perf_counter() - t
 
     t = time.perf_counter()
