@@ -48,7 +48,7 @@ class FlowConfig:
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"grasp_tolerance", "icp_trim", "max_icp_points", "static_threshold",
                                                     "vote_neighbours"})
-    SHARES: ClassVar[frozenset[str]] = frozenset({"icp_trim"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"coupled_same_body_share", "icp_trim"})
 
     static_threshold: float = 0.008
     """A pre point with a post point this close (m) has not changed."""
@@ -99,6 +99,9 @@ class FlowConfig:
     coupled_distinct_m: float = 0.03
     """... and carries its points, by the median, at least this far (m) from where the first
     motion would: otherwise it is the first part's own motion again."""
+    coupled_same_body_share: float = 0.1
+    """... and lands under this share of the first part's points on the post surface (a refit of
+    the first part's own motion landed a fifth of a lid's; a door turning the other way, 2-3%)."""
     coupled_clearance_m: float = 0.03
     """Change within this of the first moving part (before or after its motion) is its own."""
     grasp_pin: float = 0.005
@@ -304,13 +307,17 @@ def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.n
     T_ref = one_joint_motion(T_ref, cfg.coupled_min_rotation_deg)
     if _hinge_gap(T_ref, region) <= cfg.coupled_hinge_m and score(T_ref) >= support:
         T2, support = T_ref, score(T_ref)
-    follows = _followers(P, moving, own, by_first, T2, post_frame, trees[1], cfg)
+    follows = _followers(P, moving, own, T2, post_frame, trees[1], cfg)
     if follows.sum() < cfg.coupled_min_points:
         return None
-    # A second motion that carries its points where the first one would is the first part's
-    # (change the first fit left unexplained at its edges), not another part.
+    # A second motion that carries its points where the first one would, or that carries the
+    # first part's own points onto the post surface too, is the first part's (the change its fit
+    # left unexplained at the far side of a lid), not another part.
     apart = np.median(np.linalg.norm(apply(T2, P[follows]) - apply(T, P[follows]), axis=1))
-    return None if apart < cfg.coupled_distinct_m else (T2, support, follows)
+    same_body = np.mean(_evidence(apply(T2, P[own]), post_frame, trees[1], cfg) == EXPLAINED)
+    if apart < cfg.coupled_distinct_m or same_body >= cfg.coupled_same_body_share:
+        return None
+    return T2, support, follows
 
 
 def _unexplained_change(own: np.ndarray, T: np.ndarray, left: np.ndarray, arrived: np.ndarray, pre_frame: RGBDFrame,
@@ -328,14 +335,14 @@ def _unexplained_change(own: np.ndarray, T: np.ndarray, left: np.ndarray, arrive
     return rest_left, rest_arrived
 
 
-def _followers(P: np.ndarray, moving: np.ndarray, own: np.ndarray, by_first: np.ndarray, T2: np.ndarray,
-               post_frame: RGBDFrame, tree_post: cKDTree, cfg: FlowConfig) -> np.ndarray:
+def _followers(P: np.ndarray, moving: np.ndarray, own: np.ndarray, T2: np.ndarray, post_frame: RGBDFrame,
+               tree_post: cKDTree, cfg: FlowConfig) -> np.ndarray:
     """The sampled points that follow the second motion ``T2``: those the post frame supports it
-    for, and, of the first motion's points, those it explains better (a point of the second part
-    that the first motion carries out of sight counted as following it: hidden beats seen past)
-    or, hidden either way, that lie nearer the second part than the first."""
-    by_second = _evidence(apply(T2, P), post_frame, tree_post, cfg)
-    follows = _assign(P, T2, post_frame, tree_post, cfg) & (~moving | (by_second < by_first))
+    for among the points the first motion does not move, and, of the first motion's points that
+    it lands nowhere (``moving`` but not ``own``: a point of the second part that the first
+    motion carries out of sight counted as following it, hidden beats seen past), those that lie
+    nearer the second part than the first."""
+    follows = _assign(P, T2, post_frame, tree_post, cfg) & ~moving
     unsure = np.flatnonzero(moving & ~own & ~follows)
     if len(unsure) and follows.any():
         nearer = cKDTree(P[follows]).query(P[unsure])[0] < cKDTree(P[own]).query(P[unsure])[0]
