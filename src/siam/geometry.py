@@ -50,17 +50,31 @@ def screw_path(T: np.ndarray, point: np.ndarray, n: int = 1024) -> np.ndarray:
     the path a part on one joint carries it along (an arc about a hinge, a line along a slide)."""
     fractions = np.linspace(0.0, 1.0, n)
     R, t = T[:3, :3], T[:3, 3]
-    angle = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
-    if angle < 1e-6:
+    axis = rotation_axis(R)
+    if axis is None:
         return point + fractions[:, None] * t
-    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    axis = unit_vector("rotation axis", skew) if angle < np.pi - 1e-3 else _axis_near_half_turn(R)
+    angle = float(np.radians(rotation_angle_deg(R)))
     along = (t @ axis) * axis
-    centre = np.linalg.lstsq(np.eye(3) - R, t - along, rcond=None)[0]  # a point on the screw axis
+    centre = screw_centre(T, axis)
     r = point - centre  # Rodrigues' formula for every fraction of the angle at once
     c, s = np.cos(fractions * angle)[:, None], np.sin(fractions * angle)[:, None]
     rotated = c * r + s * np.cross(axis, r) + (1 - c) * (axis @ r) * axis
     return rotated + centre + fractions[:, None] * along
+
+
+def rotation_axis(R: np.ndarray) -> np.ndarray | None:
+    """The unit axis of the rotation ``R`` (None when it turns less than a micro-radian)."""
+    angle = float(np.radians(rotation_angle_deg(R)))
+    if angle < 1e-6:
+        return None
+    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    return unit_vector("rotation axis", skew) if angle < np.pi - 1e-3 else _axis_near_half_turn(R)
+
+
+def screw_centre(T: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """A point on the screw axis of ``T``, whose rotation turns about the unit ``axis``."""
+    t = T[:3, 3]
+    return np.linalg.lstsq(np.eye(3) - T[:3, :3], t - (t @ axis) * axis, rcond=None)[0]
 
 
 def one_joint_motion(T: np.ndarray, min_rotation_deg: float) -> np.ndarray:
@@ -68,13 +82,11 @@ def one_joint_motion(T: np.ndarray, min_rotation_deg: float) -> np.ndarray:
     without its slide along the axis) when ``T`` turns at least ``min_rotation_deg``, otherwise
     ``T``'s translation alone."""
     R, t = T[:3, :3], T[:3, 3]
-    angle = float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+    axis = rotation_axis(R) if rotation_angle_deg(R) >= min_rotation_deg else None
     out = np.eye(4)
-    if angle < 1e-9 or np.degrees(angle) < min_rotation_deg:
+    if axis is None:
         out[:3, 3] = t
         return out
-    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    axis = unit_vector("rotation axis", skew) if angle < np.pi - 1e-3 else _axis_near_half_turn(R)
     out[:3, :3], out[:3, 3] = R, t - (t @ axis) * axis
     return out
 

@@ -36,7 +36,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from siam.camera import observed_depth
 from siam.config_check import check_config
-from siam.geometry import apply, joint_transform, one_joint_motion, screw_path
+from siam.geometry import apply, joint_transform, one_joint_motion, rotation_axis, screw_centre, screw_path
 from siam.perceive.cloud import ObjectCloud
 from siam.registration import grasp_path, pin_to_grasp, trimmed_icp
 from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStatus, unit
@@ -305,8 +305,9 @@ def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.n
     T_ref = _refine_on_part(P, pre.dense.points, post.dense.points, trees[1], post_frame, T2, support, "", score, rng,
                             cfg, among=~own)[0]
     T_ref = one_joint_motion(T_ref, cfg.coupled_min_rotation_deg)
-    if _hinge_gap(T_ref, region) <= cfg.coupled_hinge_m and score(T_ref) >= support:
-        T2, support = T_ref, score(T_ref)
+    s_ref = score(T_ref) if _hinge_gap(T_ref, region) <= cfg.coupled_hinge_m else -1.0
+    if s_ref >= support:
+        T2, support = T_ref, s_ref
     follows = _followers(P, moving, own, T2, post_frame, trees[1], cfg)
     if follows.sum() < cfg.coupled_min_points:
         return None
@@ -416,21 +417,13 @@ def path_deviation(path: np.ndarray, T: np.ndarray, share: float = 90.0) -> floa
     return float(np.percentile(distance, share))
 
 
-def _turn_axis(R: np.ndarray) -> np.ndarray | None:
-    """The unit axis of the rotation ``R`` (None when it barely turns)."""
-    skew = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    n = float(np.linalg.norm(skew))
-    return skew / n if n > 1e-6 else None
-
-
 def _hinge_gap(T: np.ndarray, region: np.ndarray) -> float:
     """How far (m) the axis a turn ``T`` is made about passes from the nearest of the part's
     points ``region`` (0 for a slide, or without points): a hinge lies on its part."""
-    axis = _turn_axis(T[:3, :3])
+    axis = rotation_axis(T[:3, :3])
     if axis is None or not len(region):
         return 0.0
-    R = T[:3, :3]
-    centre = np.linalg.lstsq(np.eye(3) - R, T[:3, 3] - (T[:3, 3] @ axis) * axis, rcond=None)[0]
+    centre = screw_centre(T, axis)
     off = region - centre
     return float(np.min(np.linalg.norm(off - np.outer(off @ axis, axis), axis=1)))
 
@@ -447,7 +440,7 @@ def _coupled_seeds(T: np.ndarray, rest_left: np.ndarray, rest_arrived: np.ndarra
         T0[:3, :3], T0[:3, 3] = R, c_arrived - R @ c_left
         seeds.append(T0)
     for R in (T[:3, :3], T[:3, :3].T) if len(region) >= 4 else ():
-        axis = _turn_axis(R)
+        axis = rotation_axis(R)
         if axis is None:
             continue
         e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -470,9 +463,11 @@ def _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T, support,
     itself; ``among``: of these sampled points only), keeping the refinement only when it
     explains the changes at least as well; the motion, its score and name, and the points it
     moves."""
-    moving = _assign(P, T, post_frame, tree_post, cfg)
-    if among is not None:
-        moving &= among
+    def assign(T: np.ndarray) -> np.ndarray:
+        moving = _assign(P, T, post_frame, tree_post, cfg)
+        return moving if among is None else moving & among
+
+    moving = assign(T)
     near = cKDTree(P).query(pre_dense)[1]
     part = pre_dense[moving[near]]
     if len(part) >= cfg.min_changed_points:
@@ -482,7 +477,5 @@ def _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T, support,
         s_ref = score(T_ref)
         if s_ref >= support:
             T, support, name = T_ref, s_ref, f"{name} + part refinement"
-            moving = _assign(P, T, post_frame, tree_post, cfg)
-            if among is not None:
-                moving &= among
+            moving = assign(T)
     return T, support, name, moving

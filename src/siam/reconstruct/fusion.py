@@ -421,7 +421,7 @@ def _exit_distance(box: _Box, points: np.ndarray, ray: np.ndarray) -> np.ndarray
     """How far each point travels along its unit ``ray`` before it leaves ``box`` (inf for a point
     outside the box: nothing bounds it there)."""
     q, d = box.local(points), box.local(ray)
-    inside = np.all((q >= box.lo) & (q <= box.hi), axis=1)
+    inside = box.contains(points)
     with np.errstate(divide="ignore", invalid="ignore"):
         to_face = np.where(d > 0, (box.hi - q) / d, np.where(d < 0, (box.lo - q) / d, np.inf))
     return np.where(inside, to_face.min(axis=1), np.inf)
