@@ -129,6 +129,26 @@ def test_no_movable_part_in_view_is_a_named_error(small_capture):
         propose_on_frame(Proposer("learned"), empty, CloudConfig(), np.random.default_rng(0))
 
 
+def test_a_frame_relaxed_after_rigid_grasps_is_proposed_again(small_capture, tmp_path):
+    """Every likely candidate found rigid and no other side to look from: the robot asks for the
+    likeliest candidate left, and the proposer proposes that frame again without its threshold."""
+    from types import SimpleNamespace
+
+    from siam.pipeline import _proposing_grasp_fn
+    from siam.sim.interaction import _less_likely_grasp
+
+    pre = read_capture(small_capture.capture_dir).pre
+    cfg = SimulateConfig(out=tmp_path / "unused", grasp="learned", propose=ProposeConfig(min_movable=1.0))
+    grasp_fn = _proposing_grasp_fn(cfg, np.random.default_rng(0))
+    with pytest.raises(NotVisibleError, match="no movable part in view"):
+        grasp_fn(None, pre)
+    rigid = (np.array([9.0, 9.0, 9.0]),)  # a face out of view: rules out nothing here
+    attempts = [{}]
+    grasp, action = _less_likely_grasp(None, grasp_fn, SimpleNamespace(pre=pre), rigid, attempts, "none likely")
+    assert grasp is not None and grasp.source == GraspSource.LEARNED and "less likely" in action
+    assert "then" not in attempts[-1]
+
+
 def _same(a, b):
     assert len(a) == len(b) > 0
     for x, y in zip(a, b):

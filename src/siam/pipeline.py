@@ -328,14 +328,15 @@ def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
     """The robot's own proposer: candidates from each new pre frame alone (never the scene), then
     the best one not yet tried at each call. ``rigid``: the points where the robot held the object
     and it moved neither way; the faces they lie on are ruled out (the candidates are proposed again
-    when it grows). ``min_movable`` replaces the proposer's threshold for that frame (the robot that
-    found no likely movable part on any side acts on the likeliest)."""
+    when it grows). ``min_movable`` replaces the proposer's threshold for that frame from then on
+    (the robot that found no likely movable part on any side, or found every likely one rigid,
+    acts on the likeliest)."""
     proposer = act.Proposer(cfg.grasp, cfg.propose)
     memo: dict = {"pre": None, "rigid": -1, "grasps": [], "tried": [], "min_movable": None}
 
     def grasp_fn(_scene: Scene, pre: RGBDFrame, rigid: tuple[np.ndarray, ...] = (),
                  min_movable: float | None = None) -> GraspProposal:
-        if memo["pre"] is not pre:
+        if memo["pre"] is not pre or (min_movable is not None and min_movable != memo["min_movable"]):
             memo.update(pre=pre, rigid=-1, min_movable=min_movable)
         if memo["rigid"] != len(rigid):
             threshold = memo["min_movable"]  # a frame relaxed once stays relaxed

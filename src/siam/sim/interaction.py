@@ -459,7 +459,8 @@ def _attempts(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_
     """Up to ``max_attempts`` grasps, until one moves the part. After a grasp the robot found
     rigid (held, and it followed neither way), the face it was on is ruled out; the next candidate
     is the best one left in the view, or, on a mobile robot, a view from another side that showed
-    a surer proposal, or any side when none is left here. ``view`` is updated in place when the
+    a surer proposal, or any side when none is left here; when no side offers a likely one, the
+    likeliest candidate left in the view, however unlikely. ``view`` is updated in place when the
     robot looks again (the recording starts at that pre frame)."""
     attempts: list[dict] = []
     rigid: list[np.ndarray] = []
@@ -511,9 +512,23 @@ def _next_grasp(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
         view.base, view.states_before = run.base_cmd.copy(), _states(scene)
         view.qpos_pre, view.t_start = scene.data.qpos.copy(), scene.data.time
         return seen[3], "next candidate, seen from another side"
+    if grasp is None and rigid:
+        return _less_likely_grasp(scene, grasp_fn, view, rigid, attempts, here)
     if grasp is None:
         attempts[-1]["then"] = f"no candidate left: {here}"
     return grasp, "next candidate"
+
+
+def _less_likely_grasp(scene: Scene, grasp_fn, view: _View, rigid: tuple[np.ndarray, ...], attempts: list[dict],
+                       here: str):
+    """When every likely candidate lay on a face found rigid and no other side offers one: the
+    likeliest candidate left in the view, whatever its movable-part probability (the grasps so far
+    have shown the likely part static, so the prior was wrong there)."""
+    try:
+        return grasp_fn(scene, view.pre, rigid=rigid, min_movable=0.0), "next candidate, less likely (none likely left)"
+    except NotVisibleError as exc:
+        attempts[-1]["then"] = f"no candidate left: {here}; none less likely either: {exc}"
+        return None, "none left"
 
 
 UNREACHED = "the arm could not reach the grasp"
