@@ -119,6 +119,19 @@ def test_a_face_found_rigid_is_ruled_out_and_only_it():
         Proposer("heuristic").candidates(flat, flat, T, rigid=everywhere)
 
 
+def test_no_candidate_beside_a_grasp_found_rigid():
+    """The handle itself was held and found rigid: its other faces, within the suppression radius
+    of that grasp, are not the next place to try; the front farther away is."""
+    cloud = _front_with_a_handle(np.random.default_rng(1))
+    T = np.eye(4)
+    T[:3, 3] = [1.2, 0.0, 0.6]
+    held = np.array([0.045, 0.15, 0.505])
+    found = Proposer("random", ProposeConfig(top_k=30)).candidates(cloud, cloud, T, np.random.default_rng(0),
+                                                                   rigid=(held,))
+    assert len(found) > 3 and all(np.linalg.norm(c.point - held) >= ProposeConfig().nms_m for c in found)
+    assert not any(c.point[0] > 0.03 for c in found)  # nothing left on the handle
+
+
 def test_no_movable_part_in_view_is_a_named_error(small_capture):
     cap = read_capture(small_capture.capture_dir)
     strict = Proposer("learned", ProposeConfig(min_movable=1.0))

@@ -120,7 +120,9 @@ class Proposer:
     def candidates(self, sampled: PointCloud, dense: PointCloud, T_world_cam: np.ndarray,
                    rng: np.random.Generator | None = None, rigid: tuple[np.ndarray, ...] = ()) -> list[Candidate]:
         """The ranked candidates (at most ``top_k``), none on a face that ``rigid`` (world points
-        where the robot held the object and it moved neither way) found static.
+        where the robot held the object and it moved neither way) found static, nor within the
+        suppression radius of such a point (the next try is another place, as the candidates of
+        one proposal are: a handle's other face beside a rigid grasp on it is the same body).
 
         Raises:
             NotVisibleError: nothing in view to act on (the prior sees no movable part), or no
@@ -136,12 +138,13 @@ class Proposer:
         facing = np.einsum("ni,ni->n", normals, to_eye) > self.cfg.facing_cos
         scored = {"learned": self._learned, "heuristic": _heuristic, "random": _random}[self.method]
         score, direction, movable, jtype = scored(sampled, normals, facing, eye, self.cfg, rng)
-        ruled_out = rigid_faces(points, normals, rigid, self.cfg)
+        radius = self._suppression_radius(points)
+        ruled_out = rigid_faces(points, normals, rigid, self.cfg) | _near_any(points, rigid, radius)
         if ruled_out.any() and not (score[facing & ~ruled_out] > 0).any():
             raise NotVisibleError(f"{self.method} proposer: every candidate in view lies on a face already found rigid "
                                   f"({len(rigid)} grasp{'s' if len(rigid) != 1 else ''} held it and it moved neither way)")
         score = np.where(ruled_out, 0.0, score)
-        return self._select(points, normals, facing, score, direction, movable, jtype, dense.points)
+        return self._select(points, normals, facing, score, direction, movable, jtype, dense.points, radius)
 
     def proposals(self, sampled: PointCloud, dense: PointCloud, T_world_cam: np.ndarray,
                   rng: np.random.Generator | None = None, rigid: tuple[np.ndarray, ...] = ()) -> list[GraspProposal]:
@@ -163,9 +166,13 @@ class Proposer:
         score = np.where(inner >= cfg.min_movable, inner * out.grasp, 0.0)
         return score, out.direction, out.movable, names
 
-    def _select(self, points, normals, facing, score, direction, movable, jtype, dense: np.ndarray) -> list[Candidate]:
-        """Best first, at least the suppression radius apart, with a free approach."""
-        radius = max(self.cfg.nms_m, self.cfg.nms_share * float(np.linalg.norm(np.ptp(points, axis=0))))
+    def _suppression_radius(self, points: np.ndarray) -> float:
+        """How far apart (m) two candidates must lie to be two places to try."""
+        return max(self.cfg.nms_m, self.cfg.nms_share * float(np.linalg.norm(np.ptp(points, axis=0))))
+
+    def _select(self, points, normals, facing, score, direction, movable, jtype, dense: np.ndarray,
+                radius: float) -> list[Candidate]:
+        """Best first, at least ``radius`` apart, with a free approach."""
         tree = cKDTree(dense)
         low = points[:, 2] < self.cfg.floor_z + self.cfg.min_height_m
         order = [i for i in np.argsort(-score, kind="stable") if facing[i] and score[i] > 0 and not low[i]]
@@ -204,6 +211,14 @@ def rigid_faces(points: np.ndarray, normals: np.ndarray, rigid: tuple[np.ndarray
         n = normals[i]
         near = np.linalg.norm(points - p, axis=1) < cfg.rigid_radius_m
         mask |= near & (np.abs((points - p) @ n) < cfg.rigid_plane_m) & (normals @ n > np.cos(np.radians(25)))
+    return mask
+
+
+def _near_any(points: np.ndarray, centres: tuple[np.ndarray, ...], radius: float) -> np.ndarray:
+    """Mask of the points within ``radius`` of any of ``centres``."""
+    mask = np.zeros(len(points), bool)
+    for c in centres:
+        mask |= np.linalg.norm(points - np.asarray(c, float), axis=1) < radius
     return mask
 
 
