@@ -327,3 +327,33 @@ def test_a_pulled_drawer_beside_a_revealed_inside_has_no_second_motion():
     est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())
     np.testing.assert_allclose(est.T_motion[:3, 3], [0.15, 0, 0], atol=0.01)
     assert est.coupled is None
+
+
+def test_a_tray_sliding_in_its_own_plane_moves_as_a_whole():
+    """A tray drawer in an open-topped shelf, seen from above, pulled 5 cm: its bottom slides in
+    its own plane, so only its rim shows the motion (the front, the strip of floor 6 mm below it
+    that the pull uncovered), but the whole bottom moved; the shelf's floor and walls did not."""
+    from siam.types import EETrajectory
+    from test_reconstruct import box, frame, look_at
+
+    floor = box((-2, -2, -0.02), (2, 2, 0.0))
+    shelf = [box((0.0, -0.3, 0.0), (0.4, 0.3, 0.02)), box((0.0, -0.3, 0.02), (0.4, -0.28, 0.3)),
+             box((0.0, 0.28, 0.02), (0.4, 0.3, 0.3)), box((0.0, -0.3, 0.02), (0.02, 0.3, 0.3))]
+    tray = [box((0.03, -0.27, 0.026), (0.38, 0.27, 0.032)), box((0.38, -0.27, 0.02), (0.4, 0.27, 0.08))]
+    T = look_at(np.array([1.1, 0.0, 1.1]), [0.2, 0.0, 0.05])
+    pre_frame = frame([floor, *shelf, *tray], T)
+    post_frame = frame([floor, *shelf, *(t.copy().apply_translation((0.05, 0, 0)) for t in tray)], T, t=1.0)
+    path = np.array([0.4, 0.0, 0.06]) + np.linspace(0, 1, 30)[:, None] * np.array([0.05, 0.0, 0.0])
+    trajectory = EETrajectory(t=np.linspace(0, 1, 30), positions=path, quaternions=np.tile([1.0, 0, 0, 0], (30, 1)),
+                              gripper=np.ones(30), force=np.zeros(30))
+    cfg = CloudConfig(floor_margin=0.01)
+    pre, post = object_cloud(pre_frame, cfg), object_cloud(post_frame, cfg)
+    est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())
+    np.testing.assert_allclose(est.T_motion[:3, 3], [0.05, 0, 0], atol=0.006)
+    x, y, z = pre.sampled.points.T
+    bottom = (x > 0.1) & (x < 0.33) & (np.abs(y) < 0.24) & (np.abs(z - 0.032) < 0.003)
+    assert bottom.sum() > 100 and est.moving[bottom].mean() > 0.95
+    shelf_pts = (np.abs(y) > 0.28) | (x < 0.02)
+    assert est.moving[shelf_pts].mean() < 0.02
+    old = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig(tie_component_share=1.0))
+    assert old.moving[bottom].mean() < 0.5  # point by point, the inside of the bottom stays

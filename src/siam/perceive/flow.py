@@ -32,13 +32,15 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from siam.camera import observed_depth
 from siam.config_check import check_config
 from siam.geometry import apply, joint_transform, one_joint_motion, rotation_axis, screw_centre, screw_path
 from siam.perceive.cloud import ObjectCloud
-from siam.registration import grasp_path, pin_to_grasp, trimmed_icp
+from siam.registration import grasp_path, pca_normals, pin_to_grasp, trimmed_icp
 from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStatus, unit
 
 
@@ -47,8 +49,8 @@ class FlowConfig:
     """Rigid-motion-aware scene flow."""
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"grasp_tolerance", "icp_trim", "max_icp_points", "static_threshold",
-                                                    "vote_neighbours"})
-    SHARES: ClassVar[frozenset[str]] = frozenset({"coupled_same_body_share", "icp_trim"})
+                                                    "tie_link_spacings", "tie_step_m", "tie_surface_deg", "vote_neighbours"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"coupled_same_body_share", "icp_trim", "tie_component_share"})
 
     static_threshold: float = 0.008
     """A pre point with a post point this close (m) has not changed."""
@@ -75,6 +77,16 @@ class FlowConfig:
     and the 2,048 points of a full-size object lie 2-5 cm apart, where 2.5 cm finds no decided
     neighbour. With exact or lightly noisy depth, undecided points are a plane the motion maps
     onto itself (a carcass a drawer slides along), which a wide vote would wrongly move."""
+    tie_component_share: float = 0.8
+    """A smooth piece of points both hypotheses explain moves as a whole when at least this share
+    of the decided points round it moved (1: point by point only) ..."""
+    tie_link_spacings: float = 2.0
+    """... its points linked within this many median point spacings ..."""
+    tie_surface_deg: float = 15.0
+    """... whose normals agree within this (degrees) ..."""
+    tie_step_m: float = 0.003
+    """... and with no step along the normal over this (m): a drawer's bottom 5 mm above its
+    carcass's floor is another piece."""
     use_trajectory: bool = True
     """Seed the motion from the end-effector path while the gripper was closed."""
     grasp_tolerance: float = 0.025
@@ -151,6 +163,7 @@ def _circle_rotation(path: np.ndarray) -> np.ndarray | None:
 
 
 EXPLAINED, HIDDEN, CONTRADICTED = 0, 1, 2
+PIECE_NORMAL_NEIGHBOURS = 16
 
 
 def _evidence(points: np.ndarray, frame: RGBDFrame, tree: cKDTree, cfg: FlowConfig) -> np.ndarray:
@@ -170,8 +183,7 @@ def _evidence(points: np.ndarray, frame: RGBDFrame, tree: cKDTree, cfg: FlowConf
 def _assign(P: np.ndarray, T: np.ndarray, post_frame: RGBDFrame, tree_post: cKDTree, cfg: FlowConfig) -> np.ndarray:
     """Which points follow ``T``: the hypothesis ("still" or "moved by T") the post frame supports
     better. Points hidden either way follow the vote of their nearest decided neighbours; points
-    both explain (a plane the motion maps onto itself, a hinge) stay still unless most decided
-    points within ``tie_radius`` (or ``tie_spacings`` point spacings) moved."""
+    both explain (a plane the motion maps onto itself, a hinge) are settled by :func:`_settle_ties`."""
     still = _evidence(P, post_frame, tree_post, cfg)
     moved = _evidence(apply(T, P), post_frame, tree_post, cfg)
     moving = moved < still
@@ -185,15 +197,48 @@ def _assign(P: np.ndarray, T: np.ndarray, post_frame: RGBDFrame, tree_post: cKDT
         moving[hidden] = moving[sure][nn].mean(axis=1) > 0.5
     both = np.nonzero((moved == still) & (still == EXPLAINED))[0]
     if len(both):
-        radius = cfg.tie_radius
-        if cfg.tie_spacings > 0:
-            radius = max(radius, cfg.tie_spacings * float(np.median(cKDTree(P).query(P, k=2)[0][:, 1])))
-        d, nn = sure_tree.query(P[both], k=cfg.vote_neighbours, distance_upper_bound=radius)
-        close = np.isfinite(d)
-        votes = np.where(close, moving[sure][np.minimum(nn, len(sure) - 1)], False).sum(axis=1)
-        n_close = close.sum(axis=1)
-        moving[both] = (n_close >= 3) & (votes > n_close / 2)
+        moving[both] = _settle_ties(P, both, moving[sure], sure_tree, cfg)
     return moving
+
+
+def _settle_ties(P: np.ndarray, both: np.ndarray, sure_moving: np.ndarray, sure_tree: cKDTree,
+                 cfg: FlowConfig) -> np.ndarray:
+    """Whether each of the ``both`` points (explained standing still and moved alike) moved: when
+    most decided points within ``tie_radius`` (or ``tie_spacings`` point spacings) of it moved.
+
+    A surface the motion maps onto itself shows its motion only at its rim (a drawer's bottom seen
+    from above, a panel sliding in its own plane: only its edges leave or arrive), and its inside
+    lies farther than that from any decided point. So each smooth piece of such points (linked
+    within ``tie_link_spacings`` point spacings, along one surface: normals within
+    ``tie_surface_deg`` and no step over ``tie_step_m``) moves as a whole when at least
+    ``tie_component_share`` of the decided points round it moved."""
+    spacing = float(np.median(cKDTree(P).query(P, k=2)[0][:, 1]))
+    radius = max(cfg.tie_radius, cfg.tie_spacings * spacing)
+    d, nn = sure_tree.query(P[both], k=cfg.vote_neighbours, distance_upper_bound=radius)
+    close = np.isfinite(d)
+    votes = np.where(close, sure_moving[np.minimum(nn, len(sure_moving) - 1)], False).sum(axis=1)
+    n_close = close.sum(axis=1)
+    out = (n_close >= 3) & (votes > n_close / 2)
+    if cfg.tie_component_share >= 1.0 or len(both) < 2:
+        return out
+    pieces = _surface_pieces(P, both, cfg.tie_link_spacings * spacing, cfg)
+    rim = np.bincount(pieces, weights=n_close)
+    rim_moving = np.bincount(pieces, weights=votes) / np.maximum(rim, 1)
+    return out | ((rim >= 3) & (rim_moving >= cfg.tie_component_share))[pieces]
+
+
+def _surface_pieces(P: np.ndarray, idx: np.ndarray, link: float, cfg: FlowConfig) -> np.ndarray:
+    """Piece label of each point ``P[idx]``: two of them are linked when within ``link`` (m) on one
+    smooth surface (normals from all of ``P``)."""
+    normals = pca_normals(P, cKDTree(P), min(PIECE_NORMAL_NEIGHBOURS, len(P)))[idx]
+    Q = P[idx]
+    pairs = cKDTree(Q).query_pairs(link, output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    along = np.abs(np.einsum("ij,ij->i", normals[i], normals[j])) > np.cos(np.radians(cfg.tie_surface_deg))
+    flush = np.abs(np.einsum("ij,ij->i", Q[j] - Q[i], normals[i])) < cfg.tie_step_m
+    keep = along & flush
+    graph = coo_matrix((np.ones(int(keep.sum())), (i[keep], j[keep])), shape=(len(Q), len(Q)))
+    return connected_components(graph, directed=False)[1]
 
 
 def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, post_frame: RGBDFrame,
