@@ -357,3 +357,25 @@ def test_a_tray_sliding_in_its_own_plane_moves_as_a_whole():
     assert est.moving[shelf_pts].mean() < 0.02
     old = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig(tie_component_share=1.0))
     assert old.moving[bottom].mean() < 0.5  # point by point, the inside of the bottom stays
+
+
+def test_a_piece_that_barely_moved_is_no_sliding_surface():
+    """Points both hypotheses explain because the motion hardly moves them (the strip along a lid's
+    hinge) are settled point by point, however their rim voted; a piece the motion carries 5 cm
+    along itself moves as a whole."""
+    from scipy.spatial import cKDTree
+
+    from siam.perceive.flow import _settle_ties
+
+    g = np.linspace(0.0, 0.3, 31)
+    plane = np.array([(x, y, 0.0) for x in g for y in g])  # 1 cm grid, 961 points
+    rim = np.array([(x, -0.01, 0.0) for x in g] + [(x, 0.31, 0.0) for x in g])  # decided, all moved
+    P = np.vstack([plane, rim])
+    both = np.arange(len(plane))
+    sure_tree = cKDTree(rim)
+    sure_moving = np.ones(len(rim), bool)
+    inside = (plane[:, 1] > 0.05) & (plane[:, 1] < 0.25)
+    slid = _settle_ties(P, both, np.full(len(plane), 0.05), sure_moving, sure_tree, FlowConfig())
+    assert slid.all()
+    barely = _settle_ties(P, both, np.full(len(plane), 0.002), sure_moving, sure_tree, FlowConfig())
+    assert not barely[inside].any() and barely[~inside].any()  # the local vote near the rim only

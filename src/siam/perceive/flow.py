@@ -197,11 +197,12 @@ def _assign(P: np.ndarray, T: np.ndarray, post_frame: RGBDFrame, tree_post: cKDT
         moving[hidden] = moving[sure][nn].mean(axis=1) > 0.5
     both = np.nonzero((moved == still) & (still == EXPLAINED))[0]
     if len(both):
-        moving[both] = _settle_ties(P, both, moving[sure], sure_tree, cfg)
+        shift = np.linalg.norm(apply(T, P[both]) - P[both], axis=1)
+        moving[both] = _settle_ties(P, both, shift, moving[sure], sure_tree, cfg)
     return moving
 
 
-def _settle_ties(P: np.ndarray, both: np.ndarray, sure_moving: np.ndarray, sure_tree: cKDTree,
+def _settle_ties(P: np.ndarray, both: np.ndarray, shift: np.ndarray, sure_moving: np.ndarray, sure_tree: cKDTree,
                  cfg: FlowConfig) -> np.ndarray:
     """Whether each of the ``both`` points (explained standing still and moved alike) moved: when
     most decided points within ``tie_radius`` (or ``tie_spacings`` point spacings) of it moved.
@@ -211,7 +212,9 @@ def _settle_ties(P: np.ndarray, both: np.ndarray, sure_moving: np.ndarray, sure_
     lies farther than that from any decided point. So each smooth piece of such points (linked
     within ``tie_link_spacings`` point spacings, along one surface: normals within
     ``tie_surface_deg`` and no step over ``tie_step_m``) moves as a whole when at least
-    ``tie_component_share`` of the decided points round it moved."""
+    ``tie_component_share`` of the decided points round it moved, and when the motion carries
+    it, by the median of ``shift`` (m), farther than ``static_threshold``: a piece both explain
+    because it barely moves (the strip along a lid's hinge) is no sliding surface."""
     spacing = float(np.median(cKDTree(P).query(P, k=2)[0][:, 1]))
     radius = max(cfg.tie_radius, cfg.tie_spacings * spacing)
     d, nn = sure_tree.query(P[both], k=cfg.vote_neighbours, distance_upper_bound=radius)
@@ -224,7 +227,8 @@ def _settle_ties(P: np.ndarray, both: np.ndarray, sure_moving: np.ndarray, sure_
     pieces = _surface_pieces(P, both, cfg.tie_link_spacings * spacing, cfg)
     rim = np.bincount(pieces, weights=n_close)
     rim_moving = np.bincount(pieces, weights=votes) / np.maximum(rim, 1)
-    return out | ((rim >= 3) & (rim_moving >= cfg.tie_component_share))[pieces]
+    slides = np.array([np.median(shift[pieces == k]) > cfg.static_threshold for k in range(pieces.max() + 1)])
+    return out | ((rim >= 3) & (rim_moving >= cfg.tie_component_share) & slides)[pieces]
 
 
 def _surface_pieces(P: np.ndarray, idx: np.ndarray, link: float, cfg: FlowConfig) -> np.ndarray:
