@@ -305,11 +305,25 @@ def test_the_one_joint_motion_nearest_a_screw_and_a_slide():
         np.testing.assert_allclose(one_joint_motion(slide, threshold), slide, atol=1e-12)
 
 
+def _pulled_out(static, part, distance, T, grip):
+    """Clouds and frames (from camera ``T``) of ``part`` pulled ``distance`` (m) along +x out of
+    ``static``, and the straight path of the gripper holding it at ``grip``."""
+    from siam.types import EETrajectory
+    from test_reconstruct import frame
+
+    pre_frame = frame([*static, *part], T)
+    post_frame = frame([*static, *(m.copy().apply_translation((distance, 0, 0)) for m in part)], T, t=1.0)
+    path = np.asarray(grip, float) + np.linspace(0, 1, 30)[:, None] * np.array([distance, 0.0, 0.0])
+    trajectory = EETrajectory(t=np.linspace(0, 1, 30), positions=path, quaternions=np.tile([1.0, 0, 0, 0], (30, 1)),
+                              gripper=np.ones(30), force=np.zeros(30))
+    cfg = CloudConfig(floor_margin=0.01)
+    return object_cloud(pre_frame, cfg), object_cloud(post_frame, cfg), pre_frame, post_frame, trajectory
+
+
 def test_a_pulled_drawer_beside_a_revealed_inside_has_no_second_motion():
     """A drawer pulled out of a cabinet reveals the inside behind it and leaves change the slide
     does not explain; the search for a second moving part (no turn to mirror) finds none."""
-    from siam.types import EETrajectory
-    from test_reconstruct import box, frame, look_at
+    from test_reconstruct import box, look_at
 
     floor = box((-2, -2, -0.02), (2, 2, 0.0))
     carcass = [box((0.0, -0.3, 0.0), (0.02, 0.3, 0.5)), box((0.0, -0.3, 0.0), (0.4, -0.28, 0.5)),
@@ -317,13 +331,7 @@ def test_a_pulled_drawer_beside_a_revealed_inside_has_no_second_motion():
                box((0.0, -0.3, 0.48), (0.4, 0.3, 0.5)), box((0.02, -0.28, 0.25), (0.4, 0.28, 0.27))]
     drawer = [box((0.38, -0.28, 0.27), (0.42, 0.28, 0.48)), box((0.05, -0.27, 0.27), (0.38, 0.27, 0.29))]
     T = look_at(np.array([1.4, -0.3, 1.0]), [0.3, 0.0, 0.3])
-    pre_frame = frame([floor, *carcass, *drawer], T)
-    post_frame = frame([floor, *carcass, *(d.copy().apply_translation((0.15, 0, 0)) for d in drawer)], T, t=1.0)
-    path = np.array([0.43, 0.0, 0.4]) + np.linspace(0, 1, 30)[:, None] * np.array([0.15, 0.0, 0.0])
-    trajectory = EETrajectory(t=np.linspace(0, 1, 30), positions=path, quaternions=np.tile([1.0, 0, 0, 0], (30, 1)),
-                              gripper=np.ones(30), force=np.zeros(30))
-    cfg = CloudConfig(floor_margin=0.01)
-    pre, post = object_cloud(pre_frame, cfg), object_cloud(post_frame, cfg)
+    pre, post, pre_frame, post_frame, trajectory = _pulled_out([floor, *carcass], drawer, 0.15, T, (0.43, 0.0, 0.4))
     est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())
     np.testing.assert_allclose(est.T_motion[:3, 3], [0.15, 0, 0], atol=0.01)
     assert est.coupled is None
@@ -333,21 +341,14 @@ def test_a_tray_sliding_in_its_own_plane_moves_as_a_whole():
     """A tray drawer in an open-topped shelf, seen from above, pulled 5 cm: its bottom slides in
     its own plane, so only its rim shows the motion (the front, the strip of floor 6 mm below it
     that the pull uncovered), but the whole bottom moved; the shelf's floor and walls did not."""
-    from siam.types import EETrajectory
-    from test_reconstruct import box, frame, look_at
+    from test_reconstruct import box, look_at
 
     floor = box((-2, -2, -0.02), (2, 2, 0.0))
     shelf = [box((0.0, -0.3, 0.0), (0.4, 0.3, 0.02)), box((0.0, -0.3, 0.02), (0.4, -0.28, 0.3)),
              box((0.0, 0.28, 0.02), (0.4, 0.3, 0.3)), box((0.0, -0.3, 0.02), (0.02, 0.3, 0.3))]
     tray = [box((0.03, -0.27, 0.026), (0.38, 0.27, 0.032)), box((0.38, -0.27, 0.02), (0.4, 0.27, 0.08))]
     T = look_at(np.array([1.1, 0.0, 1.1]), [0.2, 0.0, 0.05])
-    pre_frame = frame([floor, *shelf, *tray], T)
-    post_frame = frame([floor, *shelf, *(t.copy().apply_translation((0.05, 0, 0)) for t in tray)], T, t=1.0)
-    path = np.array([0.4, 0.0, 0.06]) + np.linspace(0, 1, 30)[:, None] * np.array([0.05, 0.0, 0.0])
-    trajectory = EETrajectory(t=np.linspace(0, 1, 30), positions=path, quaternions=np.tile([1.0, 0, 0, 0], (30, 1)),
-                              gripper=np.ones(30), force=np.zeros(30))
-    cfg = CloudConfig(floor_margin=0.01)
-    pre, post = object_cloud(pre_frame, cfg), object_cloud(post_frame, cfg)
+    pre, post, pre_frame, post_frame, trajectory = _pulled_out([floor, *shelf], tray, 0.05, T, (0.4, 0.0, 0.06))
     est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())
     np.testing.assert_allclose(est.T_motion[:3, 3], [0.05, 0, 0], atol=0.006)
     x, y, z = pre.sampled.points.T

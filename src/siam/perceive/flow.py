@@ -215,7 +215,8 @@ def _settle_ties(P: np.ndarray, both: np.ndarray, shift: np.ndarray, sure_moving
     ``tie_component_share`` of the decided points round it moved, and when the motion carries
     it, by the median of ``shift`` (m), farther than ``static_threshold``: a piece both explain
     because it barely moves (the strip along a lid's hinge) is no sliding surface."""
-    spacing = float(np.median(cKDTree(P).query(P, k=2)[0][:, 1]))
+    tree = cKDTree(P)
+    spacing = float(np.median(tree.query(P, k=2)[0][:, 1]))
     radius = max(cfg.tie_radius, cfg.tie_spacings * spacing)
     d, nn = sure_tree.query(P[both], k=cfg.vote_neighbours, distance_upper_bound=radius)
     close = np.isfinite(d)
@@ -224,17 +225,17 @@ def _settle_ties(P: np.ndarray, both: np.ndarray, shift: np.ndarray, sure_moving
     out = (n_close >= 3) & (votes > n_close / 2)
     if cfg.tie_component_share >= 1.0 or len(both) < 2:
         return out
-    pieces = _surface_pieces(P, both, cfg.tie_link_spacings * spacing, cfg)
+    pieces = _surface_pieces(P, tree, both, cfg.tie_link_spacings * spacing, cfg)
     rim = np.bincount(pieces, weights=n_close)
     rim_moving = np.bincount(pieces, weights=votes) / np.maximum(rim, 1)
     slides = np.array([np.median(shift[pieces == k]) > cfg.static_threshold for k in range(pieces.max() + 1)])
     return out | ((rim >= 3) & (rim_moving >= cfg.tie_component_share) & slides)[pieces]
 
 
-def _surface_pieces(P: np.ndarray, idx: np.ndarray, link: float, cfg: FlowConfig) -> np.ndarray:
+def _surface_pieces(P: np.ndarray, tree: cKDTree, idx: np.ndarray, link: float, cfg: FlowConfig) -> np.ndarray:
     """Piece label of each point ``P[idx]``: two of them are linked when within ``link`` (m) on one
-    smooth surface (normals from all of ``P``)."""
-    normals = pca_normals(P, cKDTree(P), min(PIECE_NORMAL_NEIGHBOURS, len(P)))[idx]
+    smooth surface (normals from all of ``P``; ``tree`` its KD-tree)."""
+    normals = pca_normals(P, tree, min(PIECE_NORMAL_NEIGHBOURS, len(P)))[idx]
     Q = P[idx]
     pairs = cKDTree(Q).query_pairs(link, output_type="ndarray")
     i, j = pairs[:, 0], pairs[:, 1]
