@@ -380,3 +380,55 @@ def test_a_piece_that_barely_moved_is_no_sliding_surface():
     assert slid.all()
     barely = _settle_ties(P, both, np.full(len(plane), 0.002), sure_moving, sure_tree, FlowConfig())
     assert not barely[inside].any() and barely[~inside].any()  # the local vote near the rim only
+
+
+def _full_size_door(deg: float, seed: int = 0):
+    """Noisy pre and post frames (the structured sensor, sigma 0.5 mm + 1.5 mm x depth^2) of a
+    2 m door in a wall, 2.3 m from the camera, swung ``deg`` towards it, and the handle's path."""
+    from dataclasses import replace
+
+    from siam.geometry import joint_transform, screw_path
+    from siam.sim.render import DepthNoiseConfig, apply_depth_noise
+    from siam.types import EETrajectory, JointType
+    from test_reconstruct import box, frame, look_at
+
+    floor = box((-3, -3, -0.02), (3, 3, 0.0))
+    wall = [box((-0.1, -1.0, 0.0), (0.0, -0.45, 2.3)), box((-0.1, 0.45, 0.0), (0.0, 1.0, 2.3)),
+            box((-0.1, -0.45, 2.05), (0.0, 0.45, 2.3))]
+    door = box((-0.04, -0.448, 0.01), (0.0, 0.448, 2.04))
+    hinge = joint_transform(JointType.REVOLUTE, np.array([0.0, 0.0, 1.0]), np.array([0.0, -0.45, 0.0]), np.radians(deg))
+    T = look_at(np.array([2.3, 0.3, 1.4]), [0.0, 0.0, 1.0])
+    rng, noise = np.random.default_rng(seed), DepthNoiseConfig(n_holes_max=0, edge_dropout=0.0)
+    frames = frame([floor, *wall, door], T), frame([floor, *wall, door.copy().apply_transform(hinge)], T, t=1.0)
+    pre, post = (replace(f, depth=apply_depth_noise(f.depth, rng, noise)) for f in frames)
+    path = screw_path(hinge, np.array([0.02, 0.35, 1.0]), 40)
+    n = len(path)
+    trajectory = EETrajectory(t=np.linspace(0, 1, n), positions=path, quaternions=np.tile([1.0, 0, 0, 0], (n, 1)),
+                              gripper=np.ones(n), force=np.zeros(n))
+    return pre, post, trajectory
+
+
+def test_a_far_wall_that_stood_still_is_not_read_as_moved_within_the_sensor_noise():
+    """At 2.3 m the structured sensor's sigma is 8 mm, as much as the flow's fixed evidence
+    tolerance: a fifth of the wall round a swung door read as "seen past", so moved. The model
+    widens the tolerance by one sigma of the noise it measures between the pre and post frames,
+    at any noise level, and the wall stands still."""
+    from types import SimpleNamespace
+
+    from siam.camera import depth_noise_level
+    from siam.pipeline import ModelConfig, _noise_aware
+
+    pre_frame, post_frame, trajectory = _full_size_door(20.0)
+    cfg = CloudConfig(floor_margin=0.02)
+    pre, post = object_cloud(pre_frame, cfg), object_cloud(post_frame, cfg)
+    level = depth_noise_level(pre_frame, post_frame)
+    assert level is not None and 0.0012 < level < 0.002  # under the level the other tolerances were set for
+    model_cfg, check = _noise_aware(ModelConfig(capture="unused"), SimpleNamespace(pre=pre_frame, post=post_frame))
+    assert model_cfg.flow.static_threshold_z2 == pytest.approx(level) and "8 mm + " in check.detail
+    assert model_cfg.flow.tie_spacings == ModelConfig(capture="unused").flow.tie_spacings  # not above the reference
+    x, y, z = pre.sampled.points.T
+    door, wall = (x > -0.045) & (np.abs(y) < 0.43) & (z > 0.03) & (z < 2.02), (np.abs(y) > 0.47) | (z > 2.07)
+    est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, model_cfg.flow)
+    assert est.moving[door].mean() > 0.9 and est.moving[wall].mean() < 0.05
+    fixed = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())
+    assert fixed.moving[wall].mean() > 0.1

@@ -172,14 +172,14 @@ def test_simulate_with_the_realistic_sensor_and_pose_error_records_them_and_mode
     doc = json.loads((model_dir / "model.json").read_text())
     aligned = [c for c in doc["consistency"]["checks"] if c["check"] == "post alignment"]
     assert len(aligned) == 1 and aligned[0]["value"] < 20
-    # Noise above the reference widens the scene flow's evidence tolerance by one sigma of it.
+    # The measured noise widens the scene flow's evidence tolerance by one sigma of it; noise above
+    # the reference also widens the vote on undecided points.
     noise = next(c for c in doc["consistency"]["checks"] if c["check"] == "depth noise")
     flow_cfg = json.loads((model_dir / "stages" / "perception.json").read_text())["config"]["flow"]
-    if noise["value"] > noise["tolerance"]:
-        assert flow_cfg["static_threshold_z2"] == pytest.approx(noise["value"] / 1000) and flow_cfg["tie_spacings"] == 3
-        assert "scene-flow evidence tolerance 8 mm + " in noise["detail"] and "3 point spacings" in noise["detail"]
-    else:
-        assert flow_cfg["static_threshold_z2"] == 0.0 and flow_cfg["tie_spacings"] == 0.0
+    assert flow_cfg["static_threshold_z2"] == pytest.approx(noise["value"] / 1000)
+    assert "scene-flow evidence tolerance 8 mm + " in noise["detail"]
+    above = noise["value"] > noise["tolerance"]
+    assert (flow_cfg["tie_spacings"] == 3) == above and ("3 point spacings" in noise["detail"]) == above
 
 
 def test_a_sensor_model_with_exact_depth_is_refused(tmp_path, capsys):

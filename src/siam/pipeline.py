@@ -515,13 +515,13 @@ class ModelConfig(StageConfigs):
     """Write the model even when it does not explain its capture (the failed checks are recorded
     in model.json under ``consistency``); otherwise such a capture is an error."""
     noise_aware: bool = True
-    """Scale the tolerances that grow with depth squared (the floor margin, the carving margin, the
-    replay check's surface tolerance) to the depth noise measured in this capture, where it is
-    above the level they were set for (sigma = 2 mm x depth^2), and then widen the scene flow's
-    evidence tolerance by 1 sigma of it (``--flow.static-threshold-z2``) and its vote on undecided
-    points to 3 point spacings (``--flow.tie-spacings``): the pre and post
-    frames, from one camera pose, agree on the static scene to within the sensor's noise.
-    Recorded in model.json (``depth noise``)."""
+    """Widen the scene flow's evidence tolerance by 1 sigma of the depth noise measured in this
+    capture (``--flow.static-threshold-z2``): the pre and post frames, from one camera pose, agree
+    on the static scene to within the sensor's noise. Where that noise is above the level the
+    other depth-squared tolerances were set for (sigma = 2 mm x depth^2), scale them too (the floor
+    margin, the carving margin, the replay check's surface tolerance) and widen the flow's vote on
+    undecided points to 3 point spacings (``--flow.tie-spacings``). Recorded in model.json
+    (``depth noise``)."""
     align_post: bool = True
     """Lay the post frame onto the pre frame on the static scene before modeling (a few mm and
     tenths of a degree at most, from the floor, walls and the object's body): a real robot that
@@ -670,14 +670,15 @@ def _noise_aware(cfg: ModelConfig, capture: Capture) -> tuple[ModelConfig, Check
         f"sigma = {level * 1000:.2f} mm x depth^2 between the pre and post frames"
     detail = f"depth noise {measured}; depth-squared tolerances x {scale:.2f}" + ("" if cfg.noise_aware else
                                                                                   " (--no-noise-aware)")
-    if scale == 1.0:
+    if level is None or not cfg.noise_aware:
         return cfg, Check("depth noise", True, None if level is None else level * 1000,
                           DEPTH_NOISE_REFERENCE_Z2 * 1000, "mm/m^2", detail)
-    flow = replace(cfg.flow, static_threshold_z2=max(cfg.flow.static_threshold_z2, FLOW_NOISE_SIGMAS * level),
-                   tie_spacings=max(cfg.flow.tie_spacings, FLOW_TIE_SPACINGS))
+    flow = replace(cfg.flow, static_threshold_z2=max(cfg.flow.static_threshold_z2, FLOW_NOISE_SIGMAS * level))
+    if scale > 1.0:
+        flow = replace(flow, tie_spacings=max(cfg.flow.tie_spacings, FLOW_TIE_SPACINGS))
     detail += (f", scene-flow evidence tolerance {flow.static_threshold * 1000:.0f} mm + "
-               f"{flow.static_threshold_z2 * 1000:.1f} mm x depth^2, "
-               f"undecided points voted within {flow.tie_spacings:g} point spacings")
+               f"{flow.static_threshold_z2 * 1000:.1f} mm x depth^2"
+               + (f", undecided points voted within {flow.tie_spacings:g} point spacings" if scale > 1.0 else ""))
     check = Check("depth noise", True, level * 1000, DEPTH_NOISE_REFERENCE_Z2 * 1000, "mm/m^2", detail)
     scaled = replace(cfg, cloud=replace(cfg.cloud, floor_margin_z2=cfg.cloud.floor_margin_z2 * scale), flow=flow,
                      reconstruct=replace(cfg.reconstruct,
@@ -687,7 +688,9 @@ def _noise_aware(cfg: ModelConfig, capture: Capture) -> tuple[ModelConfig, Check
 
 
 # The scene flow's evidence tolerance widens by this many sigmas of the measured depth noise, on
-# top of its fixed 8 mm: without it a far, noisy surface that stood still reads as moved or gone
+# top of its fixed 8 mm, at any noise level (the structured sensor's sigma is 7 mm at 2.2 m, where
+# a fixed 8 mm read a fifth of a full-size door that swung towards the camera as "seen past",
+# so not moved): without it a far, noisy surface that stood still reads as moved or gone
 # about half of the time (a 2 m door split in two). Measured on 20 realistic captures: 1 sigma
 # gave AP50 moved 100 / 83 (seen / unseen), 1.5 and 3 sigma tie more of the slow points near a
 # hinge or along a drawer as still (docs/benchmarks.md).
