@@ -214,39 +214,38 @@ def _object_points(f: _Frame, box: _Box, pad: float, cut: DepthCut, gripper: np.
 
 
 def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: ReconstructConfig) -> np.ndarray:
-    """Label each point of a frame: the static base or the moving part whose pre-interaction
-    surface explains it after undoing the part's motion; -1 for points nothing can explain.
+    """Label each point of a frame taken after the motion: the static base or the moving part
+    whose pre-interaction surface explains it after undoing the part's motion; -1 for points
+    nothing can explain.
 
-    A candidate is ruled out where the pre-interaction camera saw through its position. Points
-    no surface explains (newly revealed) are static when they can be, else the nearest part.
+    A candidate is ruled out where the pre-interaction camera saw through its position. A point
+    no surface explains (newly revealed) is static when the pre camera saw something in front of
+    it (the inside the motion revealed); else, and where the pre camera read nothing there (a
+    far floor beyond the sensor's range behind an opened lid), the allowed surface nearest it.
     """
     x = f.points
     n = len(x)
-    if not f.moved:
-        return np.zeros(n, np.int64)
     labels = [STATIC] + list(f.motions)
+    back = [x if lab == STATIC else apply(np.linalg.inv(f.motions[lab]), x) for lab in labels]
+    # Ruled out where the pre camera saw past the point by more than its noise at that range (the
+    # carving margin): at 2.3 m a wall revealed beside an opened door reads 1.5-3 cm behind where
+    # the pre frame saw it, which a fixed 1.5 cm took for "seen past".
+    allowed = np.stack([~_seen_past(pre, y, cfg) for y in back], axis=1)
     cost = np.full((n, len(labels)), np.inf)
-    allowed = np.zeros((n, len(labels)), bool)
     for i, lab in enumerate(labels):
-        y = x if lab == STATIC else apply(np.linalg.inv(f.motions[lab]), x)
-        # Ruled out where the pre camera saw past the point by more than its noise at that range
-        # (the carving margin): at 2.3 m a wall revealed beside an opened door reads 1.5-3 cm behind
-        # where the pre frame saw it, which a fixed 1.5 cm took for "seen past".
-        allowed[:, i] = ~_seen_past(pre, y, cfg)
-        d, _ = refs[lab].query(y, distance_upper_bound=cfg.near) if lab in refs else (np.full(n, np.inf), None)
-        cost[:, i] = np.where(allowed[:, i], d, np.inf)
+        if lab in refs:
+            cost[:, i] = np.where(allowed[:, i], refs[lab].query(back[i], distance_upper_bound=cfg.near)[0], np.inf)
     out = np.where(np.isfinite(cost.min(axis=1)), np.asarray(labels)[np.argmin(cost, axis=1)], -1)
-    revealed = out < 0
-    out[revealed & allowed[:, 0]] = STATIC
-    rest = revealed & ~allowed[:, 0] & allowed[:, 1:].any(axis=1)
+    hidden_in_pre = observed_depth(pre, x, np.linalg.inv(pre.T_world_cam))[0] > 0
+    out[(out < 0) & allowed[:, 0] & hidden_in_pre] = STATIC
+    rest = (out < 0) & allowed.any(axis=1)
     if rest.any():
-        # Newly revealed and not static: the allowed part whose pre surface is nearest.
-        d = np.full((int(rest.sum()), len(labels) - 1), np.inf)
-        for i, lab in enumerate(labels[1:]):
+        # Newly revealed where the pre frame cannot say it is static: the allowed surface nearest.
+        d = np.full((int(rest.sum()), len(labels)), np.inf)
+        for i, lab in enumerate(labels):
             if lab in refs:
-                y = apply(np.linalg.inv(f.motions[lab]), x[rest])
-                d[:, i] = np.where(allowed[rest, i + 1], refs[lab].query(y)[0], np.inf)
-        out[rest] = np.asarray(labels[1:])[np.argmin(d, axis=1)]
+                d[:, i] = np.where(allowed[rest, i], refs[lab].query(back[i][rest])[0], np.inf)
+        out[rest] = np.asarray(labels)[np.argmin(d, axis=1)]
     return out
 
 
@@ -316,12 +315,16 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
 
     t = time.perf_counter()
     g = _extent_grid(frames, moving, capture.pre, cut, cfg, behind)
-    observed_tsdf = _fuse_tsdf(frames, g, capture.pre, cut, cfg)
-    timing["tsdf"] = time.perf_counter() - t
+    protected = _protected(g, pre_pts, pre_labels, cfg)
+    timing["grid"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    free, not_static = _carve(frames, g, pre_pts, pre_labels, bool(moving), cfg)
+    free, not_static = _carve(frames, g, protected, cfg)
     timing["carve"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    observed_tsdf = _fuse_tsdf(frames, g, capture.pre, cut, cfg, protected & ~free)
+    timing["tsdf"] = time.perf_counter() - t
 
     t = time.perf_counter()
     field, measured = _field(g, free, observed_tsdf, cut, cfg)
@@ -439,12 +442,16 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
         if capture.trajectory is not None and f.name.startswith("view"):
             gripper = position_at(capture.trajectory, f.frame.t)
         f.points, f.pix = _object_points(f, loose, cfg.frame_margin, cut, gripper, cfg.gripper_radius)
-    pre_pts = frames[0].points
-    _, nearest = cKDTree(points).query(pre_pts)
-    pre_labels = point_labels[nearest]
+    sampled = cKDTree(points)
+    for f in frames:
+        if not f.moved:  # every part where it was: each point like its nearest sampled point
+            labels = point_labels[sampled.query(f.points, workers=-1)[1]]
+            f.labels = np.where(np.isin(labels, list(f.motions)), labels, STATIC)
+    pre_pts, pre_labels = frames[0].points, frames[0].labels
     refs = {lab: cKDTree(pre_pts[pre_labels == lab]) for lab in np.unique(pre_labels)}
     for f in frames:
-        f.labels = _segment(f, refs, pre, cfg)
+        if f.moved:
+            f.labels = _segment(f, refs, pre, cfg)
     return pre_pts, pre_labels
 
 
@@ -491,46 +498,90 @@ def _extent_grid(frames: list[_Frame], moving: dict[int, JointEstimate], pre: RG
     return _Grid(box, voxel, lo_idx, shape, origin, grid, inside)
 
 
-def _fuse_tsdf(frames: list[_Frame], g: _Grid, pre: RGBDFrame, cut: DepthCut, cfg: ReconstructConfig) -> np.ndarray:
+def _fuse_tsdf(frames: list[_Frame], g: _Grid, pre: RGBDFrame, cut: DepthCut, cfg: ReconstructConfig,
+               protected: np.ndarray) -> np.ndarray:
     """TSDF fusion (Open3D VoxelBlockGrid) of every frame's parts, each in its pre pose: the
-    measured TSDF per grid voxel, NaN where unobserved."""
+    measured TSDF per grid voxel, NaN where unobserved.
+
+    A frame taken after a part moved sees free space where the part was (the box's inside under
+    an opened lid): its static surfaces' free space does not count in ``protected`` voxels (V
+    bool, near a moving part's old place; see :func:`_protected`), which the part still fills in
+    the pre configuration."""
+    import open3d.core as o3c
+
+    K = o3c.Tensor(pre.K.matrix, o3c.float64)
+    before, after = _voxel_blocks(g), _voxel_blocks(g)
+    for f in frames:
+        for lab in np.unique(f.labels[f.labels >= 0]):
+            vbg = after if f.moved and lab == STATIC else before
+            _integrate(vbg, f, int(lab), K, g, cut, cfg)
+    tsdf, weight = _grid_tsdf(before, g)
+    tsdf_after, weight_after = _grid_tsdf(after, g)
+    weight_after[protected.reshape(g.shape) & (tsdf_after > 0)] = 0.0
+    total = weight + weight_after
+    observed_tsdf = np.full(g.shape, np.nan, np.float32)
+    seen = total > 0
+    observed_tsdf[seen] = (tsdf[seen] * weight[seen] + tsdf_after[seen] * weight_after[seen]) / total[seen]
+    return observed_tsdf
+
+
+def _voxel_blocks(g: _Grid):
     import open3d as o3d
     import open3d.core as o3c
 
-    trunc = cfg.trunc_voxels
-    vbg = o3d.t.geometry.VoxelBlockGrid(attr_names=("tsdf", "weight"), attr_dtypes=(o3c.float32, o3c.float32),
-                                        attr_channels=((1), (1)), voxel_size=g.voxel, block_resolution=8,
-                                        block_count=40000, device=o3c.Device("CPU:0"))
-    K = o3c.Tensor(pre.K.matrix, o3c.float64)
-    for f in frames:
-        for lab in np.unique(f.labels[f.labels >= 0]):
-            depth = np.zeros(f.frame.depth.size, np.float32)
-            mine = f.labels == lab
-            depth[f.pix[mine]] = f.frame.depth.ravel()[f.pix[mine]]
-            image = o3d.t.geometry.Image(o3c.Tensor(depth.reshape(f.frame.depth.shape)))
-            M = np.eye(4) if lab == STATIC else f.motions[int(lab)]
-            extrinsic = o3c.Tensor(np.linalg.inv(f.frame.T_world_cam) @ M, o3c.float64)
-            # Blocks from the points themselves (the depth-image overload strides over pixels and
-            # misses small segments).
-            where = o3d.t.geometry.PointCloud(o3c.Tensor(apply(np.linalg.inv(M), f.points[mine]).astype(np.float32)))
-            blocks = vbg.compute_unique_block_coordinates(where, trunc)
-            vbg.integrate(blocks, image, K, extrinsic, 1.0, cut.max_depth, trunc)
+    return o3d.t.geometry.VoxelBlockGrid(attr_names=("tsdf", "weight"), attr_dtypes=(o3c.float32, o3c.float32),
+                                         attr_channels=((1), (1)), voxel_size=g.voxel, block_resolution=8,
+                                         block_count=40000, device=o3c.Device("CPU:0"))
+
+
+def _integrate(vbg, f: _Frame, lab: int, K, g: _Grid, cut: DepthCut, cfg: ReconstructConfig) -> None:
+    """Integrate the pixels of part ``lab`` of frame ``f`` into ``vbg``, in the part's pre pose."""
+    import open3d as o3d
+    import open3d.core as o3c
+
+    depth = np.zeros(f.frame.depth.size, np.float32)
+    mine = f.labels == lab
+    depth[f.pix[mine]] = f.frame.depth.ravel()[f.pix[mine]]
+    image = o3d.t.geometry.Image(o3c.Tensor(depth.reshape(f.frame.depth.shape)))
+    M = np.eye(4) if lab == STATIC else f.motions[lab]
+    extrinsic = o3c.Tensor(np.linalg.inv(f.frame.T_world_cam) @ M, o3c.float64)
+    # Blocks from the points themselves (the depth-image overload strides over pixels and misses
+    # small segments).
+    where = o3d.t.geometry.PointCloud(o3c.Tensor(apply(np.linalg.inv(M), f.points[mine]).astype(np.float32)))
+    blocks = vbg.compute_unique_block_coordinates(where, cfg.trunc_voxels)
+    vbg.integrate(blocks, image, K, extrinsic, 1.0, cut.max_depth, cfg.trunc_voxels)
+
+
+def _grid_tsdf(vbg, g: _Grid) -> tuple[np.ndarray, np.ndarray]:
+    """The TSDF and its weight on the grid (0 weight where ``vbg`` observed nothing)."""
     coords, idx = vbg.voxel_coordinates_and_flattened_indices()
     tsdf = vbg.attribute("tsdf").reshape((-1,))[idx].numpy()
     weight = vbg.attribute("weight").reshape((-1,))[idx].numpy()
     ijk, ok = _voxel_index(coords.numpy(), g.lo_idx, g.shape, g.voxel)
     ok &= weight > 0
-    observed_tsdf = np.full(g.shape, np.nan, np.float32)
-    observed_tsdf[tuple(ijk[ok].T)] = tsdf[ok]
-    return observed_tsdf
+    out_tsdf, out_weight = np.zeros(g.shape, np.float32), np.zeros(g.shape, np.float32)
+    out_tsdf[tuple(ijk[ok].T)] = tsdf[ok]
+    out_weight[tuple(ijk[ok].T)] = weight[ok]
+    return out_tsdf, out_weight
 
 
-def _carve(frames: list[_Frame], g: _Grid, pre_pts: np.ndarray, pre_labels: np.ndarray, any_moving: bool,
+def _protected(g: _Grid, pre_pts: np.ndarray, pre_labels: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
+    """Voxels (V bool) within ``cfg.part_thickness`` of a moving part's pre-interaction surface."""
+    seeds = np.zeros(g.shape, bool)
+    sel = pre_labels != STATIC
+    if not sel.any():
+        return seeds.ravel()
+    s_ijk, s_ok = _voxel_index(pre_pts[sel], g.lo_idx, g.shape, g.voxel)
+    seeds[tuple(s_ijk[s_ok].T)] = True
+    return (ndimage.distance_transform_edt(~seeds) * g.voxel <= cfg.part_thickness).ravel()
+
+
+def _carve(frames: list[_Frame], g: _Grid, protected: np.ndarray,
            cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
     """Space carving: every depth pixel proves the space in front of it empty (V bool), and
     which voxels cannot be static (V bool).
 
-    Near a moving part's old place a frame taken after it moved proves a voxel empty only when
+    Near a moving part's old place (``protected``, V bool) a frame taken after it moved proves a voxel empty only when
     it sees past both where the voxel is (no static surface there) and where each moving part's
     motion has carried it (no part surface either): the space a lid covered, seen from below
     once it opened. Seeing past where the voxel is, but not past where the motion carried it,
@@ -539,14 +590,6 @@ def _carve(frames: list[_Frame], g: _Grid, pre_pts: np.ndarray, pre_labels: np.n
     """
     free = np.zeros(len(g.points), bool)
     not_static = np.zeros(len(g.points), bool)
-    protected = np.zeros(g.shape, bool)
-    if any_moving:
-        seeds = np.zeros(g.shape, bool)
-        sel = pre_labels != STATIC
-        s_ijk, s_ok = _voxel_index(pre_pts[sel], g.lo_idx, g.shape, g.voxel)
-        seeds[tuple(s_ijk[s_ok].T)] = True
-        protected = ndimage.distance_transform_edt(~seeds) * g.voxel <= cfg.part_thickness
-    protected = protected.ravel()
     for f in frames:
         test = np.flatnonzero(~free & g.inside)
         empty = _seen_past(f.frame, g.points[test], cfg)
