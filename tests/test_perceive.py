@@ -432,3 +432,32 @@ def test_a_far_wall_that_stood_still_is_not_read_as_moved_within_the_sensor_nois
     assert est.moving[door].mean() > 0.9 and est.moving[wall].mean() < 0.05
     fixed = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())
     assert fixed.moving[wall].mean() > 0.1
+
+
+def test_fragments_of_one_still_front_are_joined_and_abutting_fronts_are_not():
+    """A refrigerator's other door (0.7 x 1.7 m, nothing moved it) came out as two fragments
+    with unclaimed door points between them: one proposal, the door. Two drawer fronts that
+    abut (the network told them apart) stay two, and a proposal alone never runs on over a
+    flush neighbour that no proposal holds."""
+    from siam.perceive.segment import join_front_fragments
+    from siam.types import JointType, PartProposals
+
+    rng = np.random.default_rng(0)
+    y, z = np.meshgrid(np.arange(0.0, 1.4, 0.03), np.arange(0.0, 1.7, 0.03))
+    front = np.c_[rng.normal(0.0, 0.004, y.size), y.ravel(), z.ravel()]  # two doors side by side, noisy
+    side = np.c_[rng.uniform(-0.6, 0.0, 400), np.full(400, -0.02), rng.uniform(0.0, 1.7, 400)]  # the carcass side
+    points = np.vstack([front, side])
+    left = (points[:, 0] > -0.02) & (points[:, 1] < 0.69)
+    top, bottom = left & (points[:, 2] > 1.15), left & (points[:, 2] < 0.55)
+    right = (points[:, 0] > -0.02) & (points[:, 1] > 0.71)  # the moved door
+    moving = right.astype(np.int64)
+    proposals = PartProposals(np.stack([top, bottom, right]), [JointType.REVOLUTE] * 3, np.array([0.4, 0.3, 0.9]))
+    joined = join_front_fragments(proposals, points, moving)
+    assert len(joined.scores) == 2 and joined.scores[0] == pytest.approx(0.4)
+    assert M.mask_iou(joined.masks[0], left) > 0.9 and not (joined.masks[0] & ~left).any()
+    # Two fronts that abut, one each side of the line z = 0.85: no unclaimed point between them.
+    upper, lower = left & (points[:, 2] >= 0.85), left & (points[:, 2] < 0.85)
+    abutting = PartProposals(np.stack([upper, lower]), [JointType.PRISMATIC] * 2, np.array([0.5, 0.5]))
+    assert len(join_front_fragments(abutting, points, np.zeros(len(points), np.int64)).scores) == 2
+    alone = PartProposals(np.stack([top]), [JointType.REVOLUTE], np.array([0.4]))
+    assert join_front_fragments(alone, points, np.zeros(len(points), np.int64)) is alone

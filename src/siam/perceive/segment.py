@@ -23,13 +23,14 @@ import numpy as np
 import torch
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
+from scipy.spatial import Delaunay, cKDTree
 from torch import nn
 from torch.nn import functional as F
 
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.pointnet import UNetTrunk
+from siam.registration import pca_normals
 from siam.types import JointType, PartProposals, SceneFlow
 
 CLASSES = ("static", "revolute", "prismatic")
@@ -344,3 +345,101 @@ def motion_groups(proposals: PartProposals, points: np.ndarray, moving: np.ndarr
             votes = {c: int((semantic[members] == c).sum()) for c in CLASS_TYPES}
             out.append((mask, CLASS_TYPES[max(votes, key=votes.get)]))
     return out
+
+
+
+@dataclass(frozen=True)
+class FragmentsConfig:
+    """When two proposals that did not move are fragments of one flat front."""
+
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"plane_tolerance", "normal_deg", "link_spacings", "max_flatness",
+                                                    "min_points", "on_plane_share"})
+
+    plane_tolerance: float = 0.015
+    """A point lies on a proposal's plane when within this (m) of it ..."""
+    normal_deg: float = 15.0
+    """... and its normal within this (degrees) of the plane's (two planes: their normals too)."""
+    on_plane_share: float = 0.8
+    """The other fragment lies on the plane with at least this share of its points."""
+    link_spacings: float = 1.5
+    """Points on the plane no farther apart than this many median point spacings are linked."""
+    max_flatness: float = 0.01
+    """Only proposals this flat are fragments: the RMS distance (m) of their points from their plane."""
+    min_points: int = 20
+    """Only proposals with this many points are fragments."""
+    normal_neighbours: int = 16
+    """Points per local normal estimate."""
+
+    def __post_init__(self) -> None:
+        check_config(self)
+
+
+def join_front_fragments(proposals: PartProposals, points: np.ndarray, moving: np.ndarray,
+                         cfg: FragmentsConfig = FragmentsConfig()) -> PartProposals:
+    """Proposals that did not move (``moving``: N bool or int, 0 none) and are fragments of one
+    flat front, joined into one with the unclaimed points between them.
+
+    The network sees a front that nothing moved only by its shape, and on a large flat one (a
+    refrigerator's other door, 0.7 x 1.7 m) it gives fragments, a third of the door each, with
+    points no proposal holds between them. Two flat proposals on one plane that are linked along
+    it through such points inside their joint outline (convex, in the plane; a step, a crease or
+    a gap breaks the link; two fronts that abut, which the network told apart, have none) are
+    one: the union and those points, the larger one's type, the higher score.
+    A proposal alone never grows (a drawer front flush with a table's apron would run on).
+    """
+    motion = np.asarray(moving).astype(np.int64) > 0
+    masks = [m.copy() for m in proposals.masks]
+    semantic, scores = list(proposals.semantic), list(proposals.scores)
+    tree = cKDTree(points)
+    spacing = float(np.median(tree.query(points, k=2)[0][:, 1]))
+    normals = pca_normals(points, tree, min(cfg.normal_neighbours, len(points)))
+    pairs = tree.query_pairs(cfg.link_spacings * spacing, output_type="ndarray")
+    free = ~np.any(masks, axis=0) & ~motion if masks else ~motion
+    while (join := _fragment_pair(masks, motion, points, normals, pairs, free, cfg)) is not None:
+        a, b, between = join
+        if masks[b].sum() > masks[a].sum():
+            semantic[a] = semantic[b]
+        masks[a], scores[a] = masks[a] | masks[b] | between, max(scores[a], scores[b])
+        free &= ~between
+        del masks[b], semantic[b], scores[b]
+    if len(masks) == len(proposals.masks):
+        return proposals
+    return PartProposals(np.stack(masks), semantic, np.asarray(scores, float))
+
+
+def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """(centre, 3 x 3 rows: two in-plane axes and the normal, RMS distance from the plane)."""
+    centre = points.mean(axis=0)
+    _, sv, vt = np.linalg.svd(points - centre, full_matrices=False)
+    return centre, vt, float(sv[2] / np.sqrt(len(points)))
+
+
+def _fragment_pair(masks: list[np.ndarray], motion: np.ndarray, points: np.ndarray, normals: np.ndarray,
+                   pairs: np.ndarray, free: np.ndarray, cfg: FragmentsConfig) -> tuple[int, int, np.ndarray] | None:
+    """The first two fragments of one front, and the free points between them (see
+    :func:`join_front_fragments`); None when there are none."""
+    cos = np.cos(np.radians(cfg.normal_deg))
+    planes = {i: _plane(points[m]) for i, m in enumerate(masks)
+              if m.sum() >= cfg.min_points and motion[m].mean() < 0.5}
+    flat = [i for i, (_, _, rms) in planes.items() if rms <= cfg.max_flatness]
+    for a in flat:
+        centre, axes, _ = planes[a]
+        on = (np.abs((points - centre) @ axes[2]) < cfg.plane_tolerance) & (np.abs(normals @ axes[2]) > cos)
+        for b in flat:
+            if b == a or abs(planes[b][1][2] @ axes[2]) < cos or on[masks[b]].mean() < cfg.on_plane_share:
+                continue
+            uv = (points - centre) @ axes[:2].T
+            between = (Delaunay(uv[masks[a] | masks[b]]).find_simplex(uv) >= 0) & on & free
+            if _linked_through(masks[a], masks[b], between | masks[a] | masks[b], pairs):
+                return a, b, between
+    return None
+
+
+def _linked_through(a: np.ndarray, b: np.ndarray, allowed: np.ndarray, pairs: np.ndarray) -> bool:
+    """Whether ``a`` and ``b`` (N bool) are connected through ``allowed`` points along ``pairs``,
+    not counting links straight from one to the other."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    keep = allowed[i] & allowed[j] & ~((a[i] & b[j]) | (b[i] & a[j]))
+    graph = coo_matrix((np.ones(int(keep.sum())), (i[keep], j[keep])), shape=(len(a), len(a)))
+    comp = connected_components(graph, directed=False)[1]
+    return bool(np.intersect1d(comp[a], comp[b]).size)

@@ -15,7 +15,14 @@ from siam.errors import InvalidInputError, NoMotionError
 from siam.outputs import config_doc
 from siam.perceive.cloud import CloudConfig, ObjectCloud, object_cloud
 from siam.perceive.flow import FlowConfig, FlowEstimate, estimate_flow
-from siam.perceive.segment import ProposalConfig, Segmenter, motion_groups, split_by_motion
+from siam.perceive.segment import (
+    FragmentsConfig,
+    ProposalConfig,
+    Segmenter,
+    join_front_fragments,
+    motion_groups,
+    split_by_motion,
+)
 from siam.truth import true_flow, true_instances
 from siam.types import Capture, GroundTruth, PartProposals, SceneFlow, SolverStatus
 
@@ -35,6 +42,10 @@ class SegmentConfig:
     motion_proposals: bool = True
     """Points that followed the observed motion and that no proposal holds become proposals of
     their own, one per connected group (the network missed the part the robot moved)."""
+    join_fragments: bool = True
+    """Proposals that did not move and are fragments of one flat front, linked along its plane
+    through points no proposal holds, are one proposal (``--segment.fragments.*``)."""
+    fragments: FragmentsConfig = FragmentsConfig()
     proposals: ProposalConfig = ProposalConfig()
 
     def __post_init__(self) -> None:
@@ -140,6 +151,8 @@ def _propose(cfg: PerceiveConfig, points: np.ndarray, flow: np.ndarray, motion_o
         masks = np.stack([m for m, _ in groups])
         proposals = PartProposals(np.concatenate([proposals.masks, masks]), [*proposals.semantic, *(t for _, t in groups)],
                                   np.concatenate([proposals.scores, segmenter.score(scene, masks)]))
+    if cfg.segment.join_fragments and len(proposals.scores):
+        proposals = join_front_fragments(proposals, points, motion_of, cfg.segment.fragments)
     return proposals
 
 
