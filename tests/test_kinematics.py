@@ -186,3 +186,46 @@ def test_proposals_moving_by_one_joint_become_one_proposal():
     np.testing.assert_array_equal(merged.masks[1], masks[1] | masks[3])
     assert merged.scores[1] == 0.7 and merged_from == {1: [1, 3]} and moved.tolist() == [False, True, True]
     assert new_joints == {1: door, 2: drawer}
+
+
+def _front_grid(y0, y1, z0, z1, x=0.0, step=0.03, rng=None):
+    y, z = np.meshgrid(np.arange(y0 + step / 2, y1, step), np.arange(z0 + step / 2, z1, step))
+    noise = 0.0 if rng is None else rng.normal(0.0, 0.003, y.size)
+    return np.c_[x + noise, y.ravel(), z.ravel()]
+
+
+def test_a_still_proposal_two_fronts_long_beside_the_moved_drawer_is_two_drawers():
+    """Four flush drawer fronts in a row (0.4 x 0.3 m each); the robot pulled the second; the
+    network took the third and fourth as one revolute proposal. It holds two fronts like the
+    moved one: two prismatic proposals. A door of another size stays as it was, and a moved lid
+    (a face looking up) is no front in a row."""
+    from siam.kinematics.parts import sibling_fronts
+    from siam.types import PartProposals
+
+    rng = np.random.default_rng(0)
+    fronts = [_front_grid(0.4 * i, 0.4 * i + 0.39, 0.4, 0.7, rng=rng) for i in range(4)]
+    door = _front_grid(1.7, 2.1, 0.0, 0.9, rng=rng)
+    points = np.vstack([*fronts, door])
+    owner = np.concatenate([np.full(len(f), i) for i, f in enumerate(fronts)] + [np.full(len(door), 4)])
+    moved, pair, door_mask = owner == 1, (owner == 2) | (owner == 3), owner == 4
+    proposals = PartProposals(np.stack([moved, pair, door_mask]), [JointType.PRISMATIC, JointType.REVOLUTE,
+                                                                    JointType.REVOLUTE], np.array([0.9, 0.4, 0.5]))
+    slide = JointEstimate(JointType.PRISMATIC, np.array([1.0, 0.0, 0.0]), None, 0.1, 0.0, SolverStatus.CONVERGED)
+    out, net, moving = sibling_fronts(proposals, list(proposals.semantic), np.array([True, False, False]), {0: slide},
+                                      points)
+    assert len(out.scores) == 4 and list(moving) == [True, False, False, False]
+    np.testing.assert_array_equal(out.masks[2], door_mask)
+    assert out.semantic[2] is JointType.REVOLUTE and net[1] is JointType.REVOLUTE
+    for drawer in (owner == 2, owner == 3):  # the pieces in either order along the row
+        assert max(M.mask_iou(out.masks[k], drawer) for k in (1, 3)) > 0.9
+    assert out.semantic[1] is JointType.PRISMATIC and out.semantic[3] is JointType.PRISMATIC
+    # A lid: the moved part's face looks up; nothing is split or retyped.
+    lid = np.c_[np.zeros(50) + 0.5, np.linspace(0, 0.4, 50), np.full(50, 0.8)] + rng.normal(0, 0.001, (50, 3))
+    lid[:, 0] += np.tile(np.linspace(0, 0.3, 10), 5)
+    points_lid = np.vstack([points, lid])
+    with_lid = PartProposals(np.stack([np.r_[np.zeros(len(points), bool), np.ones(50, bool)],
+                                       np.r_[pair, np.zeros(50, bool)]]), [JointType.REVOLUTE] * 2, np.array([0.9, 0.4]))
+    hinge = JointEstimate(JointType.REVOLUTE, np.array([0.0, 1.0, 0.0]), np.array([0.5, 0.0, 0.8]), 0.3, 0.0,
+                          SolverStatus.CONVERGED)
+    same, _, _ = sibling_fronts(with_lid, list(with_lid.semantic), np.array([True, False]), {0: hinge}, points_lid)
+    assert same is with_lid

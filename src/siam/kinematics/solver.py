@@ -42,6 +42,11 @@ class KinematicsConfig:
     merge_parts: bool = True
     """Proposals that move by one joint are one part, and one proposal everywhere (model.json,
     scores, figures); off, they stay separate proposals of one part (the earlier output)."""
+    sibling_fronts: bool = True
+    """A still proposal on the moved front's plane, of its height and a whole number of its width,
+    is that many fronts like it: split into them, each of the moved part's joint type (flush
+    drawers side by side that the network took as one). See
+    :func:`siam.kinematics.parts.sibling_fronts`."""
     use_ev: bool = True
     """Revolute: flow perpendicular to the axis (Eq. 6-7)."""
     use_ec: bool = True

@@ -8,7 +8,7 @@ from dataclasses import replace
 
 from siam.artifacts import KinematicModel, Perception
 from siam.kinematics.induce import GraspHint, induce_kinematics
-from siam.kinematics.parts import merge_groups
+from siam.kinematics.parts import merge_groups, sibling_fronts
 from siam.kinematics.solver import KinematicsConfig
 from siam.outputs import config_doc
 
@@ -24,6 +24,10 @@ def run(perception: Perception, grasp: GraspHint, cfg: KinematicsConfig) -> Kine
                             dense, grasp)
     if cfg.merge_parts:
         kin = _one_proposal_per_part(kin)
+    if cfg.sibling_fronts:
+        proposals, network_semantic, moving = sibling_fronts(kin.proposals, kin.network_semantic, kin.moving,
+                                                             kin.joints, perception.points)
+        kin = replace(kin, proposals=proposals, network_semantic=network_semantic, moving=moving)
     return replace(kin, timing_s={"kinematics": time.perf_counter() - t}, config=config_of(grasp, cfg))
 
 
