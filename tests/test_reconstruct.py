@@ -218,9 +218,7 @@ def test_drawer_is_split_from_its_carcass_and_mapped_back():
     # The drawer is reconstructed where it was before the interaction, not where it moved to.
     drawer_front = sample(rec.parts[1])
     assert np.percentile(drawer_front[:, 0], 99) < 0.63
-    # The truth holds the carcass face behind the front, which the closed whole (the front flush
-    # against it in the pre configuration) does not: 6.2 mm, of which the whole's own error is 3.
-    assert chamfer_distance_mm(sample(rec.whole), sample(trimesh.util.concatenate([carcass, front]), seed=1)) < 6.5
+    assert chamfer_distance_mm(sample(rec.whole), sample(trimesh.util.concatenate([carcass, front]), seed=1)) < 6.0
 
 
 def test_vertex_vote_takes_the_majority_and_static_far_away():

@@ -323,7 +323,11 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     timing["carve"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    observed_tsdf = _fuse_tsdf(frames, g, capture.pre, cut, cfg, protected & ~free)
+    # A part that turned away (a lid, a door) leaves its old place to free space the frames after
+    # see through; one that slid out still fills much of it with its own body, which the drawer
+    # prior (split_parts) claims: measured free space there stays (a drawer's body kept).
+    turned = _protected(g, pre_pts, pre_labels, cfg, [k for k, j in moving.items() if j.type is JointType.REVOLUTE])
+    observed_tsdf = _fuse_tsdf(frames, g, capture.pre, cut, cfg, turned & ~free)
     timing["tsdf"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -565,10 +569,12 @@ def _grid_tsdf(vbg, g: _Grid) -> tuple[np.ndarray, np.ndarray]:
     return out_tsdf, out_weight
 
 
-def _protected(g: _Grid, pre_pts: np.ndarray, pre_labels: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
-    """Voxels (V bool) within ``cfg.part_thickness`` of a moving part's pre-interaction surface."""
+def _protected(g: _Grid, pre_pts: np.ndarray, pre_labels: np.ndarray, cfg: ReconstructConfig,
+               parts: list[int] | None = None) -> np.ndarray:
+    """Voxels (V bool) within ``cfg.part_thickness`` of a moving part's pre-interaction surface
+    (of the ``parts`` given, by default of every one)."""
     seeds = np.zeros(g.shape, bool)
-    sel = pre_labels != STATIC
+    sel = pre_labels != STATIC if parts is None else np.isin(pre_labels, parts)
     if not sel.any():
         return seeds.ravel()
     s_ijk, s_ok = _voxel_index(pre_pts[sel], g.lo_idx, g.shape, g.voxel)
