@@ -5,9 +5,7 @@ motion at that frame (a moving part's colour comes from the frames after the est
 it back), projected, and takes that pixel's colour where the frame saw it there: the vertex faces
 the camera, the measured depth agrees with the vertex's within ``depth_tolerance``, and the pixel
 is an object pixel of the vertex's own part (so neither the gripper nor a neighbouring part lends
-its colour). Frames are averaged with weight cos(view angle) / depth², those that saw the part
-in its pre-interaction pose first (frames after the motion colour what they never saw: the light
-falls differently on an opened lid). A vertex no frame saw
+its colour). Frames are averaged with weight cos(view angle) / depth². A vertex no frame saw
 takes the colour of the nearest seen vertex of its part (the back of a cabinet like its sides).
 """
 
@@ -43,17 +41,13 @@ def vertex_colours(vertices: np.ndarray, normals: np.ndarray, part: int,
         depth_tolerance: agreement of measured and vertex depth for a frame to count (m) ...
         depth_tolerance_z2: ... plus this times depth² (sensor noise at range).
     """
-    # A part's appearance is the one of its pre-interaction pose: the light falls differently on a
-    # lid that opened (its top reads dark grey once tilted), so frames that saw the part where it
-    # was come first, and frames after the motion colour only what those never saw.
-    still = [np.allclose(motion, np.eye(4)) for _, motion, _ in frames]
-    total, weight = _weighted(vertices, normals, part, [f for f, s in zip(frames, still) if s], depth_tolerance,
-                              depth_tolerance_z2)
-    unseen = weight <= 0
-    if unseen.any() and not all(still):
-        t, w = _weighted(vertices[unseen], normals[unseen], part, [f for f, s in zip(frames, still) if not s],
-                         depth_tolerance, depth_tolerance_z2)
-        total[unseen], weight[unseen] = t, w
+    total = np.zeros((len(vertices), 3))
+    weight = np.zeros(len(vertices))
+    for frame, motion, label_image in frames:
+        w, rgb = _frame_colours(frame, apply(motion, vertices), normals @ motion[:3, :3].T, part, label_image,
+                                depth_tolerance, depth_tolerance_z2)
+        total += w[:, None] * rgb
+        weight += w
     seen = weight > 0
     colours = np.tile(UNSEEN_GREY, (len(vertices), 1)).astype(np.float64)
     colours[seen] = total[seen] / weight[seen, None]
@@ -61,19 +55,6 @@ def vertex_colours(vertices: np.ndarray, normals: np.ndarray, part: int,
         _, nearest = cKDTree(vertices[seen]).query(vertices[~seen])
         colours[~seen] = colours[seen][nearest]
     return np.clip(np.round(colours), 0, 255).astype(np.uint8), seen
-
-
-def _weighted(vertices: np.ndarray, normals: np.ndarray, part: int, frames: list, tol: float,
-              tol_z2: float) -> tuple[np.ndarray, np.ndarray]:
-    """(V x 3 weighted colour sums, V weights) of the vertices over ``frames``."""
-    total = np.zeros((len(vertices), 3))
-    weight = np.zeros(len(vertices))
-    for frame, motion, label_image in frames:
-        w, rgb = _frame_colours(frame, apply(motion, vertices), normals @ motion[:3, :3].T, part, label_image, tol,
-                                tol_z2)
-        total += w[:, None] * rgb
-        weight += w
-    return total, weight
 
 
 def _frame_colours(frame: RGBDFrame, points: np.ndarray, normals: np.ndarray, part: int, label_image: np.ndarray,
