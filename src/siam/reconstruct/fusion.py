@@ -213,15 +213,18 @@ def _object_points(f: _Frame, box: _Box, pad: float, cut: DepthCut, gripper: np.
     return world[keep], pix[keep]
 
 
-def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: ReconstructConfig) -> np.ndarray:
+def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: ReconstructConfig,
+             turned: frozenset[int] = frozenset()) -> np.ndarray:
     """Label each point of a frame taken after the motion: the static base or the moving part
     whose pre-interaction surface explains it after undoing the part's motion; -1 for points
     nothing can explain.
 
     A candidate is ruled out where the pre-interaction camera saw through its position. A point
     no surface explains (newly revealed) is static when the pre camera saw something in front of
-    it (the inside the motion revealed); else, and where the pre camera read nothing there (a
-    far floor beyond the sensor's range behind an opened lid), the allowed surface nearest it.
+    it (the inside the motion revealed); where it read nothing there (a far floor beyond the
+    sensor's range behind an opened lid), a part that turned (``turned``: its labels) whose
+    surface lies within a part's thickness of it, else static; where it saw past it, the
+    allowed part nearest it.
     """
     x = f.points
     n = len(x)
@@ -240,12 +243,18 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     out[(out < 0) & allowed[:, 0] & hidden_in_pre] = STATIC
     rest = (out < 0) & allowed.any(axis=1)
     if rest.any():
-        # Newly revealed where the pre frame cannot say it is static: the allowed surface nearest.
+        # Newly revealed where the pre frame cannot say it is static: the allowed part nearest;
+        # where it could be static but the pre frame read nothing there, a part that turned when
+        # its surface lies within a part's thickness (a lid's underside, 2 cm under its top),
+        # else static. (Drawers keep the earlier rule: their revealed sides, given to them,
+        # made two real-size table drawers 5-9 mm worse; docs/benchmarks.md.)
         d = np.full((int(rest.sum()), len(labels)), np.inf)
         for i, lab in enumerate(labels):
             if lab in refs:
                 d[:, i] = np.where(allowed[rest, i], refs[lab].query(back[i][rest])[0], np.inf)
-        out[rest] = np.asarray(labels)[np.argmin(d, axis=1)]
+        nearest = np.asarray(labels)[np.argmin(d, axis=1)]
+        own_side = np.isin(nearest, list(turned)) & (d.min(axis=1) <= cfg.part_thickness)
+        out[rest] = np.where(allowed[rest, 0] & ~own_side, STATIC, nearest)
     return out
 
 
@@ -309,8 +318,9 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     # Frames are cut to a box round both object clouds (an opened door stands outside the pre
     # cloud's box) and the revealed walls.
     clouds = [points] if post_points is None else [points, post_points]
+    turned = frozenset(k for k, j in moving.items() if j.type is JointType.REVOLUTE)
     pre_pts, pre_labels = _segment_frames(frames, capture, points, point_labels, cut, cfg,
-                                          np.vstack([*clouds, revealed, behind]))
+                                          np.vstack([*clouds, revealed, behind]), turned)
     timing["segment_frames"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -326,8 +336,8 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     # A part that turned away (a lid, a door) leaves its old place to free space the frames after
     # see through; one that slid out still fills much of it with its own body, which the drawer
     # prior (split_parts) claims: measured free space there stays (a drawer's body kept).
-    turned = _protected(g, pre_pts, pre_labels, cfg, [k for k, j in moving.items() if j.type is JointType.REVOLUTE])
-    observed_tsdf = _fuse_tsdf(frames, g, capture.pre, cut, cfg, turned & ~free)
+    swung = _protected(g, pre_pts, pre_labels, cfg, sorted(turned))
+    observed_tsdf = _fuse_tsdf(frames, g, capture.pre, cut, cfg, swung & ~free)
     timing["tsdf"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -435,7 +445,8 @@ def _exit_distance(box: _Box, points: np.ndarray, ray: np.ndarray) -> np.ndarray
 
 
 def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, point_labels: np.ndarray,
-                    cut: DepthCut, cfg: ReconstructConfig, extent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    cut: DepthCut, cfg: ReconstructConfig, extent: np.ndarray,
+                    turned: frozenset[int] = frozenset()) -> tuple[np.ndarray, np.ndarray]:
     """Cut each frame's object points (within a margin of the box round ``extent``, the object
     clouds) and label them by part, against reference surfaces: the dense pre cloud, each point
     labelled like its nearest sampled point (returned)."""
@@ -455,7 +466,7 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
     refs = {lab: cKDTree(pre_pts[pre_labels == lab]) for lab in np.unique(pre_labels)}
     for f in frames:
         if f.moved:
-            f.labels = _segment(f, refs, pre, cfg)
+            f.labels = _segment(f, refs, pre, cfg, turned)
     return pre_pts, pre_labels
 
 
