@@ -139,8 +139,10 @@ def _front_frame(part: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     row /= np.linalg.norm(row)
     column = np.cross(row, normal)
     face = part[np.abs((part - centre) @ normal) < SIBLING_PLANE_M]
+    if len(face) < SIBLING_MIN_POINTS:
+        return None
     (a0, a1), (b0, b1) = _extent(face @ row), _extent(face @ column)
-    return centre, normal, row, column, a1 - a0, b1 - b0
+    return (centre, normal, row, column, a1 - a0, b1 - b0) if min(a1 - a0, b1 - b0) > 0 else None
 
 
 def _as_siblings(points: np.ndarray, mask: np.ndarray, front) -> list[np.ndarray] | None:

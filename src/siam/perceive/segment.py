@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import Delaunay, cKDTree
+from scipy.spatial import Delaunay, QhullError, cKDTree
 from torch import nn
 from torch.nn import functional as F
 
@@ -429,7 +429,11 @@ def _fragment_pair(masks: list[np.ndarray], motion: np.ndarray, points: np.ndarr
             if b == a or abs(planes[b][1][2] @ axes[2]) < cos or on[masks[b]].mean() < cfg.on_plane_share:
                 continue
             uv = (points - centre) @ axes[:2].T
-            between = (Delaunay(uv[masks[a] | masks[b]]).find_simplex(uv) >= 0) & on & free
+            try:
+                outline = Delaunay(uv[masks[a] | masks[b]])
+            except QhullError:  # the two lie on one line in the plane: no outline to fill
+                continue
+            between = (outline.find_simplex(uv) >= 0) & on & free
             if _linked_through(masks[a], masks[b], between | masks[a] | masks[b], pairs):
                 return a, b, between
     return None

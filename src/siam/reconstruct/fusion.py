@@ -520,8 +520,8 @@ def _fuse_tsdf(frames: list[_Frame], g: _Grid, pre: RGBDFrame, cut: DepthCut, cf
 
     A frame taken after a part moved sees free space where the part was (the box's inside under
     an opened lid): its static surfaces' free space does not count in ``protected`` voxels (V
-    bool, near a moving part's old place; see :func:`_protected`), which the part still fills in
-    the pre configuration."""
+    bool: near the old place of a part that turned, not carved; see :func:`_protected`), which
+    the part still fills in the pre configuration."""
     import open3d.core as o3c
 
     K = o3c.Tensor(pre.K.matrix, o3c.float64)
@@ -529,7 +529,7 @@ def _fuse_tsdf(frames: list[_Frame], g: _Grid, pre: RGBDFrame, cut: DepthCut, cf
     for f in frames:
         for lab in np.unique(f.labels[f.labels >= 0]):
             vbg = after if f.moved and lab == STATIC else before
-            _integrate(vbg, f, int(lab), K, g, cut, cfg)
+            _integrate(vbg, f, int(lab), K, cut, cfg)
     tsdf, weight = _grid_tsdf(before, g)
     tsdf_after, weight_after = _grid_tsdf(after, g)
     weight_after[protected.reshape(g.shape) & (tsdf_after > 0)] = 0.0
@@ -549,7 +549,7 @@ def _voxel_blocks(g: _Grid):
                                          block_count=40000, device=o3c.Device("CPU:0"))
 
 
-def _integrate(vbg, f: _Frame, lab: int, K, g: _Grid, cut: DepthCut, cfg: ReconstructConfig) -> None:
+def _integrate(vbg, f: _Frame, lab: int, K, cut: DepthCut, cfg: ReconstructConfig) -> None:
     """Integrate the pixels of part ``lab`` of frame ``f`` into ``vbg``, in the part's pre pose."""
     import open3d as o3d
     import open3d.core as o3c
