@@ -325,20 +325,9 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
 
     t = time.perf_counter()
     g = _extent_grid(frames, moving, capture.pre, cut, cfg, behind)
-    protected = _protected(g, pre_pts, pre_labels, cfg)
     timing["grid"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    free, not_static = _carve(frames, g, protected, cfg)
-    timing["carve"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    # A part that turned away (a lid, a door) leaves its old place to free space the frames after
-    # see through; one that slid out still fills much of it with its own body, which the drawer
-    # prior (split_parts) claims: measured free space there stays (a drawer's body kept).
-    swung = _protected(g, pre_pts, pre_labels, cfg, sorted(turned))
-    observed_tsdf = _fuse_tsdf(frames, g, capture.pre, cut, cfg, swung & ~free)
-    timing["tsdf"] = time.perf_counter() - t
+    free, not_static, observed_tsdf = _carve_and_fuse(frames, g, capture.pre, pre_pts, pre_labels, turned, cut, cfg,
+                                                      timing)
 
     t = time.perf_counter()
     field, measured = _field(g, free, observed_tsdf, cut, cfg)
@@ -538,6 +527,24 @@ def _fuse_tsdf(frames: list[_Frame], g: _Grid, pre: RGBDFrame, cut: DepthCut, cf
     seen = total > 0
     observed_tsdf[seen] = (tsdf[seen] * weight[seen] + tsdf_after[seen] * weight_after[seen]) / total[seen]
     return observed_tsdf
+
+
+def _carve_and_fuse(frames: list[_Frame], g: _Grid, pre: RGBDFrame, pre_pts: np.ndarray, pre_labels: np.ndarray,
+                    turned: frozenset[int], cut: DepthCut, cfg: ReconstructConfig, timing: dict[str, float]
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Space carving (free, not static: V bool each) and the measured TSDF of the frames, the
+    seconds of each in ``timing``."""
+    t = time.perf_counter()
+    free, not_static = _carve(frames, g, _protected(g, pre_pts, pre_labels, cfg), cfg)
+    timing["carve"] = time.perf_counter() - t
+    t = time.perf_counter()
+    # A part that turned away (a lid, a door) leaves its old place to free space the frames after
+    # see through; one that slid out still fills much of it with its own body, which the drawer
+    # prior (split_parts) claims: measured free space there stays (a drawer's body kept).
+    swung = _protected(g, pre_pts, pre_labels, cfg, sorted(turned))
+    observed_tsdf = _fuse_tsdf(frames, g, pre, cut, cfg, swung & ~free)
+    timing["tsdf"] = time.perf_counter() - t
+    return free, not_static, observed_tsdf
 
 
 def _voxel_blocks(g: _Grid):
