@@ -97,6 +97,14 @@ def _axis_near_half_turn(R: np.ndarray) -> np.ndarray:
     return vecs[:, int(np.argmax(vals))]
 
 
+def fit_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Least-squares plane of N x 3 ``points``: (centre, 3 x 3 rows: two in-plane axes, then the
+    normal; RMS distance of the points from the plane)."""
+    centre = points.mean(axis=0)
+    _, sv, vt = np.linalg.svd(points - centre, full_matrices=False)
+    return centre, vt, float(sv[2] / np.sqrt(len(points)))
+
+
 def unit_vector(name: str, v: np.ndarray) -> np.ndarray:
     """``v`` as a unit float64 3-vector; a zero or non-finite vector has no direction."""
     v = np.asarray(v, dtype=np.float64)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from siam.geometry import axis_angle_error_deg, line_distance
+from siam.geometry import axis_angle_error_deg, fit_plane, line_distance
 from siam.types import JointEstimate, JointType, PartProposals
 
 
@@ -131,8 +131,8 @@ def _extent(t: np.ndarray) -> tuple[float, float]:
 def _front_frame(part: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float] | None:
     """(centre, normal, row axis, column axis, width, height) of a moved part's front; None for
     a lid."""
-    centre = part.mean(axis=0)
-    normal = np.linalg.svd(part - centre, full_matrices=False)[2][2]
+    centre, axes, _ = fit_plane(part)
+    normal = axes[2]
     if abs(normal[2]) > FRONT_MAX_UP:
         return None
     row = np.cross(normal, [0.0, 0.0, 1.0])
@@ -152,9 +152,8 @@ def _as_siblings(points: np.ndarray, mask: np.ndarray, front) -> list[np.ndarray
     if mask.sum() < SIBLING_MIN_POINTS:
         return None
     own = points[mask]
-    own_centre = own.mean(axis=0)
-    own_normal = np.linalg.svd(own - own_centre, full_matrices=False)[2][2]
-    if abs(own_normal @ normal) < np.cos(np.radians(SIBLING_NORMAL_DEG)) or \
+    own_centre, own_axes, _ = fit_plane(own)
+    if abs(own_axes[2] @ normal) < np.cos(np.radians(SIBLING_NORMAL_DEG)) or \
             abs((own_centre - centre) @ normal) > SIBLING_PLANE_M:
         return None
     # Along a row any whole number of fronts; up a column only one front like it (a door under

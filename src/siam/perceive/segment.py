@@ -29,6 +29,7 @@ from torch.nn import functional as F
 
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
+from siam.geometry import fit_plane
 from siam.pointnet import UNetTrunk
 from siam.registration import pca_normals
 from siam.types import JointType, PartProposals, SceneFlow
@@ -407,19 +408,12 @@ def join_front_fragments(proposals: PartProposals, points: np.ndarray, moving: n
     return PartProposals(np.stack(masks), semantic, np.asarray(scores, float))
 
 
-def _plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """(centre, 3 x 3 rows: two in-plane axes and the normal, RMS distance from the plane)."""
-    centre = points.mean(axis=0)
-    _, sv, vt = np.linalg.svd(points - centre, full_matrices=False)
-    return centre, vt, float(sv[2] / np.sqrt(len(points)))
-
-
 def _fragment_pair(masks: list[np.ndarray], motion: np.ndarray, points: np.ndarray, normals: np.ndarray,
                    pairs: np.ndarray, free: np.ndarray, cfg: FragmentsConfig) -> tuple[int, int, np.ndarray] | None:
     """The first two fragments of one front, and the free points between them (see
     :func:`join_front_fragments`); None when there are none."""
     cos = np.cos(np.radians(cfg.normal_deg))
-    planes = {i: _plane(points[m]) for i, m in enumerate(masks)
+    planes = {i: fit_plane(points[m]) for i, m in enumerate(masks)
               if m.sum() >= cfg.min_points and motion[m].mean() < 0.5}
     flat = [i for i, (_, _, rms) in planes.items() if rms <= cfg.max_flatness]
     for a in flat:

@@ -233,14 +233,14 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     # Ruled out where the pre camera saw past the point by more than its noise at that range (the
     # carving margin): at 2.3 m a wall revealed beside an opened door reads 1.5-3 cm behind where
     # the pre frame saw it, which a fixed 1.5 cm took for "seen past".
-    allowed = np.stack([~_seen_past(pre, y, cfg) for y in back], axis=1)
+    seen, z = observed_depth(pre, x, np.linalg.inv(pre.T_world_cam))  # standing still: read once for two tests
+    allowed = np.stack([~_past_reading(seen, z, cfg)] + [~_seen_past(pre, y, cfg) for y in back[1:]], axis=1)
     cost = np.full((n, len(labels)), np.inf)
     for i, lab in enumerate(labels):
         if lab in refs:
             cost[:, i] = np.where(allowed[:, i], refs[lab].query(back[i], distance_upper_bound=cfg.near)[0], np.inf)
     out = np.where(np.isfinite(cost.min(axis=1)), np.asarray(labels)[np.argmin(cost, axis=1)], -1)
-    hidden_in_pre = observed_depth(pre, x, np.linalg.inv(pre.T_world_cam))[0] > 0
-    out[(out < 0) & allowed[:, 0] & hidden_in_pre] = STATIC
+    out[(out < 0) & allowed[:, 0] & (seen > 0)] = STATIC  # the pre frame saw something in front of it
     rest = (out < 0) & allowed.any(axis=1)
     if rest.any():
         # Newly revealed where the pre frame cannot say it is static: the allowed part nearest;
@@ -260,7 +260,12 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
 
 def _seen_past(frame: RGBDFrame, where: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
     """Which points the frame's camera saw past (a depth reading beyond them by the carve margin)."""
-    seen, z = observed_depth(frame, where, np.linalg.inv(frame.T_world_cam))
+    return _past_reading(*observed_depth(frame, where, np.linalg.inv(frame.T_world_cam)), cfg)
+
+
+def _past_reading(seen: np.ndarray, z: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
+    """Which points, at camera depth ``z``, lie in front of their pixel's reading ``seen`` (0: none)
+    by more than the carve margin."""
     return (seen > 0) & (z < seen - _carve_margin(seen, cfg))
 
 
