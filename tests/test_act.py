@@ -94,21 +94,33 @@ def test_a_blocked_approach_is_never_proposed():
     assert not any(abs(c.point[2] - 0.5) < 0.02 for c in on_front)  # along the shelf
 
 
+def _grid_front(y0: float, y1: float) -> np.ndarray:
+    """Points of a front at x = 0 from z = 0.2 to 0.7 m, 1.25 cm apart: evenly spread, as the
+    farthest-point sample the proposer runs on is."""
+    return np.array([[0.0, y, z] for y in np.arange(y0, y1, 0.0125) for z in np.arange(0.2, 0.7, 0.0125)])
+
+
 def test_a_face_found_rigid_is_ruled_out_and_only_it():
-    """A grasp held the front's top left and it moved neither way: the front near it is ruled out,
-    the handle 4 cm proud of it and the far corner are not, and from a view that does not see that
-    point nothing is ruled out."""
-    cloud = _front_with_a_handle(np.random.default_rng(1))
+    """A grasp held the front's top left and it moved neither way: the whole front is ruled out
+    (its far corner too, 60 cm away: a face is one body as far as it runs on), the handle 4 cm
+    proud of it and a second front on the same plane across a 10 cm gap are not, and from a view
+    that does not see that point nothing is ruled out."""
+    rng = np.random.default_rng(1)
+    cloud = _front_with_a_handle(rng)
+    bar = cloud.points[1500:]
+    pts = np.vstack([_grid_front(-0.25, 0.25), bar, _grid_front(0.35, 0.6)])
     eye = np.array([1.2, 0.0, 0.6])
-    normals = estimate_normals(cloud.points, eye)
+    normals = estimate_normals(pts, eye)
     cfg = ProposeConfig()
-    ruled = siam.act.rigid_faces(cloud.points, normals, (np.array([0.0, -0.2, 0.65]),), cfg)
-    pts = cloud.points
-    near = np.linalg.norm(pts - [0.0, -0.2, 0.65], axis=1)
-    on_front = pts[:, 0] < 1e-6
-    assert ruled[on_front & (near < 0.2)].all() and not ruled[near > cfg.rigid_radius_m].any()
+    ruled = siam.act.rigid_faces(pts, normals, (np.array([0.0, -0.2, 0.65]),), cfg)
+    on_front = (pts[:, 0] < 1e-6) & (pts[:, 1] < 0.3)
+    assert ruled[on_front].mean() > 0.99 and ruled[on_front & (pts[:, 1] > 0.2) & (pts[:, 2] < 0.25)].all()
     assert not ruled[pts[:, 0] > 0.03].any()  # the handle
+    assert not ruled[pts[:, 1] > 0.3].any()  # the other front
     assert not siam.act.rigid_faces(pts, normals, (np.array([-0.5, 0.0, 0.5]),), cfg).any()
+    pts = np.vstack([_grid_front(-0.25, 0.25), bar])
+    cloud = PointCloud(points=pts, colors=np.full((len(pts), 3), 0.5))
+    on_front = pts[:, 0] < 1e-6
     T = np.eye(4)
     T[:3, 3] = eye
     everywhere = tuple(np.array([0.0, y, z]) for y in (-0.15, 0.15) for z in (0.3, 0.6))

@@ -15,12 +15,14 @@ from pathlib import Path
 from typing import ClassVar, Literal
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from siam.act.prior import PRIOR_CLASSES, Prior, estimate_normals
 from siam.config_check import check_config
 from siam.errors import InvalidInputError, NothingLikelyMovableError, NotVisibleError
-from siam.geometry import motion_primitive
+from siam.geometry import fit_plane, motion_primitive
 from siam.types import GraspProposal, GraspSource, PointCloud
 
 DEFAULT_PRIOR_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "prior.pt"
@@ -34,8 +36,8 @@ _SOURCE = {"learned": GraspSource.LEARNED, "heuristic": GraspSource.HEURISTIC, "
 class ProposeConfig:
     """How grasp candidates are chosen from the pre-interaction view."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"clearance_m", "min_height_m", "nms_m", "pregrasp_m", "rigid_plane_m",
-                                                    "rigid_radius_m", "top_k"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"clearance_m", "min_height_m", "nms_m", "pregrasp_m", "rigid_link",
+                                                    "rigid_plane_m", "rigid_radius_m", "top_k"})
     SHARES: ClassVar[frozenset[str]] = frozenset({"min_movable", "nms_share"})
 
     weights: Path = DEFAULT_PRIOR_WEIGHTS
@@ -60,11 +62,15 @@ class ProposeConfig:
     min_height_m: float = 0.05
     """Contacts nearer the floor than this leave the fingers no room (m); the floor itself is cut
     out of the cloud, so the free-approach check cannot see it."""
-    rigid_radius_m: float = 0.25
+    rigid_radius_m: float = 3.0
     """A grasp the robot found rigid (held, and it moved neither way) rules out the face it was
-    on within this radius (m): the points near it whose normals agree with its own ..."""
+    on, as far as it runs on connected (within this radius, m): the points whose normals agree
+    with the face's ..."""
     rigid_plane_m: float = 0.02
-    """... and that lie within this distance of its tangent plane (m)."""
+    """... that lie within this distance of its plane (m) ..."""
+    rigid_link: float = 2.5
+    """... and that are linked to the grasp through such points no farther apart than this many
+    times the cloud's median point spacing."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -194,24 +200,57 @@ class Proposer:
 
 
 def rigid_faces(points: np.ndarray, normals: np.ndarray, rigid: tuple[np.ndarray, ...], cfg: ProposeConfig) -> np.ndarray:
-    """Mask of the points on a face the robot found rigid: for each rigid grasp point, the points
-    within ``rigid_radius_m`` of it whose normal agrees with the normal at its nearest cloud point
-    (within 25 degrees) and that lie within ``rigid_plane_m`` of that tangent plane. World frame, so
-    a failure seen from one side rules the face out from every side that sees it; a rigid point
+    """Mask of the points on a face the robot found rigid: for each rigid grasp point, the plane
+    of the face it was on (``_face_plane``), and the points on that plane (within ``rigid_plane_m``,
+    normals within 25 degrees) linked to the grasp through one another (``rigid_link`` spacings),
+    within ``rigid_radius_m``. A face is one body as far as it runs on: a box's top found rigid in
+    one corner is rigid in the other (a 25 cm disc left the rest of a 60 cm top to the next two
+    tries); a handle or a front proud of it, or across a step, is not on it. World frame, so a
+    failure seen from one side rules the face out from every side that sees it; a rigid point
     farther than a few centimetres from this cloud is on a face out of view, and rules out nothing."""
     mask = np.zeros(len(points), bool)
-    if not len(rigid) or not len(points):
+    if not len(rigid) or len(points) < 2:
         return mask
     tree = cKDTree(points)
+    link = cfg.rigid_link * float(np.median(tree.query(points, k=2)[0][:, 1]))
     for p in rigid:
-        p = np.asarray(p, float)
-        gap, i = tree.query(p)
+        gap, i = tree.query(np.asarray(p, float))
         if gap > 2 * cfg.rigid_plane_m + 0.03:  # that face is not in this view
             continue
-        n = normals[i]
-        near = np.linalg.norm(points - p, axis=1) < cfg.rigid_radius_m
-        mask |= near & (np.abs((points - p) @ n) < cfg.rigid_plane_m) & (normals @ n > np.cos(np.radians(25)))
+        p0, n = _face_plane(points, normals, int(i))
+        on = (np.abs((points - p0) @ n) < cfg.rigid_plane_m) & (normals @ n > np.cos(np.radians(25)))
+        on &= np.linalg.norm(points - p0, axis=1) < cfg.rigid_radius_m
+        on[i] = True
+        mask |= _linked(points, on, int(i), link)
     return mask
+
+
+FACE_FIT_M = 0.06  # the face a rigid grasp was on is the plane of its points this near
+
+
+def _face_plane(points: np.ndarray, normals: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray]:
+    """(point on, unit normal of) the face through cloud point ``i``: the plane fitted to the points
+    within ``FACE_FIT_M`` of it whose normals agree with its own (within 25 degrees). One point's
+    normal, from 16 neighbours, tilts 10 degrees or more near an edge, and its tangent plane then
+    leaves the face by 2 cm within 12 cm."""
+    n = normals[i]
+    near = (np.linalg.norm(points - points[i], axis=1) < FACE_FIT_M) & (normals @ n > np.cos(np.radians(25)))
+    if near.sum() < 5:
+        return points[i], n
+    centre, axes, _ = fit_plane(points[near])
+    normal = axes[2] if axes[2] @ n >= 0 else -axes[2]
+    return points[i] - ((points[i] - centre) @ normal) * normal, normal
+
+
+def _linked(points: np.ndarray, on: np.ndarray, seed: int, link: float) -> np.ndarray:
+    """Mask of the ``on`` points joined to ``seed`` (one of them) by steps of at most ``link``."""
+    idx = np.nonzero(on)[0]
+    pairs = cKDTree(points[idx]).query_pairs(link, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(idx), len(idx)))
+    _, component = connected_components(graph, directed=False)
+    out = np.zeros(len(points), bool)
+    out[idx[component == component[np.searchsorted(idx, seed)]]] = True
+    return out
 
 
 def _near_any(points: np.ndarray, centres: tuple[np.ndarray, ...], radius: float) -> np.ndarray:
