@@ -177,3 +177,52 @@ def test_with_no_side_likely_the_robot_acts_on_the_likeliest(tmp_path):
     assert len(relaxed) == 1 and relaxed[0] == max(x for x, _ in asked)
     why = [p for p in result.placements if "likeliest" in p.get("why", "")]
     assert len(why) == 1 and why[0]["base"]["x"] > 2.5
+
+
+def _sides_looked_from(monkeypatch, here: float, fresh: dict[float, float], known: dict[float, float] = {}):
+    """Run the robot's choice of where to look after a rigid grasp (``_surer_side``) with the
+    proposals each side would give (azimuth -> score): what it returns, the azimuths it looked
+    from in order, and the sides left to look from later."""
+    from types import SimpleNamespace
+
+    from siam.sim import interaction
+
+    def side_of(az):
+        return (float(np.cos(np.radians(az))), float(np.sin(np.radians(az))), 0.0)
+
+    looked = []
+
+    def look(run, renderer, scene, box, side, footprint, ik_check, grasp_fn, rng, rec):
+        az = float(np.round(np.degrees(np.arctan2(side[1], side[0]))))
+        looked.append(az)
+        return np.eye(4), np.zeros(6), None, SimpleNamespace(score=fresh[az])
+
+    monkeypatch.setattr(interaction, "_look_from", look)
+    T_cam = np.eye(4)
+    T_cam[:3, 3] = [2.0, 0.0, 1.0]
+    sides = [(known.get(az, -1.0), az, side_of(az)) for az in fresh]
+    view = SimpleNamespace(T_cam=T_cam, box=SimpleNamespace(center=np.zeros(3)), footprint=None,
+                           sides=sorted(sides, key=lambda s: -s[0]))
+    run = SimpleNamespace(ik=SimpleNamespace(base_q=np.zeros(4)))
+    out = interaction._surer_side(run, None, None, lambda *a, **k: None, None, None, None, view, [], (),
+                                  SimpleNamespace(score=here))
+    return out, looked, {s[1]: s[0] for s in view.sides}
+
+
+def test_after_a_rigid_grasp_an_unsure_view_sends_the_robot_round_the_object(monkeypatch):
+    """What is left in view after a rigid grasp is unsure (0.42): the robot looks from the sides
+    it has not seen, until one offers a sure candidate (0.7 at 90 degrees), and keeps the others'
+    scores; with none sure, it goes back to the surest side; with a sure candidate left in view,
+    it looks nowhere else, unless a side seen before scored higher."""
+    fresh = {45.0: 0.5, -45.0: 0.45, 90.0: 0.7, -90.0: 0.9}
+    out, looked, left = _sides_looked_from(monkeypatch, 0.42, fresh)
+    assert out[3].score == 0.7 and looked == [45.0, -45.0, 90.0]
+    assert left == {45.0: 0.5, -45.0: 0.45, -90.0: -1.0}
+    out, looked, _ = _sides_looked_from(monkeypatch, 0.42, {45.0: 0.5, -45.0: 0.55, 90.0: 0.3})
+    assert looked == [45.0, -45.0, 90.0] and np.allclose(out, [np.cos(np.radians(-45)), np.sin(np.radians(-45)), 0])
+    out, looked, _ = _sides_looked_from(monkeypatch, 0.42, {45.0: 0.3})
+    assert np.allclose(out, [1.0, 0.0, 0.0])  # back to this view's own side
+    out, looked, _ = _sides_looked_from(monkeypatch, 0.65, fresh)
+    assert out is None and looked == []
+    out, looked, _ = _sides_looked_from(monkeypatch, 0.65, fresh, known={-90.0: 0.8})
+    assert out[3].score == 0.9 and looked == [-90.0]

@@ -488,35 +488,99 @@ def _attempts(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_
 
 def _next_grasp(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
                 view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], attempts: list[dict]):
-    """(the next grasp, the action's name), or (None, why) when no view offers one."""
+    """(the next grasp, the action's name), or (None, why) when no view offers one.
+
+    The best candidate left in this view, unless another side offers a surer one: a side looked
+    from before whose proposal scored higher, or, when what is left here is less sure than
+    ``CONFIDENT_SCORE`` (the grasps so far found the likeliest place static), the sides not looked
+    from yet, until one offers a sure candidate; with none, the surest of all (here included), looked
+    from again. Looking costs no attempt."""
     try:
         grasp = grasp_fn(scene, view.pre, rigid=rigid)
     except NotVisibleError as exc:
         grasp, here = None, str(exc)
     else:
         here = ""
-    better = [s for s in view.sides if grasp is None or s[0] > grasp.score]
-    for score, azimuth, side in better if scene.arm.mobile else ():
-        view.sides.remove((score, azimuth, side))
-        seen = _look_from(run, renderer, scene, view.box, np.asarray(side), view.footprint, ik_check,
-                          partial(grasp_fn, rigid=rigid), rng, rec)
-        why = "after a rigid grasp, the side whose proposal was surer" if grasp is not None else "no candidate left in view"
+    seen = _surer_side(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid, grasp) \
+        if scene.arm.mobile else None
+    action = "next candidate, seen from another side"
+    if isinstance(seen, np.ndarray):  # the robot stands elsewhere now: look from the surest side again
+        seen = _look_again(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid, seen)
         if isinstance(seen, str):
-            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, why=why, left=seen))
-            continue
-        placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, why=why,
-                                            score=seen[3].score, eye=np.round(seen[0][:3, 3], 4).tolist()))
+            attempts[-1]["then"] = f"no candidate left: {seen}"
+            return None, "none left"
+        action = "next candidate, the surest view looked from again"
+    if seen is not None:
         for record in attempts:
             record["earlier_view"] = True
-        view.T_cam, view.q, view.pre, view.grasp = seen
-        view.base, view.states_before = run.base_cmd.copy(), _states(scene)
-        view.qpos_pre, view.t_start = scene.data.qpos.copy(), scene.data.time
-        return seen[3], "next candidate, seen from another side"
+        _take_view(run, scene, view, seen)
+        return seen[3], action
     if grasp is None and rigid:
         return _less_likely_grasp(scene, grasp_fn, view, rigid, attempts, here)
     if grasp is None:
         attempts[-1]["then"] = f"no candidate left: {here}"
     return grasp, "next candidate"
+
+
+def _surer_side(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
+                view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], grasp: GraspProposal | None):
+    """Look from the sides of ``view.sides`` (best first) that may offer a grasp surer than
+    ``grasp`` (any, when there is none). Returns the first fresh look whose grasp is surer and sure
+    enough ((camera pose, arm joints, pre frame, grasp)); else, when the robot looked elsewhere, the
+    unit side to look from again (the surest of all, this view's own when none was surer); else
+    None (it did not move). Sides looked from go back into ``view.sides`` with their new score."""
+    here = grasp.score if grasp is not None else -np.inf
+    explore = here < CONFIDENT_SCORE
+    eye = view.T_cam[:3, 3] - view.box.center
+    best, back, moved = here, unit(np.array([eye[0], eye[1], 0.0])), False
+    for score, azimuth, side in list(view.sides):
+        if (score < 0 and not explore) or 0 <= score <= here:
+            continue
+        view.sides.remove((score, azimuth, side))
+        seen = _look_from(run, renderer, scene, view.box, np.asarray(side), view.footprint, ik_check,
+                          partial(grasp_fn, rigid=rigid), rng, rec)
+        moved = True
+        why = ("no candidate left in view" if grasp is None else "after a rigid grasp, the side whose proposal was "
+               "surer" if score >= 0 else f"after a rigid grasp, what is left in view is unsure ({here:.2f})")
+        if isinstance(seen, str):
+            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, why=why, left=seen))
+            continue
+        placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, why=why,
+                                            score=seen[3].score, eye=np.round(seen[0][:3, 3], 4).tolist()))
+        if seen[3].score > here and (not explore or seen[3].score >= CONFIDENT_SCORE):
+            view.sides.sort(key=lambda s: -s[0])
+            return seen
+        view.sides.append((seen[3].score, azimuth, side))
+        if seen[3].score > best:
+            best, back = seen[3].score, np.asarray(side)
+    view.sides.sort(key=lambda s: -s[0])
+    if not moved or best == -np.inf:
+        return None
+    return back
+
+
+def _look_again(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
+                view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], side: np.ndarray):
+    """The pre frame taken again from ``side`` after looking elsewhere, and its best candidate:
+    (camera pose, arm joints, pre frame, grasp), or why not."""
+    seen = _look_from(run, renderer, scene, view.box, side, view.footprint, ik_check, partial(grasp_fn, rigid=rigid),
+                      rng, rec)
+    why = "back to the surest view after looking from the others"
+    if isinstance(seen, str):
+        placements.append(_placement_record("observe", run.ik.base_q, why=why, left=seen))
+        return seen
+    placements.append(_placement_record("observe", run.ik.base_q, why=why, score=seen[3].score,
+                                        eye=np.round(seen[0][:3, 3], 4).tolist()))
+    for entry in [s for s in view.sides if np.allclose(s[2], side)]:
+        view.sides.remove(entry)
+    return seen
+
+
+def _take_view(run: _Runner, scene: Scene, view: _View, seen) -> None:
+    """The recording starts at ``seen``'s pre frame from now on."""
+    view.T_cam, view.q, view.pre, view.grasp = seen
+    view.base, view.states_before = run.base_cmd.copy(), _states(scene)
+    view.qpos_pre, view.t_start = scene.data.qpos.copy(), scene.data.time
 
 
 def _less_likely_grasp(scene: Scene, grasp_fn, view: _View, rigid: tuple[np.ndarray, ...], attempts: list[dict],
