@@ -102,7 +102,8 @@ def _grid_front(y0: float, y1: float) -> np.ndarray:
 
 def test_a_face_found_rigid_is_ruled_out_and_only_it():
     """A grasp held the front's top left and it moved neither way: the whole front is ruled out
-    (its far corner too, 60 cm away: a face is one body as far as it runs on), the handle 4 cm
+    (its far corner too, 60 cm away: a face is one body as far as it runs on; and its points whose
+    normals tilted), the handle 4 cm
     proud of it and a second front on the same plane across a 10 cm gap are not, and from a view
     that does not see that point nothing is ruled out."""
     rng = np.random.default_rng(1)
@@ -111,10 +112,12 @@ def test_a_face_found_rigid_is_ruled_out_and_only_it():
     pts = np.vstack([_grid_front(-0.25, 0.25), bar, _grid_front(0.35, 0.6)])
     eye = np.array([1.2, 0.0, 0.6])
     normals = estimate_normals(pts, eye)
+    tilted = np.nonzero((np.abs(pts[:, 1]) < 0.01) & (np.abs(pts[:, 2] - 0.3) < 0.01) & (pts[:, 0] < 1e-6))[0]
+    normals[tilted] = [0.8, 0.6, 0.0]  # normals estimated across a seam or a hole
     cfg = ProposeConfig()
     ruled = siam.act.rigid_faces(pts, normals, (np.array([0.0, -0.2, 0.65]),), cfg)
     on_front = (pts[:, 0] < 1e-6) & (pts[:, 1] < 0.3)
-    assert ruled[on_front].mean() > 0.99 and ruled[on_front & (pts[:, 1] > 0.2) & (pts[:, 2] < 0.25)].all()
+    assert ruled[on_front].all() and len(tilted) and ruled[on_front & (pts[:, 1] > 0.2) & (pts[:, 2] < 0.25)].all()
     assert not ruled[pts[:, 0] > 0.03].any()  # the handle
     assert not ruled[pts[:, 1] > 0.3].any()  # the other front
     assert not siam.act.rigid_faces(pts, normals, (np.array([-0.5, 0.0, 0.5]),), cfg).any()

@@ -218,11 +218,21 @@ def rigid_faces(points: np.ndarray, normals: np.ndarray, rigid: tuple[np.ndarray
         if gap > 2 * cfg.rigid_plane_m + 0.03:  # that face is not in this view
             continue
         p0, n = _face_plane(points, normals, int(i))
-        on = (np.abs((points - p0) @ n) < cfg.rigid_plane_m) & (normals @ n > np.cos(np.radians(25)))
-        on &= np.linalg.norm(points - p0, axis=1) < cfg.rigid_radius_m
+        plane = (np.abs((points - p0) @ n) < cfg.rigid_plane_m) & (np.linalg.norm(points - p0, axis=1) < cfg.rigid_radius_m)
+        on = plane & (normals @ n > np.cos(np.radians(25)))
         on[i] = True
-        mask |= _linked(points, on, int(i), link)
+        face = _linked(points, on, int(i), link)
+        # A point of the face whose own normal tilted (16 neighbours across a seam or a hole) is
+        # on it still: the points of the plane next to the face.
+        mask |= face | (plane & _beside(points, face, link))
     return mask
+
+
+def _beside(points: np.ndarray, face: np.ndarray, link: float) -> np.ndarray:
+    """Mask of the points within ``link`` of a point of ``face``."""
+    if not face.any():
+        return face
+    return cKDTree(points[face]).query(points, distance_upper_bound=link)[0] < np.inf
 
 
 FACE_FIT_M = 0.06  # the face a rigid grasp was on is the plane of its points this near
