@@ -212,16 +212,18 @@ def _sides_looked_from(monkeypatch, here: float, fresh: dict[float, float], know
 def test_after_a_rigid_grasp_an_unsure_view_sends_the_robot_round_the_object(monkeypatch):
     """What is left in view after a rigid grasp is unsure (0.42): the robot looks from the sides
     it has not seen, until one offers a sure candidate (0.7 at 90 degrees), and keeps the others'
-    scores; with none sure, it goes back to the surest side; with a sure candidate left in view,
+    scores; with none sure, it looks from the surest side again (the next surest, should that
+    fresh frame offer nothing); with a sure candidate left in view,
     it looks nowhere else, unless a side seen before scored higher."""
     fresh = {45.0: 0.5, -45.0: 0.45, 90.0: 0.7, -90.0: 0.9}
     out, looked, left = _sides_looked_from(monkeypatch, 0.42, fresh)
     assert out[3].score == 0.7 and looked == [45.0, -45.0, 90.0]
     assert left == {45.0: 0.5, -45.0: 0.45, -90.0: -1.0}
     out, looked, _ = _sides_looked_from(monkeypatch, 0.42, {45.0: 0.5, -45.0: 0.55, 90.0: 0.3})
-    assert looked == [45.0, -45.0, 90.0] and np.allclose(out, [np.cos(np.radians(-45)), np.sin(np.radians(-45)), 0])
+    assert looked == [45.0, -45.0, 90.0] and [score for score, _ in out] == [0.55, 0.5, 0.42, 0.3]
+    assert np.allclose(out[0][1], [np.cos(np.radians(-45)), np.sin(np.radians(-45)), 0])
     out, looked, _ = _sides_looked_from(monkeypatch, 0.42, {45.0: 0.3})
-    assert np.allclose(out, [1.0, 0.0, 0.0])  # back to this view's own side
+    assert np.allclose(out[0][1], [1.0, 0.0, 0.0])  # back to this view's own side
     out, looked, _ = _sides_looked_from(monkeypatch, 0.65, fresh)
     assert out is None and looked == []
     out, looked, _ = _sides_looked_from(monkeypatch, 0.65, fresh, known={-90.0: 0.8})

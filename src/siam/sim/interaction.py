@@ -504,11 +504,10 @@ def _next_grasp(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
     seen = _surer_side(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid, grasp) \
         if scene.arm.mobile else None
     action = "next candidate, seen from another side"
-    if isinstance(seen, np.ndarray):  # the robot stands elsewhere now: look from the surest side again
+    if isinstance(seen, list):  # the robot stands elsewhere now: look from the surest side again
         seen = _look_again(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid, seen)
-        if isinstance(seen, str):
-            attempts[-1]["then"] = f"no candidate left: {seen}"
-            return None, "none left"
+        if isinstance(seen, str):  # none offers a grasp when looked from again: what there was here
+            here, seen = f"{here}; looked from again, no side offers one: {seen}".lstrip("; "), None
         action = "next candidate, the surest view looked from again"
     if seen is not None:
         for record in attempts:
@@ -526,13 +525,14 @@ def _surer_side(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
                 view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], grasp: GraspProposal | None):
     """Look from the sides of ``view.sides`` (best first) that may offer a grasp surer than
     ``grasp`` (any, when there is none). Returns the first fresh look whose grasp is surer and sure
-    enough ((camera pose, arm joints, pre frame, grasp)); else, when the robot looked elsewhere, the
-    unit side to look from again (the surest of all, this view's own when none was surer); else
-    None (it did not move). Sides looked from go back into ``view.sides`` with their new score."""
+    enough ((camera pose, arm joints, pre frame, grasp)); else, when the robot looked elsewhere,
+    the sides to look from again, surest first ((score, unit side); this view's own among them);
+    else None (it did not move, or no side offered a grasp). Sides looked from go back into
+    ``view.sides`` with their new score."""
     here = grasp.score if grasp is not None else -np.inf
     explore = here < CONFIDENT_SCORE
     eye = view.T_cam[:3, 3] - view.box.center
-    best, back, moved = here, unit(np.array([eye[0], eye[1], 0.0])), False
+    back, moved = [(here, unit(np.array([eye[0], eye[1], 0.0])))] if grasp is not None else [], False
     for score, azimuth, side in list(view.sides):
         if (score < 0 and not explore) or 0 <= score <= here:
             continue
@@ -551,29 +551,31 @@ def _surer_side(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
             view.sides.sort(key=lambda s: -s[0])
             return seen
         view.sides.append((seen[3].score, azimuth, side))
-        if seen[3].score > best:
-            best, back = seen[3].score, np.asarray(side)
+        back.append((seen[3].score, np.asarray(side)))
     view.sides.sort(key=lambda s: -s[0])
-    if not moved or best == -np.inf:
-        return None
-    return back
+    return sorted(back, key=lambda b: -b[0]) if moved and back else None
 
 
 def _look_again(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
-                view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], side: np.ndarray):
-    """The pre frame taken again from ``side`` after looking elsewhere, and its best candidate:
-    (camera pose, arm joints, pre frame, grasp), or why not."""
-    seen = _look_from(run, renderer, scene, view.box, side, view.footprint, ik_check, partial(grasp_fn, rigid=rigid),
-                      rng, rec)
-    why = "back to the surest view after looking from the others"
-    if isinstance(seen, str):
-        placements.append(_placement_record("observe", run.ik.base_q, why=why, left=seen))
+                view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], back: list[tuple]):
+    """The pre frame taken again from the surest of ``back`` ((score, unit side), surest first)
+    that still offers a grasp after looking elsewhere (a fresh frame samples the cloud anew):
+    (camera pose, arm joints, pre frame, grasp), or why none did."""
+    left = []
+    for score, side in back:
+        seen = _look_from(run, renderer, scene, view.box, side, view.footprint, ik_check,
+                          partial(grasp_fn, rigid=rigid), rng, rec)
+        why = f"back to the surest view after looking from the others ({score:.2f} before)"
+        if isinstance(seen, str):
+            placements.append(_placement_record("observe", run.ik.base_q, why=why, left=seen))
+            left.append(seen)
+            continue
+        placements.append(_placement_record("observe", run.ik.base_q, why=why, score=seen[3].score,
+                                            eye=np.round(seen[0][:3, 3], 4).tolist()))
+        for entry in [s for s in view.sides if np.allclose(s[2], side)]:
+            view.sides.remove(entry)
         return seen
-    placements.append(_placement_record("observe", run.ik.base_q, why=why, score=seen[3].score,
-                                        eye=np.round(seen[0][:3, 3], 4).tolist()))
-    for entry in [s for s in view.sides if np.allclose(s[2], side)]:
-        view.sides.remove(entry)
-    return seen
+    return "; ".join(left)
 
 
 def _take_view(run: _Runner, scene: Scene, view: _View, seen) -> None:
