@@ -228,3 +228,29 @@ def test_after_a_rigid_grasp_an_unsure_view_sends_the_robot_round_the_object(mon
     assert out is None and looked == []
     out, looked, _ = _sides_looked_from(monkeypatch, 0.65, fresh, known={-90.0: 0.8})
     assert out[3].score == 0.9 and looked == [-90.0]
+
+
+def test_a_grasp_seen_from_another_side_is_acted_on_from_the_side_it_faces(monkeypatch):
+    """The side looked from after a rigid grasp offers a candidate on a face turned 90 degrees
+    from it (a door seen edge-on gives the model a few dozen points): the robot looks again from
+    the side that candidate faces, and acts from there."""
+    from types import SimpleNamespace
+
+    from siam.sim import interaction
+
+    looked = []
+
+    def look(run, renderer, scene, box, side, footprint, ik_check, grasp_fn, rng, rec):
+        looked.append(np.round(side, 3).tolist())
+        return np.eye(4), np.zeros(6), "facing", SimpleNamespace(score=0.7, approach=np.array([0.0, -1.0, 0.0]))
+
+    monkeypatch.setattr(interaction, "_look_from", look)
+    T_cam = np.eye(4)
+    T_cam[:3, 3] = [2.0, 0.0, 1.0]  # the view from +x
+    seen = (T_cam, np.zeros(6), "edge-on", SimpleNamespace(score=0.7, approach=np.array([0.0, -1.0, 0.0])))
+    view = SimpleNamespace(box=SimpleNamespace(center=np.zeros(3)), footprint=None)
+    run = SimpleNamespace(ik=SimpleNamespace(base_q=np.zeros(4)))
+    out = interaction._facing(run, None, None, lambda *a, **k: None, None, None, None, view, [], (), seen)
+    assert out[2] == "facing" and looked == [[0.0, 1.0, 0.0]]
+    seen = (T_cam, np.zeros(6), "head-on", SimpleNamespace(score=0.7, approach=np.array([-1.0, 0.0, 0.0])))
+    assert interaction._facing(run, None, None, lambda *a, **k: None, None, None, None, view, [], (), seen)[2] == "head-on"

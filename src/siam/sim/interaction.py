@@ -510,6 +510,8 @@ def _next_grasp(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
             here, seen = f"{here}; looked from again, no side offers one: {seen}".lstrip("; "), None
         action = "next candidate, the surest view looked from again"
     if seen is not None:
+        seen = _facing(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid, seen)
+    if seen is not None:
         for record in attempts:
             record["earlier_view"] = True
         _take_view(run, scene, view, seen)
@@ -576,6 +578,17 @@ def _look_again(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
             view.sides.remove(entry)
         return seen
     return "; ".join(left)
+
+
+def _facing(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording, view: _View,
+            placements: list[dict], rigid: tuple[np.ndarray, ...], seen):
+    """``seen``, or the view facing its grasp when that is more than ``FACE_GRASP_DEG`` off (a part
+    seen at a grazing angle gives the model a few dozen points); None when neither offers a grasp."""
+    eye = seen[0][:3, 3] - view.box.center
+    side = unit(np.array([eye[0], eye[1], 0.0]))
+    look = partial(_look_from, run, renderer, scene, view.box, footprint=view.footprint, ik_check=ik_check,
+                   grasp_fn=partial(grasp_fn, rigid=rigid), rng=rng, rec=rec)
+    return _face_the_grasp(seen, side, look, run, placements, [], float(np.degrees(np.arctan2(side[1], side[0]))))
 
 
 def _take_view(run: _Runner, scene: Scene, view: _View, seen) -> None:
