@@ -503,7 +503,9 @@ def _next_grasp(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
         here = ""
     seen = _surer_side(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid, grasp) \
         if scene.arm.mobile else None
-    action = "next candidate, seen from another side"
+    moved, action = seen is not None, "next candidate, seen from another side"
+    if seen == []:  # it looked elsewhere, and no side offered a grasp
+        seen = None
     if isinstance(seen, list):  # the robot stands elsewhere now: look from the surest side again
         seen = _look_again(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid, seen)
         if isinstance(seen, str):  # none offers a grasp when looked from again: what there was here
@@ -517,10 +519,28 @@ def _next_grasp(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
         _take_view(run, scene, view, seen)
         return seen[3], action
     if grasp is None and rigid:
+        if moved:  # the recording starts at a fresh frame of this view's side
+            return _less_likely_here(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid,
+                                     attempts, here)
         return _less_likely_grasp(scene, grasp_fn, view, rigid, attempts, here)
     if grasp is None:
         attempts[-1]["then"] = f"no candidate left: {here}"
     return grasp, "next candidate"
+
+
+def _less_likely_here(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
+                      view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], attempts: list[dict],
+                      here: str):
+    """``_less_likely_grasp`` after looking from the other sides: this view's side looked from
+    again, and the likeliest candidate there, however unlikely."""
+    eye = view.T_cam[:3, 3] - view.box.center
+    seen = _look_again(run, renderer, scene, partial(grasp_fn, min_movable=0.0), ik_check, rng, rec, view,
+                       placements, rigid, [(-1.0, unit(np.array([eye[0], eye[1], 0.0])))])
+    if isinstance(seen, str):
+        attempts[-1]["then"] = f"no candidate left: {here}; none less likely either: {seen}"
+        return None, "none left"
+    _take_view(run, scene, view, seen)
+    return seen[3], "next candidate, less likely (none likely left)"
 
 
 def _surer_side(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
@@ -528,9 +548,9 @@ def _surer_side(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
     """Look from the sides of ``view.sides`` (best first) that may offer a grasp surer than
     ``grasp`` (any, when there is none). Returns the first fresh look whose grasp is surer and sure
     enough ((camera pose, arm joints, pre frame, grasp)); else, when the robot looked elsewhere,
-    the sides to look from again, surest first ((score, unit side); this view's own among them);
-    else None (it did not move, or no side offered a grasp). Sides looked from go back into
-    ``view.sides`` with their new score."""
+    the sides to look from again, surest first ((score, unit side); this view's own among them;
+    empty when no side offered a grasp); else None (it did not move). Sides looked from go back
+    into ``view.sides`` with their new score."""
     here = grasp.score if grasp is not None else -np.inf
     explore = here < CONFIDENT_SCORE
     eye = view.T_cam[:3, 3] - view.box.center
@@ -555,7 +575,7 @@ def _surer_side(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
         view.sides.append((seen[3].score, azimuth, side))
         back.append((seen[3].score, np.asarray(side)))
     view.sides.sort(key=lambda s: -s[0])
-    return sorted(back, key=lambda b: -b[0]) if moved and back else None
+    return sorted(back, key=lambda b: -b[0]) if moved else None
 
 
 def _look_again(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
