@@ -508,8 +508,8 @@ def _next_grasp(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
         seen = None
     if isinstance(seen, list):  # the robot stands elsewhere now: look from the surest side again
         seen = _look_again(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid, seen)
-        if isinstance(seen, str):  # none offers a grasp when looked from again: what there was here
-            here, seen = f"{here}; looked from again, no side offers one: {seen}".lstrip("; "), None
+        if isinstance(seen, str):  # none offers a grasp when looked from again, this view's side included
+            here, seen, grasp = f"{here}; looked from again, no side offers one: {seen}".lstrip("; "), None, None
         action = "next candidate, the surest view looked from again"
     if seen is not None:
         seen = _facing(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid, seen)
