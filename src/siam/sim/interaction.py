@@ -518,10 +518,10 @@ def _next_grasp(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
             record["earlier_view"] = True
         _take_view(run, scene, view, seen)
         return seen[3], action
+    if moved:  # the recording restarted at its last look: act from a fresh frame of this view's side
+        return _less_likely_here(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid,
+                                 attempts, here)
     if grasp is None and rigid:
-        if moved:  # the recording starts at a fresh frame of this view's side
-            return _less_likely_here(run, renderer, scene, grasp_fn, ik_check, rng, rec, view, placements, rigid,
-                                     attempts, here)
         return _less_likely_grasp(scene, grasp_fn, view, rigid, attempts, here)
     if grasp is None:
         attempts[-1]["then"] = f"no candidate left: {here}"
@@ -562,8 +562,8 @@ def _surer_side(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
         seen = _look_from(run, renderer, scene, view.box, np.asarray(side), view.footprint, ik_check,
                           partial(grasp_fn, rigid=rigid), rng, rec)
         moved = True
-        why = ("no candidate left in view" if grasp is None else "after a rigid grasp, the side whose proposal was "
-               "surer" if score >= 0 else f"after a rigid grasp, what is left in view is unsure ({here:.2f})")
+        why = ("no candidate left in view" if grasp is None else "after a failed grasp, the side whose proposal was "
+               "surer" if score >= 0 else f"after a failed grasp, what is left in view is unsure ({here:.2f})")
         if isinstance(seen, str):
             placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, why=why, left=seen))
             continue
