@@ -203,7 +203,8 @@ def rigid_faces(points: np.ndarray, normals: np.ndarray, rigid: tuple[np.ndarray
     """Mask of the points on a face the robot found rigid: for each rigid grasp point, the plane
     of the face it was on (``_face_plane``), and the points on that plane (within ``rigid_plane_m``,
     normals within 25 degrees) linked to the grasp through one another (``rigid_link`` spacings),
-    within ``rigid_radius_m``. A face is one body as far as it runs on: a box's top found rigid in
+    within ``rigid_radius_m``, and the points of the plane beside them whose own normals tilted.
+    A face is one body as far as it runs on: a box's top found rigid in
     one corner is rigid in the other (a 25 cm disc left the rest of a 60 cm top to the next two
     tries); a handle or a front proud of it, or across a step, is not on it. World frame, so a
     failure seen from one side rules the face out from every side that sees it; a rigid point
