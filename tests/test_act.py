@@ -103,9 +103,8 @@ def _grid_front(y0: float, y1: float) -> np.ndarray:
 def test_a_face_found_rigid_is_ruled_out_and_only_it():
     """A grasp held the front's top left and it moved neither way: the whole front is ruled out
     (its far corner too, 60 cm away: a face is one body as far as it runs on; and its points whose
-    normals tilted), the handle 4 cm
-    proud of it and a second front on the same plane across a 10 cm gap are not, and from a view
-    that does not see that point nothing is ruled out."""
+    normals tilted), the handle 4 cm proud of it and a second front on the same plane across a
+    10 cm gap are not, and from a view that does not see that point nothing is ruled out."""
     rng = np.random.default_rng(1)
     cloud = _front_with_a_handle(rng)
     bar = cloud.points[1500:]

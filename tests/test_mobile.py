@@ -179,7 +179,7 @@ def test_with_no_side_likely_the_robot_acts_on_the_likeliest(tmp_path):
     assert len(why) == 1 and why[0]["base"]["x"] > 2.5
 
 
-def _sides_looked_from(monkeypatch, here: float, fresh: dict[float, float], known: dict[float, float] = {}):
+def _sides_looked_from(monkeypatch, here: float, fresh: dict[float, float], known: dict[float, float] | None = None):
     """Run the robot's choice of where to look after a rigid grasp (``_surer_side``) with the
     proposals each side would give (azimuth -> score): what it returns, the azimuths it looked
     from in order, and the sides left to look from later."""
@@ -200,7 +200,7 @@ def _sides_looked_from(monkeypatch, here: float, fresh: dict[float, float], know
     monkeypatch.setattr(interaction, "_look_from", look)
     T_cam = np.eye(4)
     T_cam[:3, 3] = [2.0, 0.0, 1.0]
-    sides = [(known.get(az, -1.0), az, side_of(az)) for az in fresh]
+    sides = [((known or {}).get(az, -1.0), az, side_of(az)) for az in fresh]
     view = SimpleNamespace(T_cam=T_cam, box=SimpleNamespace(center=np.zeros(3)), footprint=None,
                            sides=sorted(sides, key=lambda s: -s[0]))
     run = SimpleNamespace(ik=SimpleNamespace(base_q=np.zeros(4)))
@@ -213,8 +213,8 @@ def test_after_a_rigid_grasp_an_unsure_view_sends_the_robot_round_the_object(mon
     """What is left in view after a rigid grasp is unsure (0.42): the robot looks from the sides
     it has not seen, until one offers a sure candidate (0.7 at 90 degrees), and keeps the others'
     scores; with none sure, it looks from the surest side again (the next surest, should that
-    fresh frame offer nothing); with a sure candidate left in view,
-    it looks nowhere else, unless a side seen before scored higher."""
+    fresh frame offer nothing); with a sure candidate left in view, it looks nowhere else, unless
+    a side seen before scored higher."""
     fresh = {45.0: 0.5, -45.0: 0.45, 90.0: 0.7, -90.0: 0.9}
     out, looked, left = _sides_looked_from(monkeypatch, 0.42, fresh)
     assert out[3].score == 0.7 and looked == [45.0, -45.0, 90.0]
