@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from siam.errors import ContractError
 from siam.types import JointType
@@ -103,6 +105,13 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     centre = points.mean(axis=0)
     _, sv, vt = np.linalg.svd(points - centre, full_matrices=False)
     return centre, vt, float(sv[2] / np.sqrt(len(points)))
+
+
+def pair_components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Component label (0, 1, ...) of each of ``n`` nodes of the undirected graph whose edges are
+    the pairs ``(i[k], j[k])``."""
+    graph = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
 
 
 def unit_vector(name: str, v: np.ndarray) -> np.ndarray:

@@ -15,14 +15,12 @@ from pathlib import Path
 from typing import ClassVar, Literal
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from siam.act.prior import PRIOR_CLASSES, Prior, estimate_normals
 from siam.config_check import check_config
 from siam.errors import InvalidInputError, NothingLikelyMovableError, NotVisibleError
-from siam.geometry import fit_plane, motion_primitive
+from siam.geometry import fit_plane, motion_primitive, pair_components
 from siam.types import GraspProposal, GraspSource, PointCloud
 
 DEFAULT_PRIOR_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "prior.pt"
@@ -257,8 +255,7 @@ def _linked(points: np.ndarray, on: np.ndarray, seed: int, link: float) -> np.nd
     """Mask of the ``on`` points joined to ``seed`` (one of them) by steps of at most ``link``."""
     idx = np.nonzero(on)[0]
     pairs = cKDTree(points[idx]).query_pairs(link, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(idx), len(idx)))
-    _, component = connected_components(graph, directed=False)
+    component = pair_components(len(idx), pairs[:, 0], pairs[:, 1])
     out = np.zeros(len(points), bool)
     out[idx[component == component[np.searchsorted(idx, seed)]]] = True
     return out

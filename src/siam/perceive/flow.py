@@ -32,13 +32,19 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from siam.camera import observed_depth
 from siam.config_check import check_config
-from siam.geometry import apply, joint_transform, one_joint_motion, rotation_axis, screw_centre, screw_path
+from siam.geometry import (
+    apply,
+    joint_transform,
+    one_joint_motion,
+    pair_components,
+    rotation_axis,
+    screw_centre,
+    screw_path,
+)
 from siam.perceive.cloud import ObjectCloud
 from siam.registration import grasp_path, pca_normals, pin_to_grasp, trimmed_icp
 from siam.types import EETrajectory, JointType, RGBDFrame, SceneFlow, SolverStatus, unit
@@ -242,8 +248,7 @@ def _surface_pieces(P: np.ndarray, tree: cKDTree, idx: np.ndarray, link: float, 
     along = np.abs(np.einsum("ij,ij->i", normals[i], normals[j])) > np.cos(np.radians(cfg.tie_surface_deg))
     flush = np.abs(np.einsum("ij,ij->i", Q[j] - Q[i], normals[i])) < cfg.tie_step_m
     keep = along & flush
-    graph = coo_matrix((np.ones(int(keep.sum())), (i[keep], j[keep])), shape=(len(Q), len(Q)))
-    return connected_components(graph, directed=False)[1]
+    return pair_components(len(Q), i[keep], j[keep])
 
 
 def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, post_frame: RGBDFrame,

@@ -21,15 +21,13 @@ from typing import ClassVar
 
 import numpy as np
 import torch
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay, QhullError, cKDTree
 from torch import nn
 from torch.nn import functional as F
 
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
-from siam.geometry import fit_plane
+from siam.geometry import fit_plane, pair_components
 from siam.pointnet import UNetTrunk
 from siam.registration import pca_normals
 from siam.types import JointType, PartProposals, SceneFlow
@@ -197,10 +195,8 @@ def cluster_proposals(points: np.ndarray, flow: np.ndarray, semantic: np.ndarray
             cos = np.einsum("ij,ij->i", flow[a], flow[b]) / np.maximum(f_len[a] * f_len[b], 1e-12)
             keep &= ~both | (cos >= cos_max)
             pairs = pairs[keep]
-        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(idx), len(idx))) if len(pairs) \
-            else coo_matrix((len(idx), len(idx)))
-        n_comp, comp = connected_components(graph, directed=False)
-        for k in range(n_comp):
+        comp = pair_components(len(idx), pairs[:, 0], pairs[:, 1])
+        for k in range(comp.max() + 1):
             members = idx[comp == k]
             if len(members) >= cfg.min_proposal_points:
                 mask = np.zeros(len(points), bool)
@@ -335,8 +331,7 @@ def motion_groups(proposals: PartProposals, points: np.ndarray, moving: np.ndarr
         return []
     pairs = cKDTree(points[idx]).query_pairs(_ball_radius(points, cfg), output_type="ndarray")
     pairs = pairs[motion[idx][pairs[:, 0]] == motion[idx][pairs[:, 1]]]  # points that moved alike
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(idx), len(idx)))
-    _, comp = connected_components(graph, directed=False)
+    comp = pair_components(len(idx), pairs[:, 0], pairs[:, 1])
     out = []
     for k in np.unique(comp):
         members = idx[comp == k]
@@ -438,6 +433,5 @@ def _linked_through(a: np.ndarray, b: np.ndarray, allowed: np.ndarray, pairs: np
     not counting links straight from one to the other."""
     i, j = pairs[:, 0], pairs[:, 1]
     keep = allowed[i] & allowed[j] & ~((a[i] & b[j]) | (b[i] & a[j]))
-    graph = coo_matrix((np.ones(int(keep.sum())), (i[keep], j[keep])), shape=(len(a), len(a)))
-    comp = connected_components(graph, directed=False)[1]
+    comp = pair_components(len(a), i[keep], j[keep])
     return bool(np.intersect1d(comp[a], comp[b]).size)
