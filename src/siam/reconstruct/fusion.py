@@ -540,13 +540,15 @@ def _carve_and_fuse(frames: list[_Frame], g: _Grid, pre: RGBDFrame, pre_pts: np.
     """Space carving (free, not static: V bool each) and the measured TSDF of the frames, the
     seconds of each in ``timing``."""
     t = time.perf_counter()
-    free, not_static = _carve(frames, g, _protected(g, pre_pts, pre_labels, cfg), cfg)
+    protected = _protected(g, pre_pts, pre_labels, cfg)
+    free, not_static = _carve(frames, g, protected, cfg)
     timing["carve"] = time.perf_counter() - t
     t = time.perf_counter()
     # A part that turned away (a lid, a door) leaves its old place to free space the frames after
     # see through; one that slid out still fills much of it with its own body, which the drawer
     # prior (split_parts) claims: measured free space there stays (a drawer's body kept).
-    swung = _protected(g, pre_pts, pre_labels, cfg, sorted(turned))
+    every_part_turned = set(np.unique(pre_labels[pre_labels != STATIC]).tolist()) <= turned
+    swung = protected if every_part_turned else _protected(g, pre_pts, pre_labels, cfg, sorted(turned))
     observed_tsdf = _fuse_tsdf(frames, g, pre, cut, cfg, swung & ~free)
     timing["tsdf"] = time.perf_counter() - t
     return free, not_static, observed_tsdf

@@ -533,9 +533,8 @@ def _less_likely_here(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp
                       here: str):
     """``_less_likely_grasp`` after looking from the other sides: this view's side looked from
     again, and the likeliest candidate there, however unlikely."""
-    eye = view.T_cam[:3, 3] - view.box.center
     seen = _look_again(run, renderer, scene, partial(grasp_fn, min_movable=0.0), ik_check, rng, rec, view,
-                       placements, rigid, [(-1.0, unit(np.array([eye[0], eye[1], 0.0])))])
+                       placements, rigid, [(-1.0, _side_of(view.T_cam, view.box))])
     if isinstance(seen, str):
         attempts[-1]["then"] = f"no candidate left: {here}; none less likely either: {seen}"
         return None, "none left"
@@ -553,8 +552,7 @@ def _surer_side(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
     into ``view.sides`` with their new score."""
     here = grasp.score if grasp is not None else -np.inf
     explore = here < CONFIDENT_SCORE
-    eye = view.T_cam[:3, 3] - view.box.center
-    back, moved = [(here, unit(np.array([eye[0], eye[1], 0.0])))] if grasp is not None else [], False
+    back, moved = [(here, _side_of(view.T_cam, view.box))] if grasp is not None else [], False
     for score, azimuth, side in list(view.sides):
         if (score < 0 and not explore) or 0 <= score <= here:
             continue
@@ -604,11 +602,16 @@ def _facing(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_ch
             placements: list[dict], rigid: tuple[np.ndarray, ...], seen):
     """``seen``, or the view facing its grasp when that is more than ``FACE_GRASP_DEG`` off (a part
     seen at a grazing angle gives the model a few dozen points); None when neither offers a grasp."""
-    eye = seen[0][:3, 3] - view.box.center
-    side = unit(np.array([eye[0], eye[1], 0.0]))
+    side = _side_of(seen[0], view.box)
     look = partial(_look_from, run, renderer, scene, view.box, footprint=view.footprint, ik_check=ik_check,
                    grasp_fn=partial(grasp_fn, rigid=rigid), rng=rng, rec=rec)
     return _face_the_grasp(seen, side, look, run, placements, [], float(np.degrees(np.arctan2(side[1], side[0]))))
+
+
+def _side_of(T_cam: np.ndarray, box: _ObjectBox) -> np.ndarray:
+    """The horizontal unit direction from the object's centre to the camera: the side it looks from."""
+    eye = T_cam[:3, 3] - box.center
+    return unit(np.array([eye[0], eye[1], 0.0]))
 
 
 def _take_view(run: _Runner, scene: Scene, view: _View, seen) -> None:
