@@ -229,3 +229,31 @@ def test_a_still_proposal_two_fronts_long_beside_the_moved_drawer_is_two_drawers
                           SolverStatus.CONVERGED)
     same, _, _ = sibling_fronts(with_lid, list(with_lid.semantic), np.array([True, False]), {0: hinge}, points_lid)
     assert same is with_lid
+
+
+def test_a_still_proposal_is_cut_where_the_dense_cloud_sees_through_a_seam():
+    """A moved drawer front 0.39 m wide; beside it the network took two flush fronts, one like it
+    and one 0.6 m wide, with a 2 cm gap between them, as one revolute proposal: 2.6 fronts long,
+    so no whole number of fronts like the moved one. The dense pre cloud sees through the gap:
+    cut there, the first front is a drawer like the moved one, the wide one keeps the network's
+    type. Without the gap in the dense cloud, the proposal stays as it was."""
+    from siam.kinematics.parts import sibling_fronts
+    from siam.types import PartProposals
+
+    rng = np.random.default_rng(1)
+    spans = ((0.0, 0.39), (0.41, 0.8), (0.82, 1.42))
+    points = np.vstack([_front_grid(*span, 0.4, 0.7, rng=rng) for span in spans])
+    owner = np.repeat([0, 1, 2], [len(_front_grid(*span, 0.4, 0.7, rng=rng)) for span in spans])
+    proposals = PartProposals(np.stack([owner == 0, owner > 0]), [JointType.PRISMATIC, JointType.REVOLUTE],
+                              np.array([0.9, 0.4]))
+    slide = JointEstimate(JointType.PRISMATIC, np.array([1.0, 0.0, 0.0]), None, 0.1, 0.0, SolverStatus.CONVERGED)
+    seen = np.vstack([_front_grid(*span, 0.4, 0.7, step=0.004, rng=rng) for span in spans])
+    out, _, _ = sibling_fronts(proposals, list(proposals.semantic), np.array([True, False]), {0: slide}, points, seen)
+    assert len(out.scores) == 3
+    for front, kind in ((owner == 1, JointType.PRISMATIC), (owner == 2, JointType.REVOLUTE)):
+        k = max((1, 2), key=lambda k: M.mask_iou(out.masks[k], front))
+        assert M.mask_iou(out.masks[k], front) > 0.9 and out.semantic[k] is kind
+    closed = np.vstack([seen, _front_grid(0.8, 0.82, 0.4, 0.7, step=0.004, rng=rng)])
+    same, _, _ = sibling_fronts(proposals, list(proposals.semantic), np.array([True, False]), {0: slide}, points,
+                                closed)
+    assert same is proposals

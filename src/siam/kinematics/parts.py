@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from siam.geometry import axis_angle_error_deg, fit_plane, line_distance
 from siam.types import JointEstimate, JointType, PartProposals
@@ -78,14 +79,24 @@ SIBLING_NORMAL_DEG = 15.0
 """... its plane's normal within this (degrees) of the moved front's."""
 SIBLING_MIN_POINTS = 20
 """Proposals smaller than this (points) are left alone."""
+SEAM_BAND_M = 0.01
+"""The dense cloud's points this close (m) to the moved front's plane are a still proposal's face."""
+SEAM_REACH_M = 0.03
+"""A dense point belongs to the proposal of its nearest cloud point when this close to it (m)."""
+SEAM_BIN_M = 0.004
+"""Bins (m) of a face's point count across the row."""
+SEAM_SHARE = 0.25
+"""A seam: a run of bins each holding less than this share of the face's median bin."""
+SEAM_MIN_PIECE = 0.4
+"""Pieces a seam leaves are at least this share of the moved front's smaller side."""
 FRONT_MAX_UP = 0.7
 """A moved part whose face looks up or down more than this (|normal . z|) is a lid, not a front
 in a row."""
 
 
 def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], moving: np.ndarray,
-                   joints: dict[int, JointEstimate], points: np.ndarray) -> tuple[PartProposals, list[JointType],
-                                                                                  np.ndarray]:
+                   joints: dict[int, JointEstimate], points: np.ndarray,
+                   dense: np.ndarray | None = None) -> tuple[PartProposals, list[JointType], np.ndarray]:
     """Still proposals that are fronts like a moved one: split into them, each of its joint type.
 
     Fronts side by side in a row are mostly alike: a bank of drawers, a row of doors. The network,
@@ -93,8 +104,12 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
     still proposal on the moved front's plane whose height matches the moved front's and whose
     width is ``k`` times the moved front's is ``k`` fronts like it, split into ``k`` equal slices
     along the row, of the moved part's joint type; one front stacked above or below it of its
-    size is one like it too (a taller one is not a stack of them: a door under a drawer). The moved front is the moved proposal's points on its
-    dominant plane; a lid (a face looking up) has no row. The pieces are appended after the
+    size is one like it too (a taller one is not a stack of them: a door under a drawer). Before
+    that, a still proposal on the plane is cut at its seams across the row: where the ``dense``
+    cloud (the pre observation before sampling) sees through its face in a gap between flush
+    fronts (see :func:`_seam_pieces`); each piece is then a front like the moved one, or split
+    into them, or keeps the network's semantic. The moved front is the moved proposal's points
+    on its dominant plane; a lid (a face looking up) has no row. The pieces are appended after the
     proposals (a split proposal keeps its first piece in its place), so moving proposals keep
     their indices.
 
@@ -104,22 +119,87 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
     masks, semantic, scores = list(proposals.masks), list(proposals.semantic), list(proposals.scores)
     net, flags = list(network_semantic), list(moving)
     done: set[int] = set()
+    owner = None if dense is None else _nearest_within(points, dense, SEAM_REACH_M)
     for m in [k for k in joints if moving[k] and proposals.masks[k].sum() >= SIBLING_MIN_POINTS]:
         front = _front_frame(points[proposals.masks[m]])
         if front is None:
             continue
         for k in [k for k in range(len(proposals.scores)) if not moving[k] and k not in done]:
-            pieces = _as_siblings(points, masks[k], front)
+            pieces = _fronts_in(points, dense, owner, masks[k], semantic[k], front, joints[m].type)
             if pieces is None:
                 continue
             done.add(k)
-            masks[k], semantic[k] = pieces[0], joints[m].type
-            for piece in pieces[1:]:
-                masks.append(piece), semantic.append(joints[m].type), scores.append(scores[k])
+            (masks[k], semantic[k]), rest = pieces[0], pieces[1:]
+            for piece, kind in rest:
+                masks.append(piece), semantic.append(kind), scores.append(scores[k])
                 net.append(net[k]), flags.append(False)
     if len(masks) == len(proposals.scores) and semantic == list(proposals.semantic):
         return proposals, network_semantic, moving
     return PartProposals(np.stack(masks), semantic, np.asarray(scores, float)), net, np.asarray(flags, bool)
+
+
+def _nearest_within(points: np.ndarray, dense: np.ndarray, reach: float) -> np.ndarray:
+    """Index of each dense point's nearest cloud point; ``len(points)`` when none is within
+    ``reach``."""
+    return cKDTree(points).query(dense, distance_upper_bound=reach)[1]
+
+
+def _fronts_in(points, dense, owner, mask, kind, front, moved_kind) -> list[tuple[np.ndarray, JointType]] | None:
+    """The fronts (mask, joint type) a still proposal holds: cut at its seams, each piece a front
+    like the moved one (or several, :func:`_as_siblings`) of the moved part's type, else of the
+    proposal's own; None when it is not on the moved front's plane or holds neither."""
+    if not _on_plane(points, mask, front):
+        return None
+    cut = [mask] if dense is None else _seam_pieces(points, dense, owner, mask, front)
+    likes = [_as_siblings(points, piece, front) for piece in cut]
+    if len(cut) == 1 and likes[0] is None:
+        return None
+    return [front_kind for piece, like in zip(cut, likes)
+            for front_kind in ([(p, moved_kind) for p in like] if like is not None else [(piece, kind)])]
+
+
+def _on_plane(points: np.ndarray, mask: np.ndarray, front) -> bool:
+    """Whether the proposal ``mask`` is big enough and lies on the moved front's plane."""
+    centre, normal = front[0], front[1]
+    if mask.sum() < SIBLING_MIN_POINTS:
+        return False
+    own_centre, own_axes, _ = fit_plane(points[mask])
+    return abs(own_axes[2] @ normal) >= np.cos(np.radians(SIBLING_NORMAL_DEG)) and \
+        abs((own_centre - centre) @ normal) <= SIBLING_PLANE_M
+
+
+def _seam_pieces(points: np.ndarray, dense: np.ndarray, owner: np.ndarray, mask: np.ndarray, front) -> list[np.ndarray]:
+    """``mask`` cut at its seams across the row: runs where its face, in the dense cloud, holds
+    almost no point (a gap between flush fronts, seen through), leaving pieces of at least
+    ``SEAM_MIN_PIECE`` of the moved front's smaller side. Seams along the row are not looked
+    for: the lower front's top edge fills a horizontal gap seen from above, and a handle's
+    shadow across a narrow front is such a run."""
+    centre, normal, row, width, height = front[0], front[1], front[2], front[4], front[5]
+    mine = np.append(mask, False)[owner] & (np.abs((dense - centre) @ normal) < SEAM_BAND_M)
+    if mine.sum() < SIBLING_MIN_POINTS:
+        return [mask]
+    cuts = _seams(dense[mine] @ row, SEAM_MIN_PIECE * min(width, height))
+    if not cuts:
+        return [mask]
+    slot = np.searchsorted(cuts, points @ row)
+    return [piece for piece in (mask & (slot == j) for j in range(len(cuts) + 1)) if piece.any()]
+
+
+def _seams(t: np.ndarray, min_piece: float) -> list[float]:
+    """Middles of the runs of near-empty bins of 1-D coordinates ``t`` that leave at least
+    ``min_piece`` on either side (see :func:`_seam_pieces`)."""
+    lo, hi = _extent(t)
+    counts, edges = np.histogram(t, bins=np.arange(lo, hi + SEAM_BIN_M, SEAM_BIN_M))
+    if not (counts > 0).any():
+        return []
+    low = np.concatenate([[False], counts < SEAM_SHARE * np.median(counts[counts > 0]), [False]])
+    starts, ends = np.flatnonzero(low[1:] & ~low[:-1]), np.flatnonzero(~low[1:] & low[:-1])
+    cuts, last = [], lo
+    for middle in 0.5 * (edges[starts] + edges[ends]):
+        if middle - last >= min_piece and hi - middle >= min_piece:
+            cuts.append(float(middle))
+            last = middle
+    return cuts
 
 
 def _extent(t: np.ndarray) -> tuple[float, float]:
@@ -149,13 +229,9 @@ def _as_siblings(points: np.ndarray, mask: np.ndarray, front) -> list[np.ndarray
     """``mask`` split into the fronts like ``front`` it holds (see :func:`sibling_fronts`); None
     when it is no such front."""
     centre, normal, row, column, width, height = front
-    if mask.sum() < SIBLING_MIN_POINTS:
+    if not _on_plane(points, mask, front):
         return None
     own = points[mask]
-    own_centre, own_axes, _ = fit_plane(own)
-    if abs(own_axes[2] @ normal) < np.cos(np.radians(SIBLING_NORMAL_DEG)) or \
-            abs((own_centre - centre) @ normal) > SIBLING_PLANE_M:
-        return None
     # Along a row any whole number of fronts; up a column only one front like it (a door under
     # a drawer of its width is common, and is no stack of drawers).
     for along, across, length, size, k_max in ((row, column, width, height, None), (column, row, height, width, 1)):

@@ -26,7 +26,7 @@ def run(perception: Perception, grasp: GraspHint, cfg: KinematicsConfig) -> Kine
         kin = _one_proposal_per_part(kin)
     if cfg.sibling_fronts:
         proposals, network_semantic, moving = sibling_fronts(kin.proposals, kin.network_semantic, kin.moving,
-                                                             kin.joints, perception.points)
+                                                             kin.joints, perception.points, perception.dense_pre)
         kin = replace(kin, proposals=proposals, network_semantic=network_semantic, moving=moving)
     return replace(kin, timing_s={"kinematics": time.perf_counter() - t}, config=config_of(grasp, cfg))
 
