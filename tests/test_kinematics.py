@@ -197,8 +197,8 @@ def _front_grid(y0, y1, z0, z1, x=0.0, step=0.03, rng=None):
 def test_a_still_proposal_two_fronts_long_beside_the_moved_drawer_is_two_drawers():
     """Four flush drawer fronts in a row (0.4 x 0.3 m each); the robot pulled the second; the
     network took the third and fourth as one revolute proposal. It holds two fronts like the
-    moved one: two prismatic proposals. A door of another size stays as it was, and a moved lid
-    (a face looking up) is no front in a row."""
+    moved one: two prismatic proposals, scored as the moved one. A door of another size stays as
+    it was, and a moved lid (a face looking up) is no front in a row."""
     from siam.kinematics.parts import sibling_fronts
     from siam.types import PartProposals
 
@@ -219,6 +219,7 @@ def test_a_still_proposal_two_fronts_long_beside_the_moved_drawer_is_two_drawers
     for drawer in (owner == 2, owner == 3):  # the pieces in either order along the row
         assert max(M.mask_iou(out.masks[k], drawer) for k in (1, 3)) > 0.9
     assert out.semantic[1] is JointType.PRISMATIC and out.semantic[3] is JointType.PRISMATIC
+    assert list(out.scores) == [0.9, 0.9, 0.5, 0.9]  # the moved drawer's twins score as it did
     # A lid: the moved part's face looks up; nothing is split or retyped.
     lid = np.c_[np.zeros(50) + 0.5, np.linspace(0, 0.4, 50), np.full(50, 0.8)] + rng.normal(0, 0.001, (50, 3))
     lid[:, 0] += np.tile(np.linspace(0, 0.3, 10), 5)
@@ -253,7 +254,28 @@ def test_a_still_proposal_is_cut_where_the_dense_cloud_sees_through_a_seam():
     for front, kind in ((owner == 1, JointType.PRISMATIC), (owner == 2, JointType.REVOLUTE)):
         k = max((1, 2), key=lambda k: M.mask_iou(out.masks[k], front))
         assert M.mask_iou(out.masks[k], front) > 0.9 and out.semantic[k] is kind
+        assert out.scores[k] == (0.9 if kind is JointType.PRISMATIC else 0.4)
     closed = np.vstack([seen, _front_grid(0.8, 0.82, 0.4, 0.7, step=0.004, rng=rng)])
     same, _, _ = sibling_fronts(proposals, list(proposals.semantic), np.array([True, False]), {0: slide}, points,
                                 closed)
     assert same is proposals
+
+
+def test_a_front_like_the_moved_one_is_measured_without_the_carcass_its_proposal_took():
+    """The network's proposal of the drawer beside the pulled one took the plinth below it too,
+    2.5 cm behind the fronts: 0.42 m tall against the fronts' 0.3 m. Measured on the fronts'
+    plane it is a drawer like the pulled one."""
+    from siam.kinematics.parts import sibling_fronts
+    from siam.types import PartProposals
+
+    rng = np.random.default_rng(2)
+    moved_front, beside = _front_grid(0.0, 0.39, 0.4, 0.7, rng=rng), _front_grid(0.41, 0.8, 0.4, 0.7, rng=rng)
+    plinth = _front_grid(0.41, 0.8, 0.28, 0.4, x=-0.025, rng=rng)
+    points = np.vstack([moved_front, beside, plinth])
+    owner = np.repeat([0, 1, 2], [len(moved_front), len(beside), len(plinth)])
+    proposals = PartProposals(np.stack([owner == 0, owner > 0]), [JointType.PRISMATIC, JointType.REVOLUTE],
+                              np.array([0.9, 0.5]))
+    slide = JointEstimate(JointType.PRISMATIC, np.array([1.0, 0.0, 0.0]), None, 0.1, 0.0, SolverStatus.CONVERGED)
+    out, _, _ = sibling_fronts(proposals, list(proposals.semantic), np.array([True, False]), {0: slide}, points)
+    assert out.semantic == [JointType.PRISMATIC, JointType.PRISMATIC] and list(out.scores) == [0.9, 0.9]
+    np.testing.assert_array_equal(out.masks[1], owner > 0)

@@ -79,6 +79,9 @@ SIBLING_NORMAL_DEG = 15.0
 """... its plane's normal within this (degrees) of the moved front's."""
 SIBLING_MIN_POINTS = 20
 """Proposals smaller than this (points) are left alone."""
+SIBLING_FACE_M = 0.015
+"""A still proposal's size is that of its points this close (m) to the moved front's plane: the
+network's proposal often takes a strip of the carcass or plinth behind it along."""
 SEAM_BAND_M = 0.01
 """The dense cloud's points this close (m) to the moved front's plane are a still proposal's face."""
 SEAM_REACH_M = 0.03
@@ -109,7 +112,9 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
     cloud (the pre observation before sampling) sees through its face in a gap between flush
     fronts (see :func:`_seam_pieces`); each piece is then a front like the moved one, or split
     into them, or keeps the network's semantic. The moved front is the moved proposal's points
-    on its dominant plane; a lid (a face looking up) has no row. The pieces are appended after the
+    on its dominant plane; a lid (a face looking up) has no row. A front like the moved one
+    scores as the moved proposal did when the network scored it lower: the robot moved its
+    twin. The pieces are appended after the
     proposals (a split proposal keeps its first piece in its place), so moving proposals keep
     their indices.
 
@@ -129,11 +134,14 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
             if pieces is None:
                 continue
             done.add(k)
-            (masks[k], semantic[k]), rest = pieces[0], pieces[1:]
-            for piece, kind in rest:
-                masks.append(piece), semantic.append(kind), scores.append(scores[k])
+            own, twin = scores[k], proposals.scores[m]
+            (masks[k], semantic[k], like), rest = pieces[0], pieces[1:]
+            scores[k] = max(own, twin) if like else own
+            for piece, kind, like in rest:
+                masks.append(piece), semantic.append(kind), scores.append(max(own, twin) if like else own)
                 net.append(net[k]), flags.append(False)
-    if len(masks) == len(proposals.scores) and semantic == list(proposals.semantic):
+    if len(masks) == len(proposals.scores) and semantic == list(proposals.semantic) and \
+            np.array_equal(scores, proposals.scores):
         return proposals, network_semantic, moving
     return PartProposals(np.stack(masks), semantic, np.asarray(scores, float)), net, np.asarray(flags, bool)
 
@@ -144,10 +152,12 @@ def _nearest_within(points: np.ndarray, dense: np.ndarray, reach: float) -> np.n
     return cKDTree(points).query(dense, distance_upper_bound=reach)[1]
 
 
-def _fronts_in(points, dense, owner, mask, kind, front, moved_kind) -> list[tuple[np.ndarray, JointType]] | None:
-    """The fronts (mask, joint type) a still proposal holds: cut at its seams, each piece a front
-    like the moved one (or several, :func:`_as_siblings`) of the moved part's type, else of the
-    proposal's own; None when it is not on the moved front's plane or holds neither."""
+def _fronts_in(points, dense, owner, mask, kind, front,
+               moved_kind) -> list[tuple[np.ndarray, JointType, bool]] | None:
+    """The fronts (mask, joint type, whether like the moved one) a still proposal holds: cut at
+    its seams, each piece a front like the moved one (or several, :func:`_as_siblings`) of the
+    moved part's type, else of the proposal's own; None when it is not on the moved front's
+    plane or holds neither."""
     if not _on_plane(points, mask, front):
         return None
     cut = [mask] if dense is None else _seam_pieces(points, dense, owner, mask, front)
@@ -155,7 +165,7 @@ def _fronts_in(points, dense, owner, mask, kind, front, moved_kind) -> list[tupl
     if len(cut) == 1 and likes[0] is None:
         return None
     return [front_kind for piece, like in zip(cut, likes)
-            for front_kind in ([(p, moved_kind) for p in like] if like is not None else [(piece, kind)])]
+            for front_kind in ([(p, moved_kind, True) for p in like] if like is not None else [(piece, kind, False)])]
 
 
 def _on_plane(points: np.ndarray, mask: np.ndarray, front) -> bool:
@@ -232,6 +242,9 @@ def _as_siblings(points: np.ndarray, mask: np.ndarray, front) -> list[np.ndarray
     if not _on_plane(points, mask, front):
         return None
     own = points[mask]
+    own = own[np.abs((own - centre) @ normal) < SIBLING_FACE_M]  # not the carcass it took along
+    if len(own) < SIBLING_MIN_POINTS:
+        return None
     # Along a row any whole number of fronts; up a column only one front like it (a door under
     # a drawer of its width is common, and is no stack of drawers).
     for along, across, length, size, k_max in ((row, column, width, height, None), (column, row, height, width, 1)):
