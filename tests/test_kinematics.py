@@ -259,6 +259,15 @@ def test_a_still_proposal_is_cut_where_the_dense_cloud_sees_through_a_seam():
     same, _, _ = sibling_fronts(proposals, list(proposals.semantic), np.array([True, False]), {0: slide}, points,
                                 closed)
     assert same is proposals
+    # Two panels 0.6 m wide with the gap between them: no front like the moved one, no cut.
+    panels = (0.41, 1.01), (1.03, 1.63)
+    points_wall = np.vstack([points[owner == 0], *[_front_grid(*span, 0.4, 0.7, rng=rng) for span in panels]])
+    wall = np.arange(len(points_wall)) >= (owner == 0).sum()
+    seen_wall = np.vstack([*[_front_grid(*span, 0.4, 0.7, step=0.004, rng=rng) for span in ((0.0, 0.39), *panels)]])
+    wall_proposals = PartProposals(np.stack([~wall, wall]), list(proposals.semantic), proposals.scores)
+    kept, _, _ = sibling_fronts(wall_proposals, list(proposals.semantic), np.array([True, False]), {0: slide},
+                                points_wall, seen_wall)
+    assert kept is wall_proposals
 
 
 def test_a_front_like_the_moved_one_is_measured_without_the_carcass_its_proposal_took():

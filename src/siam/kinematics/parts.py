@@ -157,11 +157,14 @@ def _fronts_in(points, dense, owner, mask, kind, front,
     """The fronts (mask, joint type, whether like the moved one) a still proposal holds: cut at
     its seams, each piece a front like the moved one (or several, :func:`_as_siblings`) of the
     moved part's type, else of the proposal's own; None when it is not on the moved front's
-    plane or holds neither."""
+    plane or holds neither. A cut stands only when it leaves a front like the moved one and no
+    piece under ``SIBLING_MIN_POINTS``: a wall or an apron with a gap in it stays one proposal."""
     if not _on_plane(points, mask, front):
         return None
     cut = [mask] if dense is None else _seam_pieces(points, dense, owner, mask, front)
     likes = [_as_siblings(points, piece, front) for piece in cut]
+    if len(cut) > 1 and (all(like is None for like in likes) or min(p.sum() for p in cut) < SIBLING_MIN_POINTS):
+        cut, likes = [mask], [_as_siblings(points, mask, front)]
     if len(cut) == 1 and likes[0] is None:
         return None
     return [front_kind for piece, like in zip(cut, likes)
