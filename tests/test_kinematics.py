@@ -288,3 +288,25 @@ def test_a_front_like_the_moved_one_is_measured_without_the_carcass_its_proposal
     out, _, _ = sibling_fronts(proposals, list(proposals.semantic), np.array([True, False]), {0: slide}, points)
     assert out.semantic == [JointType.PRISMATIC, JointType.PRISMATIC] and list(out.scores) == [0.9, 0.9]
     np.testing.assert_array_equal(out.masks[1], owner > 0)
+
+
+def test_a_front_like_the_moved_one_takes_the_points_of_its_face_no_proposal_holds():
+    """The network's proposal of the drawer beside the pulled one left a block in its middle to no
+    proposal; the drawer like the pulled one takes it back, and nothing of a proposal beside it."""
+    from siam.kinematics.parts import sibling_fronts
+    from siam.types import PartProposals
+
+    rng = np.random.default_rng(3)
+    spans = ((0.0, 0.39), (0.41, 0.8), (0.82, 1.21))
+    points = np.vstack([_front_grid(*span, 0.4, 0.7, rng=rng) for span in spans])
+    owner = np.repeat([0, 1, 2], [len(_front_grid(*span, 0.4, 0.7, rng=rng)) for span in spans])
+    hole = (owner == 1) & (points[:, 1] > 0.5) & (points[:, 1] < 0.7) & (points[:, 2] > 0.45)
+    masks = np.stack([owner == 0, (owner == 1) & ~hole, owner == 2])
+    proposals = PartProposals(masks, [JointType.PRISMATIC, JointType.REVOLUTE, JointType.REVOLUTE],
+                              np.array([0.9, 0.5, 0.3]))
+    slide = JointEstimate(JointType.PRISMATIC, np.array([1.0, 0.0, 0.0]), None, 0.1, 0.0, SolverStatus.CONVERGED)
+    out, _, _ = sibling_fronts(proposals, list(proposals.semantic), np.array([True, False, False]), {0: slide}, points)
+    assert hole.sum() > 20
+    np.testing.assert_array_equal(out.masks[1], owner == 1)
+    np.testing.assert_array_equal(out.masks[2], owner == 2)
+    np.testing.assert_array_equal(proposals.masks[1], (owner == 1) & ~hole)  # the input is not changed

@@ -82,6 +82,9 @@ SIBLING_MIN_POINTS = 20
 SIBLING_FACE_M = 0.015
 """A still proposal's size is that of its points this close (m) to the moved front's plane: the
 network's proposal often takes a strip of the carcass or plinth behind it along."""
+TWIN_MARGIN_M = 0.01
+"""A front like the moved one takes unclaimed points of its face this far (m) beyond its robust
+outline (2nd to 98th percentile)."""
 SEAM_BAND_M = 0.01
 """The dense cloud's points this close (m) to the moved front's plane are a still proposal's face."""
 SEAM_REACH_M = 0.03
@@ -113,8 +116,8 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
     fronts (see :func:`_seam_pieces`); each piece is then a front like the moved one, or split
     into them, or keeps the network's semantic. The moved front is the moved proposal's points
     on its dominant plane; a lid (a face looking up) has no row. A front like the moved one
-    scores as the moved proposal did when the network scored it lower: the robot moved its
-    twin. The pieces are appended after the
+    scores as the moved proposal did when the network scored it lower (the robot moved its
+    twin) and takes the points of its face no proposal holds (:func:`_complete_twins`). The pieces are appended after the
     proposals (a split proposal keeps its first piece in its place), so moving proposals keep
     their indices.
 
@@ -124,6 +127,7 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
     masks, semantic, scores = list(proposals.masks), list(proposals.semantic), list(proposals.scores)
     net, flags = list(network_semantic), list(moving)
     done: set[int] = set()
+    twins: list[tuple[int, tuple]] = []
     owner = None if dense is None else _nearest_within(points, dense, SEAM_REACH_M)
     for m in [k for k in joints if moving[k] and proposals.masks[k].sum() >= SIBLING_MIN_POINTS]:
         front = _front_frame(points[proposals.masks[m]])
@@ -137,13 +141,31 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
             own, twin = scores[k], proposals.scores[m]
             (masks[k], semantic[k], like), rest = pieces[0], pieces[1:]
             scores[k] = max(own, twin) if like else own
+            twins += [(k, front)] if like else []
             for piece, kind, like in rest:
+                twins += [(len(masks), front)] if like else []
                 masks.append(piece), semantic.append(kind), scores.append(max(own, twin) if like else own)
                 net.append(net[k]), flags.append(False)
+    _complete_twins(points, masks, twins)
     if len(masks) == len(proposals.scores) and semantic == list(proposals.semantic) and \
-            np.array_equal(scores, proposals.scores):
+            np.array_equal(scores, proposals.scores) and np.array_equal(np.stack(masks), proposals.masks):
         return proposals, network_semantic, moving
     return PartProposals(np.stack(masks), semantic, np.asarray(scores, float)), net, np.asarray(flags, bool)
+
+
+def _complete_twins(points: np.ndarray, masks: list[np.ndarray], twins: list[tuple[int, tuple]]) -> None:
+    """Each front like the moved one (``masks[i]`` for ``(i, front)`` in ``twins``) takes the points
+    no proposal holds on its face: on the moved front's plane, inside its outline and
+    ``TWIN_MARGIN_M`` beyond (the network often leaves part of a front to none)."""
+    for i, front in twins:
+        centre, normal, row, column = front[:4]
+        claimed = np.any(masks, axis=0)
+        on_face = np.abs((points - centre) @ normal) < SIBLING_FACE_M
+        inside = on_face.copy()
+        for axis in (row, column):
+            lo, hi = _extent(points[masks[i] & on_face] @ axis)
+            inside &= (points @ axis >= lo - TWIN_MARGIN_M) & (points @ axis <= hi + TWIN_MARGIN_M)
+        masks[i] = masks[i] | (inside & ~claimed)
 
 
 def _nearest_within(points: np.ndarray, dense: np.ndarray, reach: float) -> np.ndarray:
