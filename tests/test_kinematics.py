@@ -197,8 +197,9 @@ def _front_grid(y0, y1, z0, z1, x=0.0, step=0.03, rng=None):
 def test_a_still_proposal_two_fronts_long_beside_the_moved_drawer_is_two_drawers():
     """Four flush drawer fronts in a row (0.4 x 0.3 m each); the robot pulled the second; the
     network took the third and fourth as one revolute proposal. It holds two fronts like the
-    moved one: two prismatic proposals, scored as the moved one. A door of another size stays as
-    it was, and a moved lid (a face looking up) is no front in a row."""
+    moved one: two prismatic proposals, scored as the moved one; the first drawer, which the
+    network left to no proposal, is one too. A door of another size stays as it was, and a moved
+    lid (a face looking up) is no front in a row."""
     from siam.kinematics.parts import sibling_fronts
     from siam.types import PartProposals
 
@@ -213,13 +214,15 @@ def test_a_still_proposal_two_fronts_long_beside_the_moved_drawer_is_two_drawers
     slide = JointEstimate(JointType.PRISMATIC, np.array([1.0, 0.0, 0.0]), None, 0.1, 0.0, SolverStatus.CONVERGED)
     out, net, moving = sibling_fronts(proposals, list(proposals.semantic), np.array([True, False, False]), {0: slide},
                                       points)
-    assert len(out.scores) == 4 and list(moving) == [True, False, False, False]
+    assert len(out.scores) == 5 and list(moving) == [True, False, False, False, False]
     np.testing.assert_array_equal(out.masks[2], door_mask)
+    np.testing.assert_array_equal(out.masks[4], owner == 0)  # the first drawer, in no proposal
+    assert out.semantic[4] is JointType.PRISMATIC and net[4] is JointType.PRISMATIC
     assert out.semantic[2] is JointType.REVOLUTE and net[1] is JointType.REVOLUTE
     for drawer in (owner == 2, owner == 3):  # the pieces in either order along the row
         assert max(M.mask_iou(out.masks[k], drawer) for k in (1, 3)) > 0.9
     assert out.semantic[1] is JointType.PRISMATIC and out.semantic[3] is JointType.PRISMATIC
-    assert list(out.scores) == [0.9, 0.9, 0.5, 0.9]  # the moved drawer's twins score as it did
+    assert list(out.scores) == [0.9, 0.9, 0.5, 0.9, 0.9]  # the moved drawer's twins score as it did
     # A lid: the moved part's face looks up; nothing is split or retyped.
     lid = np.c_[np.zeros(50) + 0.5, np.linspace(0, 0.4, 50), np.full(50, 0.8)] + rng.normal(0, 0.001, (50, 3))
     lid[:, 0] += np.tile(np.linspace(0, 0.3, 10), 5)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from siam.geometry import axis_angle_error_deg, fit_plane, line_distance
+from siam.geometry import axis_angle_error_deg, fit_plane, line_distance, pair_components
 from siam.types import JointEstimate, JointType, PartProposals
 
 
@@ -85,6 +85,9 @@ network's proposal often takes a strip of the carcass or plinth behind it along.
 TWIN_MARGIN_M = 0.01
 """A front like the moved one takes unclaimed points of its face this far (m) beyond its robust
 outline (2nd to 98th percentile)."""
+TWIN_LINK = 2.5
+"""Unclaimed points of the moved front's plane this many median point spacings apart are one
+stretch of it."""
 SEAM_BAND_M = 0.01
 """The dense cloud's points this close (m) to the moved front's plane are a still proposal's face."""
 SEAM_REACH_M = 0.03
@@ -117,7 +120,8 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
     into them, or keeps the network's semantic. The moved front is the moved proposal's points
     on its dominant plane; a lid (a face looking up) has no row. A front like the moved one
     scores as the moved proposal did when the network scored it lower (the robot moved its
-    twin) and takes the points of its face no proposal holds (:func:`_complete_twins`). The pieces are appended after the
+    twin) and takes the points of its face no proposal holds (:func:`_complete_twins`); a front
+    like it that no proposal holds at all becomes one (:func:`_unclaimed_twins`). The pieces are appended after the
     proposals (a split proposal keeps its first piece in its place), so moving proposals keep
     their indices.
 
@@ -128,11 +132,13 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
     net, flags = list(network_semantic), list(moving)
     done: set[int] = set()
     twins: list[tuple[int, tuple]] = []
+    fronts: list[tuple[int, tuple]] = []
     owner = None if dense is None else _nearest_within(points, dense, SEAM_REACH_M)
     for m in [k for k in joints if moving[k] and proposals.masks[k].sum() >= SIBLING_MIN_POINTS]:
         front = _front_frame(points[proposals.masks[m]])
         if front is None:
             continue
+        fronts.append((m, front))
         for k in [k for k in range(len(proposals.scores)) if not moving[k] and k not in done]:
             pieces = _fronts_in(points, dense, owner, masks[k], semantic[k], front, joints[m].type)
             if pieces is None:
@@ -147,6 +153,10 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
                 masks.append(piece), semantic.append(kind), scores.append(max(own, twin) if like else own)
                 net.append(net[k]), flags.append(False)
     _complete_twins(points, masks, twins)
+    for m, front in fronts:
+        for piece in _unclaimed_twins(points, masks, front):
+            masks.append(piece), semantic.append(joints[m].type), scores.append(float(proposals.scores[m]))
+            net.append(joints[m].type), flags.append(False)
     if len(masks) == len(proposals.scores) and semantic == list(proposals.semantic) and \
             np.array_equal(scores, proposals.scores) and np.array_equal(np.stack(masks), proposals.masks):
         return proposals, network_semantic, moving
@@ -166,6 +176,27 @@ def _complete_twins(points: np.ndarray, masks: list[np.ndarray], twins: list[tup
             lo, hi = _extent(points[masks[i] & on_face] @ axis)
             inside &= (points @ axis >= lo - TWIN_MARGIN_M) & (points @ axis <= hi + TWIN_MARGIN_M)
         masks[i] = masks[i] | (inside & ~claimed)
+
+
+def _unclaimed_twins(points: np.ndarray, masks: list[np.ndarray], front) -> list[np.ndarray]:
+    """Fronts like the moved one among the points no proposal holds: each connected stretch of
+    them on the moved front's plane (linked through steps of ``TWIN_LINK`` median point spacings)
+    that is one front like it, or a row of them (:func:`_as_siblings`); the network left a whole
+    front to no proposal."""
+    centre, normal = front[0], front[1]
+    free = ~np.any(masks, axis=0) & (np.abs((points - centre) @ normal) < SIBLING_FACE_M)
+    idx = np.flatnonzero(free)
+    if len(idx) < SIBLING_MIN_POINTS:
+        return []
+    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+    pairs = cKDTree(points[idx]).query_pairs(TWIN_LINK * spacing, output_type="ndarray")
+    label = pair_components(len(idx), pairs[:, 0], pairs[:, 1])
+    found = []
+    for c in np.unique(label):
+        mask = np.zeros(len(points), bool)
+        mask[idx[label == c]] = True
+        found += _as_siblings(points, mask, front) or []
+    return found
 
 
 def _nearest_within(points: np.ndarray, dense: np.ndarray, reach: float) -> np.ndarray:
