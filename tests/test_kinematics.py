@@ -313,3 +313,25 @@ def test_a_front_like_the_moved_one_takes_the_points_of_its_face_no_proposal_hol
     np.testing.assert_array_equal(out.masks[1], owner == 1)
     np.testing.assert_array_equal(out.masks[2], owner == 2)
     np.testing.assert_array_equal(proposals.masks[1], (owner == 1) & ~hole)  # the input is not changed
+
+
+def test_a_whole_front_no_proposal_holds_is_found_and_a_strip_of_wall_round_one_is_not():
+    """A pulled door 0.4 x 0.8 m; beside it a door like it that the network left to no proposal:
+    it becomes a revolute proposal, scored as the moved one. A 6 cm strip of wall round a door's
+    outline, unclaimed too, has the outline but not the points of a door: nothing."""
+    from siam.kinematics.parts import sibling_fronts
+    from siam.types import PartProposals
+
+    rng = np.random.default_rng(4)
+    moved_door, other = _front_grid(0.0, 0.4, 0.1, 0.9, rng=rng), _front_grid(0.42, 0.82, 0.1, 0.9, rng=rng)
+    ring = _front_grid(1.0, 1.4, 0.1, 0.9, rng=rng)
+    ring = ring[(ring[:, 1] < 1.06) | (ring[:, 1] > 1.34) | (ring[:, 2] > 0.84)]
+    points = np.vstack([moved_door, other, ring])
+    owner = np.repeat([0, 1, 2], [len(moved_door), len(other), len(ring)])
+    proposals = PartProposals(np.stack([owner == 0]), [JointType.REVOLUTE], np.array([0.8]))
+    hinge = JointEstimate(JointType.REVOLUTE, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.5]), 0.4, 0.0,
+                          SolverStatus.CONVERGED)
+    out, net, moving = sibling_fronts(proposals, list(proposals.semantic), np.array([True]), {0: hinge}, points)
+    assert len(out.scores) == 2 and list(moving) == [True, False]
+    np.testing.assert_array_equal(out.masks[1], owner == 1)
+    assert out.semantic[1] is JointType.REVOLUTE and net[1] is JointType.REVOLUTE and out.scores[1] == 0.8

@@ -88,6 +88,9 @@ outline (2nd to 98th percentile)."""
 TWIN_LINK = 2.5
 """Unclaimed points of the moved front's plane this many median point spacings apart are one
 stretch of it."""
+TWIN_FILL = 0.6
+"""An unclaimed stretch is a front like the moved one only when it holds at least this share of
+the points the moved front's density puts in its outline."""
 SEAM_BAND_M = 0.01
 """The dense cloud's points this close (m) to the moved front's plane are a still proposal's face."""
 SEAM_REACH_M = 0.03
@@ -181,8 +184,8 @@ def _complete_twins(points: np.ndarray, masks: list[np.ndarray], twins: list[tup
 def _unclaimed_twins(points: np.ndarray, masks: list[np.ndarray], front) -> list[np.ndarray]:
     """Fronts like the moved one among the points no proposal holds: each connected stretch of
     them on the moved front's plane (linked through steps of ``TWIN_LINK`` median point spacings)
-    that is one front like it, or a row of them (:func:`_as_siblings`); the network left a whole
-    front to no proposal."""
+    that is one front like it, or a row of them (:func:`_as_siblings`), as densely covered
+    (:func:`_filled`); the network left a whole front to no proposal."""
     centre, normal = front[0], front[1]
     free = ~np.any(masks, axis=0) & (np.abs((points - centre) @ normal) < SIBLING_FACE_M)
     idx = np.flatnonzero(free)
@@ -195,8 +198,16 @@ def _unclaimed_twins(points: np.ndarray, masks: list[np.ndarray], front) -> list
     for c in np.unique(label):
         mask = np.zeros(len(points), bool)
         mask[idx[label == c]] = True
-        found += _as_siblings(points, mask, front) or []
+        found += [piece for piece in _as_siblings(points, mask, front) or [] if _filled(points, piece, front)]
     return found
+
+
+def _filled(points: np.ndarray, piece: np.ndarray, front) -> bool:
+    """Whether ``piece`` covers its outline as densely as the moved front covers its own, within
+    ``TWIN_FILL`` (a strip of wall round a door has a door's outline, not its points)."""
+    row, column, density = front[2], front[3], front[6]
+    (a0, a1), (b0, b1) = _extent(points[piece] @ row), _extent(points[piece] @ column)
+    return piece.sum() >= TWIN_FILL * density * (a1 - a0) * (b1 - b0)
 
 
 def _nearest_within(points: np.ndarray, dense: np.ndarray, reach: float) -> np.ndarray:
@@ -274,9 +285,9 @@ def _extent(t: np.ndarray) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def _front_frame(part: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float] | None:
-    """(centre, normal, row axis, column axis, width, height) of a moved part's front; None for
-    a lid."""
+def _front_frame(part: np.ndarray) -> tuple | None:
+    """(centre, normal, row axis, column axis, width, height, points per m² of its face) of a
+    moved part's front; None for a lid."""
     centre, axes, _ = fit_plane(part)
     normal = axes[2]
     if abs(normal[2]) > FRONT_MAX_UP:
@@ -288,13 +299,16 @@ def _front_frame(part: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     if len(face) < SIBLING_MIN_POINTS:
         return None
     (a0, a1), (b0, b1) = _extent(face @ row), _extent(face @ column)
-    return (centre, normal, row, column, a1 - a0, b1 - b0) if min(a1 - a0, b1 - b0) > 0 else None
+    if min(a1 - a0, b1 - b0) <= 0:
+        return None
+    density = np.sum(np.abs((part - centre) @ normal) < SIBLING_FACE_M) / ((a1 - a0) * (b1 - b0))
+    return centre, normal, row, column, a1 - a0, b1 - b0, float(density)
 
 
 def _as_siblings(points: np.ndarray, mask: np.ndarray, front) -> list[np.ndarray] | None:
     """``mask`` split into the fronts like ``front`` it holds (see :func:`sibling_fronts`); None
     when it is no such front."""
-    centre, normal, row, column, width, height = front
+    centre, normal, row, column, width, height = front[:6]
     if not _on_plane(points, mask, front):
         return None
     own = points[mask]
