@@ -124,9 +124,9 @@ def sibling_fronts(proposals: PartProposals, network_semantic: list[JointType], 
     on its dominant plane; a lid (a face looking up) has no row. A front like the moved one
     scores as the moved proposal did when the network scored it lower (the robot moved its
     twin) and takes the points of its face no proposal holds (:func:`_complete_twins`); a front
-    like it that no proposal holds at all becomes one (:func:`_unclaimed_twins`). The pieces are appended after the
-    proposals (a split proposal keeps its first piece in its place), so moving proposals keep
-    their indices.
+    like it that no proposal holds at all becomes one (:func:`_unclaimed_twins`). The pieces are
+    appended after the proposals (a split proposal keeps its first piece in its place), so moving
+    proposals keep their indices.
 
     Returns:
         the proposals, their network semantic and their moving flags.
@@ -174,6 +174,8 @@ def _complete_twins(points: np.ndarray, masks: list[np.ndarray], twins: list[tup
         centre, normal, row, column = front[:4]
         claimed = np.any(masks, axis=0)
         on_face = np.abs((points - centre) @ normal) < SIBLING_FACE_M
+        if not (masks[i] & on_face).any():
+            continue
         inside = on_face.copy()
         for axis in (row, column):
             lo, hi = _extent(points[masks[i] & on_face] @ axis)
@@ -206,6 +208,8 @@ def _filled(points: np.ndarray, piece: np.ndarray, front) -> bool:
     """Whether ``piece`` covers its outline as densely as the moved front covers its own, within
     ``TWIN_FILL`` (a strip of wall round a door has a door's outline, not its points)."""
     row, column, density = front[2], front[3], front[6]
+    if not piece.any():
+        return False
     (a0, a1), (b0, b1) = _extent(points[piece] @ row), _extent(points[piece] @ column)
     return piece.sum() >= TWIN_FILL * density * (a1 - a0) * (b1 - b0)
 
