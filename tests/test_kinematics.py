@@ -239,8 +239,9 @@ def test_a_still_proposal_is_cut_where_the_dense_cloud_sees_through_a_seam():
     """A moved drawer front 0.39 m wide; beside it the network took two flush fronts, one like it
     and one 0.6 m wide, with a 2 cm gap between them, as one revolute proposal: 2.6 fronts long,
     so no whole number of fronts like the moved one. The dense pre cloud sees through the gap:
-    cut there, the first front is a drawer like the moved one, the wide one keeps the network's
-    type. Without the gap in the dense cloud, the proposal stays as it was."""
+    cut there, the first front is a drawer like the moved one (and scores as it), the wide one
+    keeps the network's type and score. Without the gap in the dense cloud, the proposal stays as
+    it was; two panels unlike the moved front are not cut at the gap between them."""
     from siam.kinematics.parts import sibling_fronts
     from siam.types import PartProposals
 
@@ -266,7 +267,7 @@ def test_a_still_proposal_is_cut_where_the_dense_cloud_sees_through_a_seam():
     panels = (0.41, 1.01), (1.03, 1.63)
     points_wall = np.vstack([points[owner == 0], *[_front_grid(*span, 0.4, 0.7, rng=rng) for span in panels]])
     wall = np.arange(len(points_wall)) >= (owner == 0).sum()
-    seen_wall = np.vstack([*[_front_grid(*span, 0.4, 0.7, step=0.004, rng=rng) for span in ((0.0, 0.39), *panels)]])
+    seen_wall = np.vstack([_front_grid(*span, 0.4, 0.7, step=0.004, rng=rng) for span in ((0.0, 0.39), *panels)])
     wall_proposals = PartProposals(np.stack([~wall, wall]), list(proposals.semantic), proposals.scores)
     kept, _, _ = sibling_fronts(wall_proposals, list(proposals.semantic), np.array([True, False]), {0: slide},
                                 points_wall, seen_wall)
