@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from siam.errors import ContractError
 from siam.types import JointType
@@ -112,6 +113,13 @@ def pair_components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     the pairs ``(i[k], j[k])``."""
     graph = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
     return connected_components(graph, directed=False)[1]
+
+
+def median_spacing(points: np.ndarray, tree: cKDTree | None = None) -> float:
+    """The median distance (m) from each of ``points`` to its nearest other point; ``tree`` is
+    their KD-tree when the caller has one."""
+    tree = cKDTree(points) if tree is None else tree
+    return float(np.median(tree.query(points, k=2)[0][:, 1]))
 
 
 def unit_vector(name: str, v: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 from siam.act.prior import PRIOR_CLASSES, Prior, estimate_normals
 from siam.config_check import check_config
 from siam.errors import InvalidInputError, NothingLikelyMovableError, NotVisibleError
-from siam.geometry import fit_plane, motion_primitive, pair_components
+from siam.geometry import fit_plane, median_spacing, motion_primitive, pair_components
 from siam.types import GraspProposal, GraspSource, PointCloud
 
 DEFAULT_PRIOR_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "prior.pt"
@@ -211,7 +211,7 @@ def rigid_faces(points: np.ndarray, normals: np.ndarray, rigid: tuple[np.ndarray
     if not len(rigid) or len(points) < 2:
         return mask
     tree = cKDTree(points)
-    link = cfg.rigid_link * float(np.median(tree.query(points, k=2)[0][:, 1]))
+    link = cfg.rigid_link * median_spacing(points, tree)
     for p in rigid:
         gap, i = tree.query(np.asarray(p, float))
         if gap > 2 * cfg.rigid_plane_m + 0.03:  # that face is not in this view

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from siam.geometry import axis_angle_error_deg, fit_plane, line_distance, pair_components
+from siam.geometry import axis_angle_error_deg, fit_plane, line_distance, median_spacing, pair_components
 from siam.types import JointEstimate, JointType, PartProposals
 
 
@@ -193,8 +193,7 @@ def _unclaimed_twins(points: np.ndarray, masks: list[np.ndarray], front) -> list
     idx = np.flatnonzero(free)
     if len(idx) < SIBLING_MIN_POINTS:
         return []
-    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
-    pairs = cKDTree(points[idx]).query_pairs(TWIN_LINK * spacing, output_type="ndarray")
+    pairs = cKDTree(points[idx]).query_pairs(TWIN_LINK * median_spacing(points), output_type="ndarray")
     label = pair_components(len(idx), pairs[:, 0], pairs[:, 1])
     found = []
     for c in np.unique(label):

@@ -39,6 +39,7 @@ from siam.config_check import check_config
 from siam.geometry import (
     apply,
     joint_transform,
+    median_spacing,
     one_joint_motion,
     pair_components,
     rotation_axis,
@@ -222,7 +223,7 @@ def _settle_ties(P: np.ndarray, both: np.ndarray, shift: np.ndarray, sure_moving
     it, by the median of ``shift`` (m), farther than ``static_threshold``: a piece both explain
     because it barely moves (the strip along a lid's hinge) is no sliding surface."""
     tree = cKDTree(P)
-    spacing = float(np.median(tree.query(P, k=2)[0][:, 1]))
+    spacing = median_spacing(P, tree)
     radius = max(cfg.tie_radius, cfg.tie_spacings * spacing)
     d, nn = sure_tree.query(P[both], k=cfg.vote_neighbours, distance_upper_bound=radius)
     close = np.isfinite(d)

@@ -27,7 +27,7 @@ from torch.nn import functional as F
 
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
-from siam.geometry import fit_plane, pair_components
+from siam.geometry import fit_plane, median_spacing, pair_components
 from siam.pointnet import UNetTrunk
 from siam.registration import pca_normals
 from siam.types import JointType, PartProposals, SceneFlow
@@ -165,7 +165,7 @@ def offset_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -
 def _ball_radius(points: np.ndarray, cfg: ProposalConfig) -> float:
     """The clustering ball: ``cfg.ball_radius``, or ``cfg.ball_spacing`` times the cloud's median
     point spacing where that is larger."""
-    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1])) if len(points) > 1 else 0.0
+    spacing = median_spacing(points) if len(points) > 1 else 0.0
     return max(cfg.ball_radius, cfg.ball_spacing * spacing)
 
 
@@ -387,7 +387,7 @@ def join_front_fragments(proposals: PartProposals, points: np.ndarray, moving: n
     masks = [m.copy() for m in proposals.masks]
     semantic, scores = list(proposals.semantic), list(proposals.scores)
     tree = cKDTree(points)
-    spacing = float(np.median(tree.query(points, k=2)[0][:, 1]))
+    spacing = median_spacing(points, tree)
     normals = pca_normals(points, tree, min(cfg.normal_neighbours, len(points)))
     pairs = tree.query_pairs(cfg.link_spacings * spacing, output_type="ndarray")
     free = ~np.any(masks, axis=0) & ~motion if masks else ~motion
