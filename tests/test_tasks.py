@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 
 import cloudpickle
 import dask
@@ -64,9 +65,17 @@ def test_failures_are_recorded_and_only_they_and_the_missing_are_recomputed(tmp_
         run_tasks([Task("t", _square, (1,)), Task("t", _square, (2,))], tmp_path, {}, workers=0)
 
 
-def test_a_loopback_cluster_runs_tasks_and_survives_a_dying_worker(tmp_path):
-    tasks = [Task(f"s{i}", _square, (i,)) for i in range(4)] + [Task("dies", _dies, (0,))]
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):  # the scheduler retries it once
+def _slow_square(x: int) -> dict:
+    time.sleep(0.3)
+    return _square(x)
+
+
+@pytest.mark.parametrize("retries", [0, 1])
+def test_a_loopback_cluster_runs_tasks_and_survives_a_dying_worker(tmp_path, retries):
+    """A task that kills its worker fails alone: with no retry allowed, any other task it shared a
+    worker with would fail too (the scheduler used to place several tasks on one worker)."""
+    tasks = [Task("dies", _dies, (0,))] + [Task(f"s{i}", _slow_square, (i,)) for i in range(4)]
+    with dask.config.set({"distributed.scheduler.allowed-failures": retries}):
         run = run_tasks(tasks, tmp_path, {}, workers=2, log=lambda line: None)
     assert all(a.startswith("tcp://127.0.0.1:") for a in run.addresses) and len(run.addresses) >= 3
     assert [run.records[f"s{i}"]["result"]["x"] for i in range(4)] == [0, 1, 2, 3]

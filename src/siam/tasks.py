@@ -21,6 +21,7 @@ every mode, so a task's result does not depend on where or beside what it ran.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import io
 import json
@@ -254,18 +255,30 @@ RESUBMITS = 2  # a task lost with another task's worker (not its own fault) is s
 
 
 def _on_dask(client, tasks: list[Task]) -> Iterator[tuple[Task, dict]]:
-    """Submit every task at once and yield each as it ends (in the order they end).
+    """Run the tasks on the cluster, one per worker thread at a time, and yield each as it ends.
 
-    A task whose workers kept dying while it ran (``KilledWorker``, after the scheduler's own
-    retries) is a failure; one whose finished result was lost with a dying worker, or that was
-    cancelled with it, is submitted again (``RESUBMITS`` times) before it counts as failed."""
+    The tasks are fed from here rather than all submitted at once: the scheduler would otherwise
+    place several on one worker (its queuing holds back only large groups of like tasks), and a
+    task that kills its worker would take the others down with it. A task whose workers kept dying
+    while it ran (``KilledWorker``, after the scheduler's own retries) is a failure; one whose
+    finished result was lost with a dying worker, or that was cancelled with it, is submitted again
+    (``RESUBMITS`` times) before it counts as failed."""
     from distributed import KilledWorker, as_completed
 
-    def submit(t: Task):
-        return client.submit(run_task, t.fn, t.args, key=f"siam-{t.name}-{os.urandom(4).hex()}", pure=False)
+    waiting = collections.deque((t, 0) for t in tasks)
+    futures: dict = {}
+    pending = as_completed()
 
-    futures = {submit(t): (t, 0) for t in tasks}
-    pending = as_completed(list(futures))
+    def feed() -> None:
+        slots = max(1, sum(client.nthreads().values()))
+        while waiting and len(futures) < slots:
+            task, tries = waiting.popleft()
+            future = client.submit(run_task, task.fn, task.args, key=f"siam-{task.name}-{os.urandom(4).hex()}",
+                                   pure=False)
+            futures[future] = (task, tries)
+            pending.add(future)
+
+    feed()
     for future in pending:
         task, tries = futures.pop(future)
         try:
@@ -273,14 +286,13 @@ def _on_dask(client, tasks: list[Task]) -> Iterator[tuple[Task, dict]]:
         except KilledWorker as exc:
             body = _lost(exc)
         except Exception as exc:  # lost or cancelled with a dying worker
-            if tries < RESUBMITS:
-                again = submit(task)
-                futures[again] = (task, tries + 1)
-                pending.add(again)
-                continue
-            body = _lost(exc)
+            body = None if tries < RESUBMITS else _lost(exc)
+            if body is None:
+                waiting.appendleft((task, tries + 1))
         future.release()
-        yield task, body
+        feed()
+        if body is not None:
+            yield task, body
 
 
 @contextlib.contextmanager
@@ -304,10 +316,7 @@ def _client(workers: int, scheduler: str | None):
     # eagerly cost a task's image and mesh arrays about 15% more time in page faults.
     spawn_env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
                  if k != "MALLOC_TRIM_THRESHOLD_"}
-    # A worker holds one task at a time (saturation 1.0, not 1.1): a task that kills its worker
-    # then takes no queued task down with it.
-    settings = {"distributed.nanny.pre-spawn-environ": spawn_env, "distributed.scheduler.worker-saturation": 1.0}
-    with dask.config.set(settings), LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn_env}), LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None, silence_logs=logging.ERROR, env=WORKER_ENV) as cluster, \
             Client(cluster) as client:
         client.wait_for_workers(workers)
