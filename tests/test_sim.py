@@ -9,7 +9,13 @@ import pytest
 from siam.capture import read_capture, read_ground_truth, validate_capture
 from siam.errors import ObjectFormatError
 from siam.pipeline import SimulateConfig, simulate
-from siam.sim.interaction import PROTOCOL_MAX_FRACTION, InteractionConfig, Recording, run_interaction
+from siam.sim.interaction import (
+    PROTOCOL_MAX_FRACTION,
+    InteractionConfig,
+    Recording,
+    depth_changed_share,
+    run_interaction,
+)
 from siam.sim.render import DepthNoiseConfig, apply_depth_noise, opengl_to_opencv
 from siam.sim.scene import build_scene, random_object_pose
 from siam.types import CameraIntrinsics, GraspProposal, GraspSource, JointType
@@ -152,6 +158,48 @@ def test_a_grasp_on_the_base_records_no_motion(tmp_path):
     assert [a["action"] for a in result.attempts] == ["proposed", "next candidate", "next candidate"]
     assert all(a["held"] and a["rigid"] and a["directions_pulled"] == 2 for a in result.attempts)
     assert all(a["held_point_moved_m"] < 0.01 for a in result.attempts)
+    # Back at the viewpoint after each, the wrist camera saw nothing move either.
+    assert all(a["seen_moved_share"] < 0.01 for a in result.attempts)
+
+
+def test_a_door_grasped_beside_its_hinge_moves_and_the_wrist_camera_sees_it(tmp_path):
+    """A grasp a centimetre from the hinge swings the door while the held point travels
+    millimetres: the robot's own camera, back at the viewpoint, sees the door moved, so it does
+    not pull again elsewhere."""
+    K = CameraIntrinsics.realsense_like(160, 120)
+    path = tmp_path / "cabinet.xml"
+    path.write_text(HINGE_SLIDE_MJCF)
+    T = random_object_pose(np.array([[-0.16, -0.2, 0.0], [0.17, 0.2, 0.4]]), np.random.default_rng(0))
+    scene = build_scene(T, K, mjcf=path)
+    front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
+    beside_hinge = T[:3, :3] @ np.array([0.17, 0.175, 0.2]) + T[:3, 3]  # 1.1 cm from the hinge's axis
+
+    def grasp_fn(s, pre, rigid=()):
+        return GraspProposal(point=beside_hinge, approach=-front, pull=front, source=GraspSource.USER, part="door")
+
+    result, _ = run_interaction(scene, grasp_fn, InteractionConfig(), np.random.default_rng(0), Recording(views=0))
+    (attempt,) = result.attempts
+    assert attempt["held_point_moved_m"] < 0.01 and attempt["seen_moved_share"] >= 0.01
+    assert result.moved and not attempt["rigid"]
+    (part,) = scene.part_joint
+    assert result.states_after[part] - result.states_before[part] > 0.2
+
+
+def test_the_camera_counts_a_changed_depth_and_not_a_pixel_of_shift_or_far_noise():
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:120, 0:160]
+    before = (1.0 + 0.002 * xx + 0.5 * (xx > 80)).astype(np.float32)  # a step edge at column 80
+    before[:10] = 2.9 + rng.normal(0, 0.01, (10, 160))  # a far floor at the edge of the range
+    before[100:, :20] = 0.0  # no depth there
+    shifted = before.copy()
+    shifted[:, 1:] = before[:, :-1]  # the camera back a pixel off
+    shifted[:10] = 2.9 + rng.normal(0, 0.01, (10, 160))
+    assert depth_changed_share(before, shifted, 0.03) == 0.0
+    opened = shifted.copy()
+    opened[40:60, 20:60] -= 0.1  # a door swung 10 cm towards the camera over 800 of the pixels
+    share = depth_changed_share(before, opened, 0.03)
+    assert share == pytest.approx(800 / (before > 0).sum(), rel=0.01)
+    assert depth_changed_share(before, np.zeros_like(before), 0.03) == 0.0
 
 
 def test_a_rigid_face_is_not_proposed_again(tmp_path):

@@ -18,6 +18,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 import trimesh
+from scipy import ndimage
 from scipy.spatial.transform import Rotation, Slerp
 
 from siam.camera import opengl_to_opencv
@@ -74,10 +75,17 @@ class InteractionConfig:
     already found rigid."""
     min_held_motion_m: float = 0.01
     """An attempt moved the part when the held point (the closed gripper) travelled this far (m):
-    the robot's own sensing decides, not the simulator's joint state."""
+    the robot's own sensing decides, not the simulator's joint state ..."""
+    seen_motion_m: float = 0.03
+    """... or, when it did not, when the wrist camera, back at the viewpoint, sees the depth of at
+    least ``seen_motion_share`` of its pixels changed by more than this (m) from the pre frame (a
+    door grasped beside its hinge swings while the held point travels millimetres) ..."""
+    seen_motion_share: float = 0.01
+    """... this share of the pixels with depth in both images."""
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"control_hz", "max_attempts", "min_held_motion_m", "pull_speed",
-                                                    "pull_timeout"})
+                                                    "pull_timeout", "seen_motion_m"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"seen_motion_share"})
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -475,9 +483,11 @@ def _attempts(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_
             if scene.arm.mobile:
                 _place_for_grasp(run, grasp, cfg, view.footprint)
                 placements.append(_placement_record("attempt", run.ik.base_q, attempt=k + 1))
-            tried = _attempt(run, scene, grasp, cfg, rng)
+            tried = _attempt(run, scene, grasp, cfg, rng, view.states_before)
         except UnreachableError as exc:
             tried = _Tried(grasp, None, f"{UNREACHED}: {exc}", 0.0, 0, 0, cfg.min_held_motion_m)
+        if tried.touched is not None and not tried.moved:
+            tried = replace(tried, seen_share=_seen_motion(run, renderer, scene, view, cfg, rec))
         attempts.append(_attempt_record(k, action, tried, run, view.t_start))
         if tried.moved:
             break
@@ -937,6 +947,41 @@ def _wait_until_still(run: _Runner, renderer: FrameRenderer, period: float = 0.3
     return round(waited, 3)
 
 
+def _seen_motion(run: _Runner, renderer: FrameRenderer, scene: Scene, view: _View, cfg: InteractionConfig,
+                 rec: Recording) -> float:
+    """Back at the viewpoint of the pre frame, the share of the wrist camera's pixels whose depth
+    changed by more than ``seen_motion_m`` since it (``depth_changed_share``): the robot's own
+    evidence of a motion the held point did not show. The camera's noise is drawn from a
+    generator of its own, so the run's other draws are the same whether or not it looks."""
+    if scene.arm.mobile:
+        run.drive_base(view.base, view.footprint)
+    run.move_joints(view.q, 1.2)
+    run.hold(0.6)
+    look_rng = np.random.default_rng(int(run.d.time * 1000))
+    now = renderer.render(run.d.time - view.t_start, look_rng, rec.noise, None)
+    return depth_changed_share(view.pre.depth, now.depth, cfg.seen_motion_m)
+
+
+SEEN_NOISE_REF_M = 1.5  # the camera's motion tolerance holds to this depth and grows with its square beyond
+
+
+def depth_changed_share(before: np.ndarray, after: np.ndarray, tolerance_m: float, window: int = 5) -> float:
+    """Share of the pixels with depth in both images whose depth ``after`` lies more than
+    ``tolerance_m`` outside the range of ``before`` in the ``window`` x ``window`` pixels around
+    it (0: no depth): a camera back at a pose a little off, or an edge's flying pixels, do not
+    count as motion. Beyond ``SEEN_NOISE_REF_M`` the tolerance grows with the square of the depth,
+    as a depth camera's noise does (the far floor at 3 m flickers by centimetres)."""
+    valid_before = before > 0
+    lo = ndimage.minimum_filter(np.where(valid_before, before, np.inf), size=window)
+    hi = ndimage.maximum_filter(np.where(valid_before, before, -np.inf), size=window)
+    both = (after > 0) & np.isfinite(lo)
+    if not both.any():
+        return 0.0
+    tol = tolerance_m * np.maximum(1.0, (np.where(both, hi, 0.0) / SEEN_NOISE_REF_M) ** 2)
+    changed = both & ((after < lo - tol) | (after > hi + tol))
+    return float(changed.sum() / both.sum())
+
+
 def _hold_until_still(run: _Runner, period: float = 0.1, min_s: float = 0.3, max_s: float = 3.0) -> None:
     """Keep holding after a pull until the held point (the robot's own TCP, from its joints) has
     moved less than ``HELD_STILL_M`` over one ``period``, at least ``min_s`` and at most ``max_s``:
@@ -963,10 +1008,12 @@ class _Tried:
     directions: int  # directions pulled while holding (1, or 2 when the first did not follow)
     stalls: int  # pulls that ended because the held point stopped moving
     min_held_m: float  # the robot's own threshold of a held point that moved (m)
+    seen_share: float | None = None  # share of the wrist camera's pixels seen moved after it (None: not looked)
+    min_seen_share: float = 1.0  # the robot's own threshold of that share
 
     @property
     def moved(self) -> bool:
-        return self.held_m >= self.min_held_m
+        return self.held_m >= self.min_held_m or (self.seen_share or 0.0) >= self.min_seen_share
 
     @property
     def rigid(self) -> bool:
@@ -975,9 +1022,11 @@ class _Tried:
         return self.touched is not None and not self.moved and self.stalls == 2
 
 
-def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionConfig, rng) -> _Tried:
+def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionConfig, rng,
+             states_before: dict[int, float]) -> _Tried:
     """Grasp, pull along ``grasp.pull`` and, when the held point does not follow, the other way
-    while still holding; let go and back away."""
+    while still holding; let go and back away. The protocol's cap counts from the part's state in
+    the pre frame (``states_before``), so a motion the robot did not notice is not added to."""
     _reach_and_close(run, grasp, cfg)
     touched, reason = _engage(run, scene, cfg)
     held_m, executed, directions, stalls = 0.0, grasp, 0, 0
@@ -985,7 +1034,7 @@ def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionC
         for pull in (grasp.pull, -grasp.pull):
             executed, directions = replace(grasp, pull=pull), directions + 1
             first = len(run.log["pos"])
-            reason = _pull(run, scene, touched, executed, cfg, rng)
+            reason = _pull(run, scene, touched, executed, cfg, rng, states_before.get(touched))
             stalls += reason.startswith(STALLED)
             run.q_cmd = scene.data.qpos[scene.arm.qpos].copy()  # stop where the arm is; let the part rest
             _hold_until_still(run)
@@ -996,7 +1045,8 @@ def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionC
         scene.data.eq_active[scene.grasp_eq[touched]] = 0
         run.active_eq = None
     _open_and_retreat(run, grasp)
-    return _Tried(executed, touched, reason, held_m, directions, stalls, cfg.min_held_motion_m)
+    return _Tried(executed, touched, reason, held_m, directions, stalls, cfg.min_held_motion_m,
+                  min_seen_share=cfg.seen_motion_share)
 
 
 def _attempt_record(k: int, action: str, tried: _Tried, run: _Runner, t_start: float) -> dict:
@@ -1006,7 +1056,8 @@ def _attempt_record(k: int, action: str, tried: _Tried, run: _Runner, t_start: f
             "primitive": motion_primitive(grasp.pull, grasp.approach),
             "grasp_point": grasp.point.tolist(), "direction": unit(grasp.pull).tolist(), "part": grasp.part,
             "held": tried.touched is not None, "directions_pulled": tried.directions, "rigid": tried.rigid,
-            "stopped": tried.reason, "held_point_moved_m": tried.held_m, "t_end_s": float(run.d.time - t_start)}
+            "stopped": tried.reason, "held_point_moved_m": tried.held_m, "t_end_s": float(run.d.time - t_start),
+            **({} if tried.seen_share is None else {"seen_moved_share": round(tried.seen_share, 5)})}
 
 
 def _camera_ik(run: _Runner, T_cam_cv: np.ndarray) -> tuple[bool, np.ndarray | None]:
@@ -1115,14 +1166,16 @@ def _trajectory(log: dict[str, list], t_start: float) -> EETrajectory:
     )
 
 
-def _pull(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: InteractionConfig, rng) -> str:
-    """Pull compliantly until the part has moved the drawn fraction of its range; say why it stopped."""
+def _pull(run: _Runner, scene: Scene, part: int, grasp: GraspProposal, cfg: InteractionConfig, rng,
+          q_pre: float | None = None) -> str:
+    """Pull compliantly until the part has moved the drawn fraction of its range from ``q_pre``
+    (its state in the pre frame; now when None); say why it stopped."""
     m = scene.model
     j = scene.part_joint.get(part)  # None: the static base
     lo, hi = (m.jnt_range[j] if j is not None and m.jnt_limited[j] else (-np.pi, np.pi))
     span = hi - lo
     state = (lambda: scene.joint_state(part)) if j is not None else (lambda: 0.0)
-    q0 = state()
+    q0 = state() if q_pre is None else q_pre
     fraction = rng.uniform(*cfg.target_fraction)
     goal = fraction * span
     direction = unit(grasp.pull)
