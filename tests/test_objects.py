@@ -129,3 +129,24 @@ def test_unknown_category_lists_valid_ones():
     with pytest.raises(UnknownNameError) as exc:
         generate("sofa", 0)
     assert "'sofa'" in str(exc.value) and "laptop" in str(exc.value)
+
+
+@pytest.mark.parametrize("category", ["storage", "dishwasher"])
+def test_a_worktop_is_one_static_slab_over_the_object_the_seed_gives(category, tmp_path):
+    from siam.objects.furniture import WORKTOP_COLOURS
+
+    for seed in SEEDS:
+        plain, topped = generate(category, seed), generate(category, seed, worktop_seed=seed + 7)
+        assert [(j.name, j.origin.tolist(), j.axis.tolist()) for j in plain.joints] == \
+            [(j.name, j.origin.tolist(), j.axis.tolist()) for j in topped.joints]
+        assert [len(link.pieces) for link in plain.links[1:]] == [len(link.pieces) for link in topped.links[1:]]
+        added = [p for p in topped.links[0].pieces if p.rgba in WORKTOP_COLOURS and p.kind == "box"]
+        if len(topped.links[0].pieces) == len(plain.links[0].pieces):  # a wall cabinet carries none
+            assert category == "storage" and not added
+            continue
+        assert len(topped.links[0].pieces) == len(plain.links[0].pieces) + 1 and len(added) >= 1
+        slab = added[-1].mesh().bounds
+        assert 0.02 <= slab[1, 2] - slab[0, 2] <= 0.04
+        parts_top = max(p.mesh().bounds[1, 2] for link in topped.links[1:] for p in link.pieces)
+        assert slab[0, 2] >= parts_top - 1e-9  # the fronts open beneath it
+    assert yourdfpy.URDF.load(str(write_urdf(topped, tmp_path / category))) is not None

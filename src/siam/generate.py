@@ -71,6 +71,9 @@ class GenerateConfig:
     size: Literal["tabletop", "real", "mixed"] = "tabletop"
     """Object size: tabletop (what the shipped segmenter was trained on), real dimensions, or
     mixed (every other object real)."""
+    first_object: int = 0
+    """Objects from this one on, in seed order (another dataset of other objects: a dataset of
+    ``--n`` views from 0 takes about n / 6 objects)."""
     overwrite: bool = False
     """Recompute every object of an existing dataset folder, replacing its results as they are
     recomputed (default: a re-run keeps the objects already rendered with the same settings)."""
@@ -181,7 +184,7 @@ def _pairs_of_object(category: str, seed: int, n_pairs: int, K: CameraIntrinsics
 PAIR_KEYS = ("points", "flow", "labels", "semantic", "moved_part", "category", "seed")
 VIEW_KEYS = ("points", "colors", "eye", "movable", "jtype", "direction", "grasp", "category", "seed")
 # Settings that change where and how a dataset is made, or how much of it: not an object's result.
-NOT_IN_KEY = ("out", "n", "overwrite", "workers", "scheduler")
+NOT_IN_KEY = ("out", "n", "first_object", "overwrite", "workers", "scheduler")
 
 
 def _object_size(cfg: GenerateConfig, k: int) -> str:
@@ -229,8 +232,10 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
     _refuse_an_earlier_format(Path(cfg.out), data_file, cfg.overwrite)
     out = prepare_run_folder(Path(cfg.out), kind="dataset")
     key = {k: v for k, v in config_doc(cfg).items() if k not in NOT_IN_KEY}
+    if cfg.split == "prior":  # objects rendered before worktops came are not these objects
+        key["worktop_share"] = WORKTOP_SHARE
     fn = _prior_object_job if cfg.split == "prior" else _pair_object_job
-    items, k, fresh = [], 0, cfg.overwrite
+    items, k, fresh = [], cfg.first_object, cfg.overwrite
     while len(items) < cfg.n:  # rounds of about the objects still needed, in seed order
         chunk = int(np.ceil((cfg.n - len(items)) / cfg.pairs_per_object)) + max(cfg.workers, 1)
         tasks = [Task(f"object_{i:06d}", fn, (SEEN[i % len(SEEN)], _seed_base(cfg.split) + i, cfg.pairs_per_object,
@@ -271,6 +276,10 @@ def _write_dataset(cfg: GenerateConfig, out: Path, data_file: str, items: list[d
 # --- interaction-prior views ------------------------------------------------------------------
 
 HANDLE_RADIUS_M = 0.03  # points this close to a handle's grasp spot are the best grasps
+WORKTOP_SHARE = 0.5
+"""Prior views: the share of real-size base cabinets and dishwashers under a kitchen worktop (a
+slab on top that does not open, as a box's lid does; the benchmark's objects have none)."""
+WORKTOP_CATEGORIES = ("storage", "dishwasher")
 MIN_LEVER_M = 0.05  # as the oracle: a hinged part grasped nearer its axis barely turns
 
 
@@ -341,7 +350,9 @@ def _prior_targets(scene, asset, points: np.ndarray, labels: np.ndarray, eye: np
 
 def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntrinsics, noise, rng, workdir: Path,
                            size: str) -> list[dict]:
-    asset = generate(category, seed, size=size)
+    draw = np.random.default_rng([seed, 13])
+    worktop = size == "real" and category in WORKTOP_CATEGORIES and draw.random() < WORKTOP_SHARE
+    asset = generate(category, seed, size=size, **({"worktop_seed": int(draw.integers(2**31))} if worktop else {}))
     urdf = write_urdf(asset, workdir / f"{category}_{seed}")
     T_world_object = free_object_pose(asset.extent, rng)
     scene = build_scene(T_world_object, K, urdf=urdf, object_name=asset.name, robot="fixed")

@@ -3,7 +3,7 @@
 import numpy as np
 
 from siam.objects.asset import Asset, Link, box_between
-from siam.objects.furniture import BODY_COLOURS, HANDLE_COLOURS, carcass, drawer, hinged_door, knobs, pick
+from siam.objects.furniture import BODY_COLOURS, HANDLE_COLOURS, carcass, drawer, hinged_door, knobs, pick, worktop
 
 SIZES = {"tabletop": {"w": (0.32, 0.45), "d": (0.3, 0.4), "h": (0.36, 0.5), "panel": (0.04, 0.07),
                       "styles": ("bar", "flat")},
@@ -11,7 +11,9 @@ SIZES = {"tabletop": {"w": (0.32, 0.45), "d": (0.3, 0.4), "h": (0.36, 0.5), "pan
                   "styles": ("bar", "flat", "recessed", "edge")}}
 
 
-def generate(rng: np.random.Generator, size: str = "tabletop") -> Asset:
+def generate(rng: np.random.Generator, size: str = "tabletop", worktop_seed: int | None = None) -> Asset:
+    """A dishwasher; with ``worktop_seed``, built in under a kitchen worktop (``furniture.worktop``)
+    drawn from that seed (its own generator: the dishwasher is the one ``rng`` gives without it)."""
     r = SIZES[size]
     w, d, h = rng.uniform(*r["w"]), rng.uniform(*r["d"]), rng.uniform(*r["h"])
     t = 0.015
@@ -28,4 +30,6 @@ def generate(rng: np.random.Generator, size: str = "tabletop") -> Asset:
     rack, rack_joint = drawer("rack", "base", d / 2 - 0.03, d - 0.08, -w / 2 + t, w / 2 - t,
                               t + 0.04, t + 0.04 + rack_h, (0.75, 0.75, 0.78, 1.0), (0.6, 0.6, 0.62, 1.0),
                               "bar", t=0.01, travel=0.7)
+    if worktop_seed is not None:
+        worktop(base, d, w, h, np.random.default_rng(worktop_seed))
     return Asset("dishwasher", "dishwasher", [base, door, rack], [door_joint, rack_joint])

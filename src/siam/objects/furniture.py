@@ -24,6 +24,13 @@ HANDLE_COLOURS = [(0.10, 0.10, 0.10, 1.0), (0.78, 0.78, 0.80, 1.0), (0.70, 0.55,
 HANDLE_STYLES = ("bar", "knob", "flat")
 REAL_HANDLE_STYLES = ("bar", "knob", "flat", "recessed", "edge", "edge")
 """Real fronts: a third have no handle (recessed grips, or none: the free edge is gripped)."""
+WORKTOP_COLOURS = [
+    (0.45, 0.45, 0.47, 1.0),  # grey stone
+    (0.12, 0.12, 0.13, 1.0),  # black
+    (0.95, 0.95, 0.93, 1.0),  # white
+    (0.70, 0.55, 0.35, 1.0),  # wood
+    (0.85, 0.80, 0.70, 1.0),  # beige
+]
 WALL_COLOURS = [(0.93, 0.92, 0.88, 1.0), (0.85, 0.82, 0.75, 1.0), (0.75, 0.78, 0.80, 1.0)]
 EDGE_INSET = 0.012  # an edge grip pinches the front this far in from its free edge (m)
 GLASS = (0.08, 0.10, 0.12, 1.0)
@@ -122,6 +129,15 @@ def top_lid(name: str, parent: str, d: float, w: float, z: float, t: float, rgba
     return lid, joint
 
 
+def worktop(link: Link, d: float, w: float, h: float, rng: np.random.Generator) -> None:
+    """A kitchen worktop on a cabinet ``d`` deep and ``w`` wide whose top is at ``h``: a slab
+    2-4 cm thick overhanging the front by 1-3 cm (and the sides by up to 2 cm), in a colour of
+    its own; part of the static base, as a kitchen's is."""
+    front, side, thick = rng.uniform(0.01, 0.03), rng.uniform(0.0, 0.02), rng.uniform(0.02, 0.04)
+    link.pieces.append(box_between((-d / 2, -w / 2 - side, h), (d / 2 + front, w / 2 + side, h + thick),
+                                   pick(rng, WORKTOP_COLOURS)))
+
+
 def back_wall(link: Link, x_back: float, y0: float, y1: float, top: float, rgba, t: float = 0.05) -> None:
     """A stretch of wall behind the object, from the floor to ``top`` (part of its static base)."""
     link.pieces.append(box_between((x_back - t, y0, 0.0), (x_back, y1, top), rgba))
@@ -134,4 +150,4 @@ def knobs(link: Link, x_face: float, ys, z: float, rgba, radius: float = 0.012) 
 
 
 __all__ = ["BODY_COLOURS", "HANDLE_COLOURS", "HANDLE_STYLES", "REAL_HANDLE_STYLES", "WALL_COLOURS", "Piece",
-           "back_wall", "carcass", "drawer", "hinged_door", "knobs", "pick", "shade", "top_lid"]
+           "WORKTOP_COLOURS", "back_wall", "carcass", "drawer", "hinged_door", "knobs", "pick", "shade", "top_lid", "worktop"]

@@ -15,6 +15,7 @@ from siam.objects.furniture import (
     drawer,
     hinged_door,
     pick,
+    worktop,
 )
 
 PART_KINDS = ("drawer", "door")
@@ -73,12 +74,15 @@ def _hinge(rng: np.random.Generator, n: int, c: int, size: str) -> str:
     return pick(rng, ("left", "right"))
 
 
-def generate(rng: np.random.Generator, layout: list[list[str]] | None = None, size: str = "tabletop") -> Asset:
+def generate(rng: np.random.Generator, layout: list[list[str]] | None = None, size: str = "tabletop",
+             worktop_seed: int | None = None) -> Asset:
     """Args:
         layout: rows of cells from the bottom, e.g. ``[["door"], ["drawer"]]``; random when None.
         size: ``tabletop`` (at most ``MAX_HEIGHT`` tall) or ``real``: base cabinets 0.7-0.9 m
             tall and 0.4-1.8 m wide with up to ``MAX_FRONTS`` fronts, a third of them without a
             handle, half against a wall; or (a quarter) wall cabinets hung at 1.4-1.5 m.
+        worktop_seed: a base cabinet carries a kitchen worktop (``furniture.worktop``) drawn from
+            this seed (its own generator: the cabinet is the one ``rng`` gives without it); None: none.
     """
     mounted, w, wall = False, 0.0, False
     if size == "real":
@@ -123,6 +127,8 @@ def generate(rng: np.random.Generator, layout: list[list[str]] | None = None, si
             links.append(link)
             joints.append(joint)
         z += rh + t
+    if worktop_seed is not None and not mounted:
+        worktop(base, d, w, h, np.random.default_rng(worktop_seed))
     asset = Asset("storage", "storage", links, joints)
     if mounted:
         asset = asset.translated([0.0, 0.0, rng.uniform(1.4, 1.5)])
