@@ -5,27 +5,45 @@ grasp found rigid and propose again with it ruled out (with the 0.5 movable-part
 once nothing likely is left, as the robot does), up to three tries. The robot's other moves (looking
 from other sides) are not simulated: this scores the proposer and its rigid-face rule alone.
 
-    .venv/bin/python scripts/retry_eval.py [--tries 3] CAPTURES_DIR [CAPTURES_DIR ...]
+    .venv/bin/python scripts/retry_eval.py [--tries 3] [--weights PRIOR.pt] CAPTURES_DIR [CAPTURES_DIR ...]
 
 Each CAPTURES_DIR holds capture folders (a benchmark's ``captures/``). Prints, per folder, how
-many captures reach a movable part on the first try and within the tries, and writes the try on
-which each did (0: none) to ``--out`` as JSON.
+many captures reach a movable part on the first try and within the tries, and the prior's mean
+movable-part AUC over the points facing the camera (how well it ranks movable above static in
+the view, 0.5 is chance); writes the try on which each did (0: none) to ``--out`` as JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from siam.act import Proposer
+from siam.act import ProposeConfig, Proposer
+from siam.act.prior import estimate_normals
+from siam.act.train import _auc
 from siam.capture import read_capture
 from siam.errors import SiamError
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.pipeline import propose_on_frame
+
+
+def movable_auc(proposer: Proposer, capture: Path) -> float:
+    """The prior's movable-part AUC over the sampled points facing the camera (NaN: one class only)."""
+    pre = read_capture(capture, with_labels=True).pre
+    truth = object_cloud(pre, CloudConfig(), "pre frame").dense
+    cloud = object_cloud(replace(pre, labels=None), CloudConfig(), "pre frame").sampled
+    movable = truth.labels[cKDTree(truth.points).query(cloud.points)[1]] > 0
+    eye = pre.T_world_cam[:3, 3]
+    normals = estimate_normals(cloud.points, eye)
+    to_eye = eye[None] - cloud.points
+    facing = np.einsum("ni,ni->n", normals, to_eye / np.linalg.norm(to_eye, axis=1, keepdims=True)) > 0.3
+    out = proposer.prior.predict(cloud.points, cloud.colors, normals, eye, 0.0)
+    return _auc(movable[facing], out.movable[facing])
 
 
 def first_movable_try(proposer: Proposer, capture: Path, tries: int) -> int:
@@ -55,16 +73,19 @@ def main() -> None:
     ap.add_argument("folders", type=Path, nargs="+", help="folders of capture folders")
     ap.add_argument("--tries", type=int, default=3)
     ap.add_argument("--out", type=Path, default=None, help="write each capture's try here (JSON)")
+    ap.add_argument("--weights", type=Path, default=None, help="interaction-prior weights (default: the shipped ones)")
     args = ap.parse_args()
-    proposer = Proposer("learned")
+    proposer = Proposer("learned", ProposeConfig(weights=args.weights) if args.weights else ProposeConfig())
     found: dict[str, dict[str, int]] = {}
     for folder in args.folders:
         rows = {c.name: first_movable_try(proposer, c, args.tries)
                 for c in sorted(folder.iterdir()) if (c / "capture.json").is_file()}
         found[str(folder)] = rows
         hits = np.array(list(rows.values()))
+        aucs = [movable_auc(proposer, c) for c in sorted(folder.iterdir()) if (c / "capture.json").is_file()]
         print(f"{folder}: {len(hits)} captures; a movable part on the first try {int((hits == 1).sum())}, "
-              f"within {args.tries} tries {int((hits > 0).sum())}", flush=True)
+              f"within {args.tries} tries {int((hits > 0).sum())}; movable AUC in view {np.nanmean(aucs):.3f}",
+              flush=True)
     if args.out is not None:
         args.out.write_text(json.dumps(found, indent=1))
 

@@ -268,6 +268,13 @@ def test_prior_views_do_not_depend_on_the_workers_and_train(tmp_path):
     c = np.load(one / "views.npz")
     assert len(c["points"]) == 9 and np.array_equal(c["points"][:6], a["points"])
     assert all((one / "objects" / n).stat().st_mtime_ns == t for n, t in before.items())
+    # A dataset of the objects from the second on: the same views of them, and its recipe says so.
+    later = generate_pairs(replace(small, out=tmp_path / "later", n=3, first_object=1))
+    b = np.load(later / "views.npz")
+    assert b["seed"].min() == 1 and all(np.array_equal(b["points"][b["seed"] == k], a["points"][a["seed"] == k])
+                                        for k in (1, 2))
+    from siam.outputs import generate_flags
+    assert generate_flags(json.loads((later / "config.json").read_text())["config"]) == "--first-object 1"
     movable = a["movable"] > 0
     assert movable.any() and (~movable).any()
     assert np.allclose(np.linalg.norm(a["direction"][movable], axis=1), 1.0, atol=1e-4)
