@@ -163,9 +163,10 @@ def test_a_grasp_on_the_base_records_no_motion(tmp_path):
 
 
 def test_a_door_grasped_beside_its_hinge_moves_and_the_wrist_camera_sees_it(tmp_path):
-    """A grasp a centimetre from the hinge swings the door while the held point travels
-    millimetres: the robot's own camera, back at the viewpoint, sees the door moved, so it does
-    not pull again elsewhere."""
+    """A grasp a centimetre from the hinge swings the door to the protocol's cap, counted from the
+    pre frame (the code before counted each pull's cap from its own start and took the door to
+    its stop), while the held point travels millimetres: the robot's own camera, back at the
+    viewpoint, sees the door moved, and the attempt is one that moved it."""
     K = CameraIntrinsics.realsense_like(160, 120)
     path = tmp_path / "cabinet.xml"
     path.write_text(HINGE_SLIDE_MJCF)

@@ -316,7 +316,8 @@ def _client(workers: int, scheduler: str | None):
     # eagerly cost a task's image and mesh arrays about 15% more time in page faults.
     spawn_env = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
                  if k != "MALLOC_TRIM_THRESHOLD_"}
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn_env}), LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+    settings = {"distributed.nanny.pre-spawn-environ": spawn_env}
+    with dask.config.set(settings), LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                       dashboard_address=None, silence_logs=logging.ERROR, env=WORKER_ENV) as cluster, \
             Client(cluster) as client:
         client.wait_for_workers(workers)
