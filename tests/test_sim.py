@@ -136,12 +136,16 @@ def test_external_urdf_primitives_fixed_and_continuous(tmp_path):
     assert spin.parent_part == names["base"].id and np.isclose(spin.upper - spin.lower, 2 * np.pi)
 
 
-def test_a_grasp_on_the_base_records_no_motion(tmp_path):
-    K = CameraIntrinsics.realsense_like(160, 120)
+def _cabinet_scene(tmp_path):
+    """The test cabinet (HINGE_SLIDE_MJCF) placed before the fixed arm, and its object pose."""
     path = tmp_path / "cabinet.xml"
     path.write_text(HINGE_SLIDE_MJCF)
     T = random_object_pose(np.array([[-0.16, -0.2, 0.0], [0.17, 0.2, 0.4]]), np.random.default_rng(0))
-    scene = build_scene(T, K, mjcf=path)
+    return build_scene(T, CameraIntrinsics.realsense_like(160, 120), mjcf=path), T
+
+
+def test_a_grasp_on_the_base_records_no_motion(tmp_path):
+    scene, T = _cabinet_scene(tmp_path)
     top = T[:3, :3] @ np.array([0.12, 0.0, 0.4]) + T[:3, 3]  # the front of the cabinet top panel
 
     def grasp_top(s, pre, rigid=()):
@@ -167,11 +171,7 @@ def test_a_door_grasped_beside_its_hinge_moves_and_the_wrist_camera_sees_it(tmp_
     pre frame (the code before counted each pull's cap from its own start and took the door to
     its stop), while the held point travels millimetres: the robot's own camera, back at the
     viewpoint, sees the door moved, and the attempt is one that moved it."""
-    K = CameraIntrinsics.realsense_like(160, 120)
-    path = tmp_path / "cabinet.xml"
-    path.write_text(HINGE_SLIDE_MJCF)
-    T = random_object_pose(np.array([[-0.16, -0.2, 0.0], [0.17, 0.2, 0.4]]), np.random.default_rng(0))
-    scene = build_scene(T, K, mjcf=path)
+    scene, T = _cabinet_scene(tmp_path)
     front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
     beside_hinge = T[:3, :3] @ np.array([0.17, 0.175, 0.2]) + T[:3, 3]  # 1.1 cm from the hinge's axis
 
@@ -188,7 +188,7 @@ def test_a_door_grasped_beside_its_hinge_moves_and_the_wrist_camera_sees_it(tmp_
 
 def test_the_camera_counts_a_changed_depth_and_not_a_pixel_of_shift_or_far_noise():
     rng = np.random.default_rng(0)
-    yy, xx = np.mgrid[0:120, 0:160]
+    _, xx = np.mgrid[0:120, 0:160]
     before = (1.0 + 0.002 * xx + 0.5 * (xx > 80)).astype(np.float32)  # a step edge at column 80
     before[:10] = 2.9 + rng.normal(0, 0.01, (10, 160))  # a far floor at the edge of the range
     before[100:, :20] = 0.0  # no depth there
@@ -206,11 +206,7 @@ def test_the_camera_counts_a_changed_depth_and_not_a_pixel_of_shift_or_far_noise
 def test_a_rigid_face_is_not_proposed_again(tmp_path):
     """After a grasp found rigid, the grasp function is told where; one that honours it moves on
     to the door, on the second attempt."""
-    K = CameraIntrinsics.realsense_like(160, 120)
-    path = tmp_path / "cabinet.xml"
-    path.write_text(HINGE_SLIDE_MJCF)
-    T = random_object_pose(np.array([[-0.16, -0.2, 0.0], [0.17, 0.2, 0.4]]), np.random.default_rng(0))
-    scene = build_scene(T, K, mjcf=path)
+    scene, T = _cabinet_scene(tmp_path)
     front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
     top = T[:3, :3] @ np.array([0.12, 0.0, 0.4]) + T[:3, 3]
     edge = T[:3, :3] @ np.array([0.17, -0.12, 0.2]) + T[:3, 3]
@@ -233,11 +229,7 @@ def test_a_rigid_face_is_not_proposed_again(tmp_path):
 def test_a_wrong_direction_is_retried_the_other_way(tmp_path):
     """The robot pushes a door shut against its stop, senses that the held point does not move,
     and pulls instead, without letting go: judged from its own sensing, recorded in the attempt."""
-    K = CameraIntrinsics.realsense_like(160, 120)
-    path = tmp_path / "cabinet.xml"
-    path.write_text(HINGE_SLIDE_MJCF)
-    T = random_object_pose(np.array([[-0.16, -0.2, 0.0], [0.17, 0.2, 0.4]]), np.random.default_rng(0))
-    scene = build_scene(T, K, mjcf=path)
+    scene, T = _cabinet_scene(tmp_path)
     front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
     edge = T[:3, :3] @ np.array([0.17, -0.12, 0.2]) + T[:3, 3]  # the door's free edge, outer face
 
