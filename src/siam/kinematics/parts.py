@@ -298,13 +298,14 @@ def _front_frame(part: np.ndarray) -> tuple | None:
     row = np.cross(normal, [0.0, 0.0, 1.0])
     row /= np.linalg.norm(row)
     column = np.cross(row, normal)
-    face = part[np.abs((part - centre) @ normal) < SIBLING_PLANE_M]
+    off_plane = np.abs((part - centre) @ normal)
+    face = part[off_plane < SIBLING_PLANE_M]
     if len(face) < SIBLING_MIN_POINTS:
         return None
     (a0, a1), (b0, b1) = _extent(face @ row), _extent(face @ column)
     if min(a1 - a0, b1 - b0) <= 0:
         return None
-    density = np.sum(np.abs((part - centre) @ normal) < SIBLING_FACE_M) / ((a1 - a0) * (b1 - b0))
+    density = np.sum(off_plane < SIBLING_FACE_M) / ((a1 - a0) * (b1 - b0))
     return centre, normal, row, column, a1 - a0, b1 - b0, float(density)
 
 
