@@ -469,3 +469,46 @@ def test_a_lid_opened_against_no_background_keeps_its_slab_and_its_pre_colours()
     v = np.asarray(rec.parts[1].vertices)
     on_top = v[:, 2] > 0.295
     assert np.median(rec.colours[1][on_top]) > 180
+
+
+def test_a_near_view_outweighs_far_ones_by_the_sensors_noise():
+    """Two far frames (about 1 m) that read 6 mm deep and one near view (0.5 m) that reads true:
+    weighted by the noise at each depth, the top lies nearer the truth than with equal weights."""
+    from dataclasses import replace
+
+    obj = box((0.3, -0.2, 0.0), (0.6, 0.2, 0.3))
+    near = look_at(np.array([0.8, -0.15, 0.6]), [0.45, 0.0, 0.25])
+    capture = make_capture([obj, FLOOR], [obj, FLOOR], [([obj, FLOOR], near)])
+
+    def deep(f):
+        return replace(f, depth=np.where(f.depth > 0, f.depth + 0.006, 0.0).astype(np.float32))
+
+    capture = replace(capture, pre=deep(capture.pre), post=deep(capture.post))
+    points = object_points(capture)
+    error = {}
+    for weighted in (True, False):
+        rec = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT,
+                          cfg=ReconstructConfig(wall_thickness=None, noise_weights=weighted, colour=False))
+        v = np.asarray(rec.parts[0].vertices)
+        top = (v[:, 2] > 0.28) & np.all((v[:, :2] > [0.33, -0.17]) & (v[:, :2] < [0.57, 0.17]), axis=1)
+        error[weighted] = float(np.mean(np.abs(v[top, 2] - 0.3)))
+    assert error[True] < 0.75 * error[False]
+
+
+def test_the_splatting_stage_keeps_a_closed_coloured_surface_near_the_truth():
+    lo, hi = np.array([0.3, -0.2, 0.0]), np.array([0.6, 0.2, 0.3])
+    obj = box(lo, hi)
+    capture = make_capture([obj, FLOOR], [obj, FLOOR], [])
+    T = capture.pre.T_world_cam
+    capture = Capture(pre=_painted([obj, FLOOR], T, lo, hi), post=_painted([obj, FLOOR], T, lo, hi, 11.0), views=[],
+                      trajectory=capture.trajectory, grasp=capture.grasp, meta=capture.meta)
+    points = object_points(capture)
+    cfg = ReconstructConfig(wall_thickness=None, splat=True, splat_iterations=20, splat_surfels=3000)
+    rec = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT, cfg=cfg)
+    mesh = rec.parts[0]
+    assert mesh.is_watertight and mesh.volume > 0
+    # Exact depth here: the TSDF alone gives 4.5 mm, the stage with these few steps 5.7 mm (it
+    # loses on the benchmark too, docs/benchmarks.md); a broken render or fit leaves holes or slabs.
+    assert chamfer_distance_mm(sample(mesh), sample(obj, seed=1)) < 7.0
+    assert rec.colours[0].shape == (len(mesh.vertices), 3)
+    assert "splat" in rec.timing_s and any(n.startswith("splatting:") for n in rec.notes)

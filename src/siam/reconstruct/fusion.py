@@ -16,7 +16,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
@@ -28,6 +28,7 @@ from siam.camera import backproject, floor_heights, observed_depth
 from siam.config_check import check_config
 from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform
+from siam.reconstruct import splat
 from siam.reconstruct.colour import part_label_image, vertex_colours
 from siam.reconstruct.meshing import drop_unseen, hollow, mesh_from_field
 from siam.reconstruct.split import split_parts
@@ -43,7 +44,8 @@ class ReconstructConfig:
     """TSDF fusion, carving and meshing parameters (metres unless stated)."""
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"max_voxels", "mesh_vote_neighbours", "min_voxel",
-                                                    "outlier_neighbours", "trunc_voxels"})
+                                                    "depth_sigma_0", "outlier_neighbours", "splat_iterations", "splat_stride",
+                                                    "splat_surfels", "trunc_voxels"})
     SHARES: ClassVar[frozenset[str]] = frozenset({"min_component_share", "min_evidence_share"})
 
     min_voxel: float = 0.004
@@ -102,8 +104,24 @@ class ReconstructConfig:
     min_evidence_share: float = 0.02
     """Solids with less than this share of their surface where a frame measured it are dropped:
     unseen space that no observation touches (rays that ran out of range) is not object."""
+    noise_weights: bool = True
+    """Each frame's TSDF counts by the inverse variance of the sensor's noise at the voxel's depth
+    in that frame (off: every frame alike, as before 2026-12-24)."""
+    depth_sigma_0: float = 0.0005
+    """The sensor's depth noise at zero range (m), with ``carve_margin_per_m2 / 3`` per m^2 the
+    noise model of the weights."""
     colour: bool = True
     """Colour the part meshes from the frames' RGB (``siam.reconstruct.colour``); off: no colours."""
+    splat: bool = False
+    """The Gaussian-splatting stage (``siam.reconstruct.splat``): planar Gaussians fitted to every
+    frame, their depth fused again in place of the measurements it agrees with, their colours
+    baked into the meshes (off by default: see docs/benchmarks.md for what it gained and cost)."""
+    splat_iterations: int = 200
+    """Optimisation steps of the splatting stage (one frame each)."""
+    splat_surfels: int = 30_000
+    """Planar Gaussians of the splatting stage, at most."""
+    splat_stride: int = 2
+    """The splatting stage fits every this-many-th pixel of each frame (rows and columns)."""
 
     def __post_init__(self) -> None:
         check_config(self)
@@ -313,6 +331,17 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     Raises:
         EstimationError: nothing to reconstruct (no occupied voxel).
     """
+    recon, frames, seen = _fuse(capture, points, point_labels, joints, cut, cfg, post_points)
+    if not cfg.splat:
+        return recon
+    return _splat_refined(recon, frames, seen, capture, (points, point_labels, joints, cut, cfg, post_points))
+
+
+def _fuse(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints: dict[int, JointEstimate],
+          cut: DepthCut, cfg: ReconstructConfig, post_points: np.ndarray | None
+          ) -> tuple[Reconstruction, list[_Frame], dict[int, np.ndarray]]:
+    """:func:`reconstruct` without the splatting stage, the frames it fused (segmented by part),
+    and which vertices of each part mesh a frame saw."""
     timing: dict[str, float] = {}
     notes: list[str] = []
     t = time.perf_counter()
@@ -357,7 +386,7 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     timing["split"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    colours = _colours(parts, frames, g.voxel, cfg, notes) if cfg.colour else {}
+    colours, seen = _colours(parts, frames, g.voxel, cfg, notes) if cfg.colour else ({}, {})
     timing["colour"] = time.perf_counter() - t
 
     box = g.box
@@ -365,22 +394,73 @@ def reconstruct(capture: Capture, points: np.ndarray, point_labels: np.ndarray, 
     T_world_base[:3, :3] = box.R
     centre = (box.lo + box.hi) / 2
     T_world_base[:3, 3] = box.R @ np.array([centre[0], centre[1], box.lo[2]])
-    return Reconstruction(whole=whole, parts=parts, T_world_base=T_world_base, extent=box.hi - box.lo, voxel=g.voxel,
-                          frames=[f.name for f in frames], notes=notes, timing_s=timing, colours=colours)
+    recon = Reconstruction(whole=whole, parts=parts, T_world_base=T_world_base, extent=box.hi - box.lo, voxel=g.voxel,
+                           frames=[f.name for f in frames], notes=notes, timing_s=timing, colours=colours)
+    return recon, frames, seen
+
+
+def _splat_refined(first: Reconstruction, frames: list[_Frame], seen: dict[int, np.ndarray], capture: Capture,
+                   inputs: tuple) -> Reconstruction:
+    """The splatting stage on a first reconstruction: planar Gaussians from its seen surface fitted
+    to its frames, the frames' depth replaced where the Gaussians' agrees with it, fused again,
+    and the meshes coloured by the Gaussians where one lies near."""
+    points, point_labels, joints, cut, cfg, post_points = inputs
+    t = time.perf_counter()
+    s = splat.SplatSettings(iterations=cfg.splat_iterations, surfels=cfg.splat_surfels, stride=cfg.splat_stride,
+                            noise_sigma_m=cfg.carve_margin / 3, noise_sigma_per_m2=cfg.carve_margin_per_m2 / 3)
+    views = [_splat_view(f) for f in frames]
+    if not seen:  # colours off: every vertex may carry a Gaussian
+        seen = {k: np.ones(len(m.vertices), bool) for k, m in first.parts.items()}
+    fitted, losses = splat.fit(splat.initial_surfels(first.parts, first.colours, seen, first.voxel, s), views,
+                               first.voxel, s)
+    depths, shares = {}, []
+    for f, v in zip(frames, views):
+        depths[f.name], share = splat.refined_depth(fitted, v, s)
+        shares.append(share)
+    fit_s = time.perf_counter() - t
+    recon, _, _ = _fuse(_with_depths(capture, depths), points, point_labels, joints, cut, replace(cfg, splat=False),
+                        post_points)
+    colours = dict(recon.colours)
+    for k, mesh in recon.parts.items():
+        if k in colours:
+            baked, near = splat.baked_colours(fitted, k, np.asarray(mesh.vertices), 2 * recon.voxel)
+            colours[k] = np.where(near[:, None], baked, colours[k])
+    notes = recon.notes + [f"splatting: {len(fitted.means)} planar Gaussians, {s.iterations} steps, loss "
+                           f"{losses[0]:.4f} -> {np.mean(losses[-10:]):.4f}; the frames' object depth replaced on "
+                           f"{100 * np.mean(shares):.0f}% of their object pixels"]
+    return replace(recon, colours=colours, notes=notes,
+                   timing_s={f"first_{k}": v for k, v in first.timing_s.items()} | recon.timing_s | {"splat": fit_s})
+
+
+def _splat_view(f: _Frame) -> splat.SplatView:
+    K = f.frame.K
+    return splat.SplatView(rgb=f.frame.rgb, depth=f.frame.depth, labels=part_label_image(f.frame, f.pix, f.labels),
+                           K=np.array([K.fx, K.fy, K.cx, K.cy]), T_cam_world=np.linalg.inv(f.frame.T_world_cam),
+                           motions=f.motions)
+
+
+def _with_depths(capture: Capture, depths: dict[str, np.ndarray]) -> Capture:
+    """``capture`` with the depth images of the named frames ("pre", "post", "view 000", ...) replaced."""
+    def frame(name: str, fr: RGBDFrame) -> RGBDFrame:
+        return replace(fr, depth=depths[name]) if name in depths else fr
+
+    views = [frame(f"view {i:03d}", v) for i, v in enumerate(capture.views)]
+    return replace(capture, pre=frame("pre", capture.pre), post=frame("post", capture.post), views=views)
 
 
 def _colours(parts: dict, frames: list[_Frame], voxel: float, cfg: ReconstructConfig, notes: list[str]
-             ) -> dict[int, np.ndarray]:
-    """Per part, its mesh vertices' colours from the frames (the part's motion maps it into each)."""
+             ) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray]]:
+    """Per part, its mesh vertices' colours from the frames (the part's motion maps it into each),
+    and which vertices a frame saw."""
     images = [part_label_image(f.frame, f.pix, f.labels) for f in frames]
-    out = {}
+    out, seen = {}, {}
     for k, mesh in parts.items():
         views = [(f.frame, f.motions.get(k, np.eye(4)), image) for f, image in zip(frames, images)]
-        out[k], seen = vertex_colours(np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals), k, views,
-                                      2 * voxel, cfg.carve_margin_per_m2)
-        if not seen.any():
+        out[k], seen[k] = vertex_colours(np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals), k, views,
+                                         2 * voxel, cfg.carve_margin_per_m2)
+        if not seen[k].any():
             notes.append(f"part {k}: no frame saw its surface; it is coloured grey")
-    return out
+    return out, seen
 
 
 def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.ndarray,
@@ -519,19 +599,57 @@ def _fuse_tsdf(frames: list[_Frame], g: _Grid, pre: RGBDFrame, cut: DepthCut, cf
     import open3d.core as o3c
 
     K = o3c.Tensor(pre.K.matrix, o3c.float64)
-    before, after = _voxel_blocks(g), _voxel_blocks(g)
-    for f in frames:
-        for lab in np.unique(f.labels[f.labels >= 0]):
-            vbg = after if f.moved and lab == STATIC else before
-            _integrate(vbg, f, int(lab), K, cut, cfg)
-    tsdf, weight = _grid_tsdf(before, g)
-    tsdf_after, weight_after = _grid_tsdf(after, g)
+    if cfg.noise_weights:
+        (tsdf, weight), (tsdf_after, weight_after) = _noise_weighted(frames, g, K, cut, cfg)
+    else:
+        before, after = _voxel_blocks(g), _voxel_blocks(g)
+        for f in frames:
+            for lab in np.unique(f.labels[f.labels >= 0]):
+                vbg = after if f.moved and lab == STATIC else before
+                _integrate(vbg, f, int(lab), K, cut, cfg)
+        tsdf, weight = _grid_tsdf(before, g)
+        tsdf_after, weight_after = _grid_tsdf(after, g)
     weight_after[protected.reshape(g.shape) & (tsdf_after > 0)] = 0.0
     total = weight + weight_after
     observed_tsdf = np.full(g.shape, np.nan, np.float32)
     seen = total > 0
     observed_tsdf[seen] = (tsdf[seen] * weight[seen] + tsdf_after[seen] * weight_after[seen]) / total[seen]
     return observed_tsdf
+
+
+def _noise_weighted(frames: list[_Frame], g: _Grid, K, cut: DepthCut, cfg: ReconstructConfig
+                    ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The TSDF and its weight on the grid, (before, after): the frames' static surfaces after a
+    part moved apart. Each frame's part is integrated on its own and weighted per voxel by the
+    inverse variance of the sensor's noise at that voxel's depth in the frame's camera (a view
+    from 0.5 m counts about 5x one from 1.2 m), relative to the noise at 1 m."""
+    sums = [[np.zeros(g.shape, np.float32), np.zeros(g.shape, np.float32)] for _ in range(2)]
+    reference = _noise_sigma(np.float32(1.0), cfg)
+    for f in frames:
+        for lab in np.unique(f.labels[f.labels >= 0]):
+            M = np.eye(4) if lab == STATIC else f.motions[int(lab)]
+            # Sized to this part of the frame: a block of 8^3 voxels round each point and its
+            # 26 neighbours (the truncation reaches half a block); the full budget is slow to allocate.
+            b = np.floor(apply(np.linalg.inv(M), f.points[f.labels == lab]) / (8 * g.voxel)).astype(np.int64)
+            blocks = np.unique((b[:, 0] * 1_000_003 + b[:, 1]) * 1_000_033 + b[:, 2]).size
+            vbg = _voxel_blocks(g, 27 * blocks + 64)
+            _integrate(vbg, f, int(lab), K, cut, cfg)
+            T = np.linalg.inv(f.frame.T_world_cam) @ M
+            tsdf, weight = _grid_tsdf(vbg, g, lambda x, T=T: (reference / _noise_sigma(apply(T, x)[:, 2], cfg)) ** 2)
+            side = sums[int(bool(f.moved and lab == STATIC))]
+            side[0] += tsdf * weight
+            side[1] += weight
+    out = []
+    for total, weight in sums:
+        seen = weight > 0
+        total[seen] /= weight[seen]
+        out.append((total, weight))
+    return out[0], out[1]
+
+
+def _noise_sigma(z: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
+    """The depth sensor's noise (m) at depth ``z``."""
+    return cfg.depth_sigma_0 + cfg.carve_margin_per_m2 / 3 * np.maximum(z, 0.0) ** 2
 
 
 def _carve_and_fuse(frames: list[_Frame], g: _Grid, pre: RGBDFrame, pre_pts: np.ndarray, pre_labels: np.ndarray,
@@ -554,13 +672,13 @@ def _carve_and_fuse(frames: list[_Frame], g: _Grid, pre: RGBDFrame, pre_pts: np.
     return free, not_static, observed_tsdf
 
 
-def _voxel_blocks(g: _Grid):
+def _voxel_blocks(g: _Grid, block_count: int = 40000):
     import open3d as o3d
     import open3d.core as o3c
 
     return o3d.t.geometry.VoxelBlockGrid(attr_names=("tsdf", "weight"), attr_dtypes=(o3c.float32, o3c.float32),
                                          attr_channels=((1), (1)), voxel_size=g.voxel, block_resolution=8,
-                                         block_count=40000, device=o3c.Device("CPU:0"))
+                                         block_count=block_count, device=o3c.Device("CPU:0"))
 
 
 def _integrate(vbg, f: _Frame, lab: int, K, cut: DepthCut, cfg: ReconstructConfig) -> None:
@@ -581,13 +699,18 @@ def _integrate(vbg, f: _Frame, lab: int, K, cut: DepthCut, cfg: ReconstructConfi
     vbg.integrate(blocks, image, K, extrinsic, 1.0, cut.max_depth, cfg.trunc_voxels)
 
 
-def _grid_tsdf(vbg, g: _Grid) -> tuple[np.ndarray, np.ndarray]:
-    """The TSDF and its weight on the grid (0 weight where ``vbg`` observed nothing)."""
+def _grid_tsdf(vbg, g: _Grid, scale=None) -> tuple[np.ndarray, np.ndarray]:
+    """The TSDF and its weight on the grid (0 weight where ``vbg`` observed nothing; ``scale``:
+    world voxel centres -> a factor for their weight)."""
     coords, idx = vbg.voxel_coordinates_and_flattened_indices()
     tsdf = vbg.attribute("tsdf").reshape((-1,))[idx].numpy()
     weight = vbg.attribute("weight").reshape((-1,))[idx].numpy()
-    ijk, ok = _voxel_index(coords.numpy(), g.lo_idx, g.shape, g.voxel)
+    coords = coords.numpy()
+    ijk, ok = _voxel_index(coords, g.lo_idx, g.shape, g.voxel)
     ok &= weight > 0
+    if scale is not None:
+        weight = weight.copy()
+        weight[ok] *= scale(coords[ok]).astype(np.float32)
     out_tsdf, out_weight = np.zeros(g.shape, np.float32), np.zeros(g.shape, np.float32)
     out_tsdf[tuple(ijk[ok].T)] = tsdf[ok]
     out_weight[tuple(ijk[ok].T)] = weight[ok]
