@@ -622,11 +622,17 @@ def _noise_weighted(frames: list[_Frame], g: _Grid, K, cut: DepthCut, cfg: Recon
     """The TSDF and its weight on the grid, (before, after): the frames' static surfaces after a
     part moved apart. Each frame's part is integrated on its own and weighted per voxel by the
     inverse variance of the sensor's noise at that voxel's depth in the frame's camera (a view
-    from 0.5 m counts about 5x one from 1.2 m), relative to the noise at 1 m."""
+    from 0.5 m counts about 5x one from 1.2 m), relative to the noise at 1 m.
+
+    A moving part in a view taken while it moved is mapped back by the joint state read from the
+    end-effector path, an error the sensor's noise does not include: it counts at most as a
+    frame from 1 m (a drawer's tray seen from 0.2 m while it slid would otherwise outweigh every
+    other frame and, a few millimetres off, cut the drawer's body in half)."""
     sums = [[np.zeros(g.shape, np.float32), np.zeros(g.shape, np.float32)] for _ in range(2)]
     reference = _noise_sigma(np.float32(1.0), cfg)
     for f in frames:
         for lab in np.unique(f.labels[f.labels >= 0]):
+            cap = 1.0 if f.name.startswith("view") and f.moved and lab != STATIC else np.inf
             M = np.eye(4) if lab == STATIC else f.motions[int(lab)]
             # Sized to this part of the frame: a block of 8^3 voxels round each point and its
             # 26 neighbours (the truncation reaches half a block); the full budget is slow to allocate.
@@ -635,7 +641,8 @@ def _noise_weighted(frames: list[_Frame], g: _Grid, K, cut: DepthCut, cfg: Recon
             vbg = _voxel_blocks(g, 27 * blocks + 64)
             _integrate(vbg, f, int(lab), K, cut, cfg)
             T = np.linalg.inv(f.frame.T_world_cam) @ M
-            tsdf, weight = _grid_tsdf(vbg, g, lambda x, T=T: (reference / _noise_sigma(apply(T, x)[:, 2], cfg)) ** 2)
+            tsdf, weight = _grid_tsdf(vbg, g, lambda x, T=T, cap=cap: np.minimum(
+                cap, (reference / _noise_sigma(apply(T, x)[:, 2], cfg)) ** 2))
             side = sums[int(bool(f.moved and lab == STATIC))]
             side[0] += tsdf * weight
             side[1] += weight
