@@ -512,3 +512,22 @@ def test_the_splatting_stage_keeps_a_closed_coloured_surface_near_the_truth():
     assert chamfer_distance_mm(sample(mesh), sample(obj, seed=1)) < 7.0
     assert rec.colours[0].shape == (len(mesh.vertices), 3)
     assert "splat" in rec.timing_s and any(n.startswith("splatting:") for n in rec.notes)
+
+
+def test_space_seen_empty_on_one_side_is_empty_on_the_other():
+    """A table seen from a corner: the extent's front faces the camera's side (world -y), and
+    under the top the rays reach the half nearer the camera's x. Mirrored across the extent's
+    left-right mid-plane (world x = 0.45), the space seen empty there empties the other half."""
+    legs = [box((x, y, 0.0), (x + 0.03, y + 0.03, 0.28)) for x in (0.3, 0.57) for y in (-0.2, 0.17)]
+    top = box((0.3, -0.2, 0.28), (0.6, 0.2, 0.31))
+    table = trimesh.util.concatenate(legs + [top])
+    T = look_at(np.array([0.95, -0.75, 0.55]), [0.45, 0.0, 0.12])
+    capture = make_capture(legs + [top, FLOOR], legs + [top, FLOOR], [], T=T)
+    points = object_points(capture)
+    error = {}
+    for mirror in (True, False):
+        rec = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT,
+                          cfg=ReconstructConfig(mirror_free=mirror, colour=False))
+        assert rec.parts[0].is_watertight
+        error[mirror] = chamfer_distance_mm(sample(rec.parts[0]), sample(table, seed=1))
+    assert error[True] < 0.6 * error[False]  # 7.4 against 15.3 mm when written

@@ -86,6 +86,10 @@ class ReconstructConfig:
     """The hollow-shell walls stand only behind the surfaces there is evidence for (the observed
     surface, the extent's faces), not where carving stopped in mid-air (off: behind every
     boundary of the unseen space, as before 2026-12-21)."""
+    mirror_free: bool = False
+    """Unseen space inside the extent whose mirror image across the extent's left-right mid-plane
+    was seen empty before anything moved is empty too (off by default: where the extent is not
+    centred on the object it empties a real wall; docs/benchmarks.md)."""
     seal_voxels: int = 3
     """Openings narrower than about twice this many voxels do not connect a cavity to the outside."""
     min_cavity_m3: float = 2e-4
@@ -360,11 +364,12 @@ def _fuse(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints
     t = time.perf_counter()
     g = _extent_grid(frames, moving, capture.pre, cut, cfg, behind)
     timing["grid"] = time.perf_counter() - t
-    free, not_static, observed_tsdf = _carve_and_fuse(frames, g, capture.pre, pre_pts, pre_labels, turned, cut, cfg,
+    free, not_static, still, observed_tsdf = _carve_and_fuse(frames, g, capture.pre, pre_pts, pre_labels, turned, cut,
+                                                             cfg,
                                                       timing)
 
     t = time.perf_counter()
-    field, measured = _field(g, free, observed_tsdf, cut, cfg)
+    field, measured = _field(g, free, still, observed_tsdf, cut, cfg)
     outside = ~g.inside.reshape(g.shape) if cfg.evidence_walls else None
     solid = mesh_from_field(field, g.origin, g.voxel)  # the surface the proposal points vote on
     timing["mesh"] = time.perf_counter() - t
@@ -661,12 +666,12 @@ def _noise_sigma(z: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
 
 def _carve_and_fuse(frames: list[_Frame], g: _Grid, pre: RGBDFrame, pre_pts: np.ndarray, pre_labels: np.ndarray,
                     turned: frozenset[int], cut: DepthCut, cfg: ReconstructConfig, timing: dict[str, float]
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Space carving (free, not static: V bool each) and the measured TSDF of the frames, the
-    seconds of each in ``timing``."""
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Space carving (free, not static, free before anything moved: V bool each; see
+    :func:`_carve`) and the measured TSDF of the frames, the seconds of each in ``timing``."""
     t = time.perf_counter()
     protected = _protected(g, pre_pts, pre_labels, cfg)
-    free, not_static = _carve(frames, g, protected, cfg)
+    free, not_static, still = _carve(frames, g, protected, cfg)
     timing["carve"] = time.perf_counter() - t
     t = time.perf_counter()
     # A part that turned away (a lid, a door) leaves its old place to free space the frames after
@@ -676,7 +681,7 @@ def _carve_and_fuse(frames: list[_Frame], g: _Grid, pre: RGBDFrame, pre_pts: np.
     swung = protected if every_part_turned else _protected(g, pre_pts, pre_labels, cfg, sorted(turned))
     observed_tsdf = _fuse_tsdf(frames, g, pre, cut, cfg, swung & ~free)
     timing["tsdf"] = time.perf_counter() - t
-    return free, not_static, observed_tsdf
+    return free, not_static, still, observed_tsdf
 
 
 def _voxel_blocks(g: _Grid, block_count: int = 40000):
@@ -738,9 +743,10 @@ def _protected(g: _Grid, pre_pts: np.ndarray, pre_labels: np.ndarray, cfg: Recon
 
 
 def _carve(frames: list[_Frame], g: _Grid, protected: np.ndarray,
-           cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Space carving: every depth pixel proves the space in front of it empty (V bool), and
-    which voxels cannot be static (V bool).
+           cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Space carving: every depth pixel proves the space in front of it empty (V bool), which
+    voxels cannot be static (V bool), and which the frames taken before anything moved saw
+    empty (V bool: the pre configuration's own free space, without a drawer's vacated slot).
 
     Near a moving part's old place (``protected``, V bool) a frame taken after it moved proves a voxel empty only when
     it sees past both where the voxel is (no static surface there) and where each moving part's
@@ -751,7 +757,10 @@ def _carve(frames: list[_Frame], g: _Grid, protected: np.ndarray,
     """
     free = np.zeros(len(g.points), bool)
     not_static = np.zeros(len(g.points), bool)
-    for f in frames:
+    still = None
+    for f in sorted(frames, key=lambda f: f.moved):  # those before the motion first
+        if f.moved and still is None:
+            still = free.copy()
         test = np.flatnonzero(~free & g.inside)
         empty = _seen_past(f.frame, g.points[test], cfg)
         if f.moved:
@@ -760,14 +769,15 @@ def _carve(frames: list[_Frame], g: _Grid, protected: np.ndarray,
             for M in f.motions.values():
                 empty[near] &= _seen_past(f.frame, apply(M, g.points[test[near]]), cfg)
         free[test[empty]] = True
-    return free, not_static & ~free
+    return free, not_static & ~free, free.copy() if still is None else still
 
 
-def _field(g: _Grid, free: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,
+def _field(g: _Grid, free: np.ndarray, still: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,
            cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
     """The signed field (< 0 inside) and where it was measured.
 
-    Measured TSDF where observed; elsewhere occupied unless carved, smoothed over a voxel so
+    Measured TSDF where observed; elsewhere occupied unless carved (or, with ``cfg.mirror_free``,
+    unless its mirror image was seen empty before anything moved: ``still``), smoothed over a voxel so
     unseen faces come out flat rather than stair-stepped; cut to the extent box by its signed
     distance; the floor band (removed from the clouds) continues the column above it; small
     closed pockets filled.
@@ -776,7 +786,10 @@ def _field(g: _Grid, free: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,
         EstimationError: no voxel is occupied.
     """
     shape, voxel = g.shape, g.voxel
-    occupied = (g.inside & ~free).reshape(shape)
+    occupied = g.inside & ~free
+    if cfg.mirror_free:
+        occupied &= ~_mirrored(g, still, occupied & np.isnan(observed_tsdf.ravel()))
+    occupied = occupied.reshape(shape)
     band = int(np.ceil((cut.floor_margin + cfg.carve_margin) / voxel))
     floor_k = int(np.floor((cut.floor_z - g.origin[2]) / voxel))
     top = min(max(floor_k + band, 0), shape[2] - 1)
@@ -791,6 +804,27 @@ def _field(g: _Grid, free: np.ndarray, observed_tsdf: np.ndarray, cut: DepthCut,
         raise EstimationError("reconstruction: no occupied voxel; the object was not observed")
     _fill_small_pockets(field, voxel, cfg)
     return field, measured
+
+
+def _mirrored(g: _Grid, free: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """Which of the ``where`` voxels (V bool) have a free mirror image across the extent's vertical
+    mid-plane between its left and right faces (V bool; ``free``: seen empty, V bool): furniture
+    and appliances are mostly symmetric left to right, so space seen empty on one side (beside a
+    pot, between a table's legs) is empty on the other side, where no ray reached. Only empty
+    space is mirrored, never a surface. Not front to back: handles and knobs stand out of the
+    fronts, the extent's front face lies in front of the carcass by their depth, and the free
+    layer between them, mirrored, took the back panel away (`storage_1000001`, 27.9 -> 41.5 mm)."""
+    out = np.zeros(len(free), bool)
+    idx = np.flatnonzero(where)
+    if not len(idx):
+        return out
+    q = g.box.local(g.points[idx])
+    q[:, 1] = g.box.lo[1] + g.box.hi[1] - q[:, 1]
+    ijk, ok = _voxel_index(q @ g.box.R.T, g.lo_idx, g.shape, g.voxel)
+    hit = np.zeros(len(idx), bool)
+    hit[ok] = (free & g.inside).reshape(g.shape)[tuple(ijk[ok].T)]
+    out[idx] = hit
+    return out
 
 
 def _fill_small_pockets(field: np.ndarray, voxel: float, cfg: ReconstructConfig) -> None:
