@@ -4,7 +4,8 @@
    is mapped back to its pre-interaction pose with the estimated joint (the joint state at a view
    is read from the end-effector path while the gripper held the part).
 2. The pixels are integrated into an Open3D ``VoxelBlockGrid`` TSDF; static pixels with the
-   camera pose, part pixels with the camera pose composed with the part's inverse motion.
+   camera pose, part pixels with the camera pose composed with the part's inverse motion; each
+   frame weighted by the inverse variance of the sensor's noise at each voxel's depth.
 3. Space carving: every depth pixel, robot and floor included, proves the space in front of it
    empty. Inside the object's observed extent (an upright box fitted to the observed points),
    space no view saw empty is occupied: the back and the bottom that no camera saw close the
@@ -364,9 +365,8 @@ def _fuse(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints
     t = time.perf_counter()
     g = _extent_grid(frames, moving, capture.pre, cut, cfg, behind)
     timing["grid"] = time.perf_counter() - t
-    free, not_static, still, observed_tsdf = _carve_and_fuse(frames, g, capture.pre, pre_pts, pre_labels, turned, cut,
-                                                             cfg,
-                                                      timing)
+    free, not_static, still, observed_tsdf = _carve_and_fuse(frames, g, capture.pre, pre_pts, pre_labels, turned,
+                                                             cut, cfg, timing)
 
     t = time.perf_counter()
     field, measured = _field(g, free, still, observed_tsdf, cut, cfg)
@@ -411,13 +411,16 @@ def _splat_refined(first: Reconstruction, frames: list[_Frame], seen: dict[int, 
     and the meshes coloured by the Gaussians where one lies near."""
     points, point_labels, joints, cut, cfg, post_points = inputs
     t = time.perf_counter()
+    # The noise the carving margin allows for (a third of it), as the stage was measured with.
     s = splat.SplatSettings(iterations=cfg.splat_iterations, surfels=cfg.splat_surfels, stride=cfg.splat_stride,
                             noise_sigma_m=cfg.carve_margin / 3, noise_sigma_per_m2=cfg.carve_margin_per_m2 / 3)
     views = [_splat_view(f) for f in frames]
     if not seen:  # colours off: every vertex may carry a Gaussian
         seen = {k: np.ones(len(m.vertices), bool) for k, m in first.parts.items()}
-    fitted, losses = splat.fit(splat.initial_surfels(first.parts, first.colours, seen, first.voxel, s), views,
-                               first.voxel, s)
+    start = splat.initial_surfels(first.parts, first.colours, seen, first.voxel, s)
+    if len(start.means) < 4:
+        return replace(first, notes=first.notes + ["splatting: skipped, no frame saw the fused surface"])
+    fitted, losses = splat.fit(start, views, first.voxel, s)
     depths, shares = {}, []
     for f, v in zip(frames, views):
         depths[f.name], share = splat.refined_depth(fitted, v, s)

@@ -86,7 +86,10 @@ def initial_surfels(meshes: dict[int, object], colours: dict[int, np.ndarray], s
         normals.append(np.asarray(mesh.vertex_normals)[idx])
         cols.append(colours[k][idx] / 255.0 if k in colours else np.full((len(idx), 3), 0.5))
         parts.append(np.full(len(idx), k))
-    means = np.vstack(means)
+    means = np.vstack(means) if means else np.zeros((0, 3))
+    if not len(means):
+        return Surfels(means=means, axes=np.zeros((0, 3, 3)), scales=np.zeros((0, 2)), opacity=np.zeros(0),
+                       colours=np.zeros((0, 3)), parts=np.zeros(0, int))
     spacing = cKDTree(means).query(means, k=4)[0][:, 1:].mean(axis=1) if len(means) > 4 else np.full(len(means), voxel)
     sigma = np.clip(0.6 * spacing, 0.5 * voxel, 3.0 * voxel)
     return Surfels(means=means, axes=tangent_frames(np.vstack(normals)), scales=np.stack([sigma, sigma], axis=1),
@@ -319,7 +322,7 @@ def fit(surfels: Surfels, views: list[SplatView], voxel: float, s: SplatSettings
     return p.surfels(), losses
 
 
-def rendered_depth(surfels: Surfels, view: SplatView, s: SplatSettings, min_acc: float = 0.5) -> np.ndarray:
+def rendered_depth(surfels: Surfels, view: SplatView, min_acc: float = 0.5) -> np.ndarray:
     """The surfels' depth at every pixel of ``view`` (0 where they cover under ``min_acc``)."""
     import torch
 
@@ -334,7 +337,7 @@ def rendered_depth(surfels: Surfels, view: SplatView, s: SplatSettings, min_acc:
 def refined_depth(surfels: Surfels, view: SplatView, s: SplatSettings) -> tuple[np.ndarray, float]:
     """``view``'s depth with its object pixels replaced by the surfels' depth where that lies within
     three noise sigmas of the measurement, and the share of object pixels replaced."""
-    z = rendered_depth(surfels, view, s)
+    z = rendered_depth(surfels, view)
     obj = (view.labels >= 0) & (view.depth > 0)
     close = obj & (z > 0) & (np.abs(z - view.depth) <= 3 * noise_sigma(view.depth, s))
     out = np.where(close, z, view.depth).astype(np.float32)
