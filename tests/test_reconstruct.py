@@ -531,3 +531,20 @@ def test_space_seen_empty_on_one_side_is_empty_on_the_other():
         assert rec.parts[0].is_watertight
         error[mirror] = chamfer_distance_mm(sample(rec.parts[0]), sample(table, seed=1))
     assert error[True] < 0.6 * error[False]  # 7.4 against 15.3 mm when written
+
+
+def test_the_post_frame_trims_a_part_that_bled_past_its_front():
+    """Proposal points that took 2 cm of the carcass face round the drawer's front for the drawer:
+    the post frame, labelled by the motion that explains each of its points, votes the carcass
+    face back to the base."""
+    carcass, front, capture, points, labels, joint = drawer_fixture()
+    bled = np.where((points[:, 0] > 0.6 - 0.004) & (np.abs(points[:, 1]) < 0.2) & (points[:, 2] > 0.03)
+                    & (points[:, 2] < 0.27), 1, 0)
+    outside = {}
+    for voters in (4000, 0):
+        rec = reconstruct(capture, points, bled, {1: joint}, CUT,
+                          cfg=ReconstructConfig(wall_thickness=None, post_voters=voters, colour=False))
+        s = sample(rec.parts[1], n=20000)
+        assert rec.parts[1].is_watertight
+        outside[voters] = float(np.mean((np.abs(s[:, 1]) > 0.185) | (s[:, 2] > 0.255) | (s[:, 2] < 0.045)))
+    assert outside[4000] < 0.75 * outside[0]  # 0.19 against 0.30 of the part's surface when written

@@ -97,6 +97,11 @@ class ReconstructConfig:
     """Closed pockets of seen free space smaller than this (about 6 cm across) are filled as noise."""
     mesh_vote_neighbours: int = 50
     """Mesh vertices each part-proposal point votes for (the paper's 50)."""
+    post_voters: int = 0
+    """Points of the post frame, labelled by the motion that explains them and mapped back, that
+    vote on the mesh's parts beside the proposal points (0, the default: the proposal points
+    alone; 4000 was measured, docs/benchmarks.md: better moving parts at real size, one tabletop
+    table's drawer broken)."""
     part_reach: float = 0.04
     """A moving part extends at most this far behind its observed surface (doors and lids are
     slabs; a drawer reaches further only by the prismatic sweep)."""
@@ -384,7 +389,9 @@ def _fuse(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints
                 out |= _seen_past(f.frame, apply(f.motions[part], where), cfg)
         return out
 
-    parts, unclaimed = split_parts(field, measured, g.origin, g.voxel, solid, points, point_labels, moving, cfg,
+    vp, vl = _post_voters(frames, cfg.post_voters, cfg)
+    voters, voter_labels = np.vstack([points, vp]), np.concatenate([point_labels, vl])
+    parts, unclaimed = split_parts(field, measured, g.origin, g.voxel, solid, voters, voter_labels, moving, cfg,
                                    seen_empty, outside, not_static.reshape(g.shape))
     shell = hollow(np.where(unclaimed, 1.0, field), measured, g.voxel, cfg.wall_thickness, cfg.trunc_voxels, outside)
     whole = mesh_from_field(drop_unseen(shell, measured, cfg.min_evidence_share), g.origin, g.voxel)
@@ -402,6 +409,31 @@ def _fuse(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints
     recon = Reconstruction(whole=whole, parts=parts, T_world_base=T_world_base, extent=box.hi - box.lo, voxel=g.voxel,
                            frames=[f.name for f in frames], notes=notes, timing_s=timing, colours=colours)
     return recon, frames, seen
+
+
+def _post_voters(frames: list[_Frame], n: int, cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
+    """About ``n`` points of the post frame (every k-th), each labelled by the surface that
+    explains it after undoing each part's motion (``_segment``, at the frame's full pixel density)
+    and mapped back to the pre configuration, where the pre frame saw a surface there too (not
+    what the motion revealed: the carcass face behind a pulled front lies where the front's back
+    was). They vote on the mesh's vertices beside the 2,048 proposal points, whose spacing (2-3 cm
+    at real size) let a part's label bleed past its front's edges. None when ``n`` is 0 or
+    nothing moved."""
+    post = next((f for f in frames if f.name == "post"), None)
+    if n <= 0 or post is None or not post.moved:
+        return np.zeros((0, 3)), np.zeros(0, np.int64)
+    keep = post.labels >= 0
+    pts, labs = post.points[keep], post.labels[keep]
+    back = pts.copy()
+    for k, M in post.motions.items():
+        mine = labs == k
+        back[mine] = apply(np.linalg.inv(M), pts[mine])
+    pre = frames[0].frame
+    seen, z = observed_depth(pre, back, np.linalg.inv(pre.T_world_cam))
+    alike = (seen > 0) & (np.abs(z - seen) <= _carve_margin(seen, cfg))
+    back, labs = back[alike], labs[alike]
+    step = max(1, len(back) // n)
+    return back[::step], labs[::step]
 
 
 def _splat_refined(first: Reconstruction, frames: list[_Frame], seen: dict[int, np.ndarray], capture: Capture,
