@@ -3,8 +3,8 @@
 Surfels (2D Gaussians: a centre, two tangent axes and their scales, an opacity and a colour) start
 on the fused surface's seen vertices, each belonging to one part. A frame is rendered with every
 moving part's surfels carried to that frame's configuration by the estimated joint, as 2DGS does:
-each pixel's ray meets each surfel's plane, the Gaussian's value there (with a one-pixel screen
-filter so no surfel falls between pixels) is its opacity, and the surfels are composited front to
+each pixel's ray meets each surfel's plane, the Gaussian's value there (with a screen filter of
+0.7 pixel, so no surfel falls between pixels) is its opacity, and the surfels are composited front to
 back. The losses, on each frame's object pixels: colour (L1), depth (L1 in units of the sensor's
 noise at that range, so near views count more), coverage, and the normal each surfel gives
 against the normal of the rendered depth (2DGS's normal consistency); on the other pixels, no
@@ -43,11 +43,13 @@ class SplatView:
 
 @dataclass(frozen=True)
 class SplatSettings:
+    """The stage's settings (``ReconstructConfig.splat_*`` sets the first three)."""
+
     iterations: int = 200
     surfels: int = 30_000
     stride: int = 2
     noise_sigma_m: float = 0.002
-    """Depth noise at 1 m and below (m) ..."""
+    """Depth noise at zero range (m) ..."""
     noise_sigma_per_m2: float = 0.0015
     """... plus this times depth squared (a structured-light sensor's noise)."""
     seed: int = 0
