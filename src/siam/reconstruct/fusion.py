@@ -479,12 +479,17 @@ def _splat_view(f: _Frame) -> splat.SplatView:
                            motions=f.motions)
 
 
+def _view_name(i: int) -> str:
+    """The name of the capture's i-th view among the fused frames."""
+    return f"view {i:03d}"
+
+
 def _with_depths(capture: Capture, depths: dict[str, np.ndarray]) -> Capture:
     """``capture`` with the depth images of the named frames ("pre", "post", "view 000", ...) replaced."""
     def frame(name: str, fr: RGBDFrame) -> RGBDFrame:
         return replace(fr, depth=depths[name]) if name in depths else fr
 
-    views = [frame(f"view {i:03d}", v) for i, v in enumerate(capture.views)]
+    views = [frame(_view_name(i), v) for i, v in enumerate(capture.views)]
     return replace(capture, pre=frame("pre", capture.pre), post=frame("post", capture.post), views=views)
 
 
@@ -513,7 +518,7 @@ def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.nda
         grasped = min(moving, key=lambda k: float(np.min(np.linalg.norm(points[point_labels == k] - g, axis=1))))
     named = [("pre", capture.pre), ("post", capture.post)]
     if cfg.use_views:
-        named += [(f"view {i:03d}", v) for i, v in enumerate(capture.views)]
+        named += [(_view_name(i), v) for i, v in enumerate(capture.views)]
     if grasped is not None:
         ratios = [0.0, 1.0] + _motion_ratios(capture, moving[grasped], [fr.t for _, fr in named[2:]], notes)
     else:
@@ -674,12 +679,13 @@ def _noise_weighted(frames: list[_Frame], g: _Grid, K, cut: DepthCut, cfg: Recon
         for lab in np.unique(f.labels[f.labels >= 0]):
             cap = 1.0 if f.name.startswith("view") and f.moved and lab != STATIC else np.inf
             M = np.eye(4) if lab == STATIC else f.motions[int(lab)]
+            where = apply(np.linalg.inv(M), f.points[f.labels == lab])
             # Sized to this part of the frame: a block of 8^3 voxels round each point and its
             # 26 neighbours (the truncation reaches half a block); the full budget is slow to allocate.
-            b = np.floor(apply(np.linalg.inv(M), f.points[f.labels == lab]) / (8 * g.voxel)).astype(np.int64)
+            b = np.floor(where / (8 * g.voxel)).astype(np.int64)
             blocks = np.unique((b[:, 0] * 1_000_003 + b[:, 1]) * 1_000_033 + b[:, 2]).size
             vbg = _voxel_blocks(g, 27 * blocks + 64)
-            _integrate(vbg, f, int(lab), K, cut, cfg)
+            _integrate(vbg, f, int(lab), K, cut, cfg, where)
             T = np.linalg.inv(f.frame.T_world_cam) @ M
             tsdf, weight = _grid_tsdf(vbg, g, lambda x, T=T, cap=cap: np.minimum(
                 cap, (reference / _noise_sigma(apply(T, x)[:, 2], cfg)) ** 2))
@@ -728,8 +734,10 @@ def _voxel_blocks(g: _Grid, block_count: int = 40000):
                                          block_count=block_count, device=o3c.Device("CPU:0"))
 
 
-def _integrate(vbg, f: _Frame, lab: int, K, cut: DepthCut, cfg: ReconstructConfig) -> None:
-    """Integrate the pixels of part ``lab`` of frame ``f`` into ``vbg``, in the part's pre pose."""
+def _integrate(vbg, f: _Frame, lab: int, K, cut: DepthCut, cfg: ReconstructConfig,
+               where: np.ndarray | None = None) -> None:
+    """Integrate the pixels of part ``lab`` of frame ``f`` into ``vbg``, in the part's pre pose
+    (``where``: the part's points of the frame in that pose, when the caller has them)."""
     import open3d as o3d
     import open3d.core as o3c
 
@@ -741,8 +749,10 @@ def _integrate(vbg, f: _Frame, lab: int, K, cut: DepthCut, cfg: ReconstructConfi
     extrinsic = o3c.Tensor(np.linalg.inv(f.frame.T_world_cam) @ M, o3c.float64)
     # Blocks from the points themselves (the depth-image overload strides over pixels and misses
     # small segments).
-    where = o3d.t.geometry.PointCloud(o3c.Tensor(apply(np.linalg.inv(M), f.points[mine]).astype(np.float32)))
-    blocks = vbg.compute_unique_block_coordinates(where, cfg.trunc_voxels)
+    if where is None:
+        where = apply(np.linalg.inv(M), f.points[mine])
+    cloud = o3d.t.geometry.PointCloud(o3c.Tensor(where.astype(np.float32)))
+    blocks = vbg.compute_unique_block_coordinates(cloud, cfg.trunc_voxels)
     vbg.integrate(blocks, image, K, extrinsic, 1.0, cut.max_depth, cfg.trunc_voxels)
 
 
