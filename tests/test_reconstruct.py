@@ -292,13 +292,19 @@ def _painted(meshes, T, lo, hi, t=0.0) -> RGBDFrame:
     return RGBDFrame(rgb=rgb, depth=depth, T_world_cam=T, K=K, t=t)
 
 
-def test_the_mesh_takes_the_colours_the_frames_saw():
+def _painted_box():
+    """(lo, hi, the box, a capture of it whose RGB is each seen point's position, see ``_painted``)."""
     lo, hi = np.array([0.3, -0.2, 0.0]), np.array([0.6, 0.2, 0.3])
     obj = box(lo, hi)
     capture = make_capture([obj, FLOOR], [obj, FLOOR], [])
     T = capture.pre.T_world_cam
     capture = Capture(pre=_painted([obj, FLOOR], T, lo, hi), post=_painted([obj, FLOOR], T, lo, hi, 11.0), views=[],
                       trajectory=capture.trajectory, grasp=capture.grasp, meta=capture.meta)
+    return lo, hi, obj, capture
+
+
+def test_the_mesh_takes_the_colours_the_frames_saw():
+    lo, hi, obj, capture = _painted_box()
     points = object_points(capture)
     rec = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT,
                       cfg=ReconstructConfig(wall_thickness=None))
@@ -496,12 +502,7 @@ def test_a_near_view_outweighs_far_ones_by_the_sensors_noise():
 
 
 def test_the_splatting_stage_keeps_a_closed_coloured_surface_near_the_truth():
-    lo, hi = np.array([0.3, -0.2, 0.0]), np.array([0.6, 0.2, 0.3])
-    obj = box(lo, hi)
-    capture = make_capture([obj, FLOOR], [obj, FLOOR], [])
-    T = capture.pre.T_world_cam
-    capture = Capture(pre=_painted([obj, FLOOR], T, lo, hi), post=_painted([obj, FLOOR], T, lo, hi, 11.0), views=[],
-                      trajectory=capture.trajectory, grasp=capture.grasp, meta=capture.meta)
+    lo, hi, obj, capture = _painted_box()
     points = object_points(capture)
     cfg = ReconstructConfig(wall_thickness=None, splat=True, splat_iterations=20, splat_surfels=3000)
     rec = reconstruct(capture, points, np.zeros(len(points), np.int64), {}, CUT, cfg=cfg)
