@@ -30,12 +30,12 @@ from siam.capture import read_capture
 from siam.errors import SiamError
 from siam.perceive.cloud import CloudConfig, object_cloud
 from siam.pipeline import propose_on_frame
+from siam.types import RGBDFrame
 
 
-def movable_auc(proposer: Proposer, capture: Path) -> float:
-    """The prior's movable-part AUC over the sampled points facing the camera (NaN: one class only)."""
-    pre = read_capture(capture, with_labels=True).pre
-    truth = object_cloud(pre, CloudConfig(), "pre frame").dense
+def movable_auc(proposer: Proposer, pre: RGBDFrame, truth) -> float:
+    """The prior's movable-part AUC over the sampled points of ``pre`` facing the camera (``truth``:
+    its labelled dense cloud; NaN: one class only)."""
     cloud = object_cloud(replace(pre, labels=None), CloudConfig(), "pre frame").sampled
     movable = truth.labels[cKDTree(truth.points).query(cloud.points)[1]] > 0
     eye = pre.T_world_cam[:3, 3]
@@ -46,10 +46,9 @@ def movable_auc(proposer: Proposer, capture: Path) -> float:
     return _auc(movable[facing], out.movable[facing])
 
 
-def first_movable_try(proposer: Proposer, capture: Path, tries: int) -> int:
-    """The try (1, 2, ...) whose first candidate lies on a movable part; 0 when none does."""
-    pre = read_capture(capture, with_labels=True).pre
-    truth = object_cloud(pre, CloudConfig(), "pre frame").dense
+def first_movable_try(proposer: Proposer, pre: RGBDFrame, truth, tries: int) -> int:
+    """The try (1, 2, ...) whose first candidate on ``pre`` lies on a movable part of ``truth`` (its
+    labelled dense cloud); 0 when none does."""
     tree = cKDTree(truth.points)
     rng, rigid = np.random.default_rng(0), []
     for k in range(tries):
@@ -78,11 +77,16 @@ def main() -> None:
     proposer = Proposer("learned", ProposeConfig(weights=args.weights) if args.weights else ProposeConfig())
     found: dict[str, dict[str, int]] = {}
     for folder in args.folders:
-        rows = {c.name: first_movable_try(proposer, c, args.tries)
-                for c in sorted(folder.iterdir()) if (c / "capture.json").is_file()}
+        rows, aucs = {}, []
+        for c in sorted(folder.iterdir()):
+            if not (c / "capture.json").is_file():
+                continue
+            pre = read_capture(c, with_labels=True).pre
+            truth = object_cloud(pre, CloudConfig(), "pre frame").dense
+            rows[c.name] = first_movable_try(proposer, pre, truth, args.tries)
+            aucs.append(movable_auc(proposer, pre, truth))
         found[str(folder)] = rows
         hits = np.array(list(rows.values()))
-        aucs = [movable_auc(proposer, c) for c in sorted(folder.iterdir()) if (c / "capture.json").is_file()]
         print(f"{folder}: {len(hits)} captures; a movable part on the first try {int((hits == 1).sum())}, "
               f"within {args.tries} tries {int((hits > 0).sum())}; movable AUC in view {np.nanmean(aucs):.3f}",
               flush=True)
