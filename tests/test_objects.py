@@ -150,3 +150,29 @@ def test_a_worktop_is_one_static_slab_over_the_object_the_seed_gives(category, t
         parts_top = max(p.mesh().bounds[1, 2] for link in topped.links[1:] for p in link.pieces)
         assert slab[0, 2] >= parts_top - 1e-9  # the fronts open beneath it
     assert yourdfpy.URDF.load(str(write_urdf(topped, tmp_path / category))) is not None
+
+
+@pytest.mark.parametrize("category", ["safe", "dishwasher", "storage"])
+def test_a_built_in_object_is_its_seed_s_object_in_a_plain_wall_flush_with_its_front(category, tmp_path):
+    """The joints and the moving parts are those the seed gives; the wall's panels are static
+    pieces of the base whose faces lie within 2 cm of the carcass front, clear of every moving
+    part's outline (no panel overlaps the fronts seen from ahead), and around it on both sides."""
+    for seed in SEEDS:
+        plain = CATEGORIES[category](np.random.default_rng(seed), size="real")  # where it stands not drawn
+        built = generate(category, seed, built_in_seed=seed + 11)
+        assert [(j.name, j.origin.tolist(), j.axis.tolist()) for j in plain.joints] == \
+            [(j.name, j.origin.tolist(), j.axis.tolist()) for j in built.joints]
+        assert [[p.size for p in link.pieces] for link in plain.links[1:]] == \
+            [[p.size for p in link.pieces] for link in built.links[1:]]
+        n = len(plain.links[0].pieces)
+        assert [(p.size, p.T_object_piece.tolist()) for p in built.links[0].pieces[:n]] == \
+            [(p.size, p.T_object_piece.tolist()) for p in plain.links[0].pieces]
+        panels = [p.mesh().bounds for p in built.links[0].pieces[n:]]
+        front = max(p.mesh().bounds[1, 0] for p in plain.links[0].pieces)
+        assert 3 <= len(panels) <= 4 and all(-0.02 <= b[1, 0] - front <= 0.01 for b in panels)
+        moving = np.array([p.mesh().bounds for link in built.links[1:] for p in link.pieces if not p.cut])
+        lo, hi = moving[:, 0].min(axis=0), moving[:, 1].max(axis=0)
+        for b in panels:  # seen from ahead (the y-z plane), no panel covers a moving part
+            assert b[1, 1] <= lo[1] or b[0, 1] >= hi[1] or b[1, 2] <= lo[2] or b[0, 2] >= hi[2]
+        assert min(b[0, 1] for b in panels) < lo[1] - 0.09 and max(b[1, 1] for b in panels) > hi[1] + 0.09
+    assert yourdfpy.URDF.load(str(write_urdf(built, tmp_path / category))) is not None

@@ -232,8 +232,9 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
     _refuse_an_earlier_format(Path(cfg.out), data_file, cfg.overwrite)
     out = prepare_run_folder(Path(cfg.out), kind="dataset")
     key = {k: v for k, v in config_doc(cfg).items() if k not in NOT_IN_KEY}
-    if cfg.split == "prior":  # objects rendered before worktops came are not these objects
+    if cfg.split == "prior":  # objects rendered before worktops or built-in objects came are not these objects
         key["worktop_share"] = WORKTOP_SHARE
+        key["built_in_share"] = BUILT_IN_SHARE
     fn = _prior_object_job if cfg.split == "prior" else _pair_object_job
     items, k, fresh = [], cfg.first_object, cfg.overwrite
     while len(items) < cfg.n:  # rounds of about the objects still needed, in seed order
@@ -280,6 +281,11 @@ WORKTOP_SHARE = 0.5
 """Prior views: the share of real-size base cabinets and dishwashers under a kitchen worktop (a
 slab on top that does not open, as a box's lid does; the benchmark's objects have none)."""
 WORKTOP_CATEGORIES = ("storage", "dishwasher")
+BUILT_IN_SHARE = 0.4
+"""Prior views: the share of real-size safes, dishwashers and cabinets built into a stretch of
+wall (``furniture.surround``: plain static panels flush around the front, as a wall safe, an
+integrated appliance or a door in its wall have them; the benchmark's objects have none)."""
+BUILT_IN_CATEGORIES = ("safe", "dishwasher", "storage")
 MIN_LEVER_M = 0.05  # as the oracle: a hinged part grasped nearer its axis barely turns
 
 
@@ -352,7 +358,10 @@ def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntr
                            size: str) -> list[dict]:
     draw = np.random.default_rng([seed, 13])
     worktop = size == "real" and category in WORKTOP_CATEGORIES and draw.random() < WORKTOP_SHARE
-    asset = generate(category, seed, size=size, **({"worktop_seed": int(draw.integers(2**31))} if worktop else {}))
+    options = {"worktop_seed": int(draw.integers(2**31))} if worktop else {}
+    if size == "real" and category in BUILT_IN_CATEGORIES and draw.random() < BUILT_IN_SHARE:
+        options["built_in_seed"] = int(draw.integers(2**31))
+    asset = generate(category, seed, size=size, **options)
     urdf = write_urdf(asset, workdir / f"{category}_{seed}")
     T_world_object = free_object_pose(asset.extent, rng)
     scene = build_scene(T_world_object, K, urdf=urdf, object_name=asset.name, robot="fixed")

@@ -143,6 +143,31 @@ def back_wall(link: Link, x_back: float, y0: float, y1: float, top: float, rgba,
     link.pieces.append(box_between((x_back - t, y0, 0.0), (x_back, y1, top), rgba))
 
 
+def surround(links: list[Link], rng: np.random.Generator) -> None:
+    """A stretch of wall the object is built into (a wall safe, an integrated dishwasher, a unit set
+    in a niche): plain static panels to its left and right, above it and, when it hangs, below
+    it, their faces 2 cm behind to 1 cm proud of the carcass front (the base link's, ``links[0]``,
+    frontmost face), 3-10 mm clear of the outline of what reaches the front (a wall behind the
+    object is not), 10-60 cm wide, no seams and no handles; added to the static base. The wall's
+    colour is a wall's or a cabinet's."""
+    front = max(p.mesh().bounds[1, 0] for p in links[0].pieces if not p.cut)
+    bounds = np.array([b for link in links for p in link.pieces if not p.cut
+                       for b in [p.mesh().bounds] if b[1, 0] > front - 0.05])
+    lo, hi = bounds[:, 0].min(axis=0), bounds[:, 1].max(axis=0)
+    x_face = front + rng.uniform(-0.02, 0.01)
+    gap, rgba = rng.uniform(0.003, 0.01), pick(rng, WALL_COLOURS + BODY_COLOURS)
+    left, right = lo[1] - gap - rng.uniform(0.1, 0.6), hi[1] + gap + rng.uniform(0.1, 0.6)
+    top = min(hi[2] + gap + rng.uniform(0.1, 0.6), max(2.4, hi[2] + gap + 0.1))
+    bottom = 0.0 if lo[2] < 0.05 else max(0.0, lo[2] - gap - rng.uniform(0.1, 0.6))
+    x0 = x_face - 0.1
+    base = links[0]
+    base.pieces += [box_between((x0, left, bottom), (x_face, lo[1] - gap, top), rgba),
+                    box_between((x0, hi[1] + gap, bottom), (x_face, right, top), rgba),
+                    box_between((x0, lo[1] - gap, hi[2] + gap), (x_face, hi[1] + gap, top), rgba)]
+    if lo[2] - gap > bottom + 0.01:
+        base.pieces.append(box_between((x0, lo[1] - gap, bottom), (x_face, hi[1] + gap, lo[2] - gap), rgba))
+
+
 def knobs(link: Link, x_face: float, ys, z: float, rgba, radius: float = 0.012) -> None:
     """Decorative knobs (fixed to the body) on a front face."""
     for y in ys:
@@ -150,4 +175,5 @@ def knobs(link: Link, x_face: float, ys, z: float, rgba, radius: float = 0.012) 
 
 
 __all__ = ["BODY_COLOURS", "HANDLE_COLOURS", "HANDLE_STYLES", "REAL_HANDLE_STYLES", "WALL_COLOURS", "Piece",
-           "WORKTOP_COLOURS", "back_wall", "carcass", "drawer", "hinged_door", "knobs", "pick", "shade", "top_lid", "worktop"]
+           "WORKTOP_COLOURS", "back_wall", "carcass", "drawer", "hinged_door", "knobs", "pick", "shade", "surround", "top_lid",
+           "worktop"]

@@ -15,7 +15,7 @@ import numpy as np
 from siam.errors import UnknownNameError
 from siam.objects import box, dishwasher, door, kitchenpot, laptop, oven, refrigerator, safe, storage, table
 from siam.objects.asset import Asset, box_between
-from siam.objects.furniture import BODY_COLOURS, WALL_COLOURS, back_wall, pick
+from siam.objects.furniture import BODY_COLOURS, WALL_COLOURS, back_wall, pick, surround
 
 # Tabletop objects: an xArm6 on the floor reaches their handles and its wrist camera sees them
 # whole. Larger draws are scaled down uniformly to this bounding-box diagonal, as
@@ -36,9 +36,11 @@ AGAINST_WALL = {"dishwasher": 0.5, "oven": 0.5, "refrigerator": 0.5}
 """Real size: the chance that an appliance stands against a wall (storage draws its own)."""
 
 
-def generate(category: str, seed: int, size: str = "real", **options) -> Asset:
+def generate(category: str, seed: int, size: str = "real", built_in_seed: int | None = None, **options) -> Asset:
     """Generate one object of ``category`` at ``size`` ("real" or "tabletop"); the same seed
-    always gives the same object."""
+    always gives the same object. With ``built_in_seed`` (real size), the object is built into a
+    stretch of wall (``furniture.surround``, drawn from that seed) instead of standing where
+    ``_in_a_room`` would put it; it is otherwise the object its seed gives."""
     key = category.lower()
     if key not in CATEGORIES:
         raise UnknownNameError(f"category: expected one of {', '.join(CATEGORIES)}; got {category!r}")
@@ -51,6 +53,8 @@ def generate(category: str, seed: int, size: str = "real", **options) -> Asset:
         diagonal = float(np.linalg.norm(hi - lo))
         if diagonal > MAX_DIAGONAL_M:
             asset = asset.scaled(MAX_DIAGONAL_M / diagonal)
+    elif built_in_seed is not None:
+        surround(asset.links, np.random.default_rng(built_in_seed))
     else:
         asset = _in_a_room(asset, key, rng)
     asset.name = f"{key}_{seed}"
