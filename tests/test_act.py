@@ -339,3 +339,22 @@ def test_the_robot_decides_on_the_depth_its_capture_holds(tmp_path):
     pre = read_capture(r.capture_dir).pre
     (best, *_) = propose_on_frame(Proposer("learned"), pre, CloudConfig(), np.random.default_rng(0))
     np.testing.assert_allclose(best.point, first["grasp_point"], atol=1e-9)
+
+
+def test_prior_views_of_objects_built_into_a_wall(tmp_path):
+    """--built-in-share 1: the real-size dishwasher (object 2) stands in a plain wall, which widens
+    the view's cloud; the recipe names the flag; pairs refuse it."""
+    from siam.generate import GenerateConfig, generate_pairs
+    from siam.outputs import generate_flags
+
+    plain = GenerateConfig(out=tmp_path / "plain", split="prior", n=2, pairs_per_object=2, width=320, height=240,
+                           size="real", first_object=2, workers=0)
+    a = np.load(generate_pairs(plain) / "views.npz")
+    built = generate_pairs(replace(plain, out=tmp_path / "built", built_in_share=1.0))
+    b = np.load(built / "views.npz")
+    assert list(a["category"]) == list(b["category"]) == ["dishwasher", "dishwasher"]
+    width = [max(float(np.ptp(p[:, 0])), float(np.ptp(p[:, 1]))) for p in (a["points"][0], b["points"][0])]
+    assert width[1] > width[0] + 0.1  # the wall beside it (10-60 cm each side)
+    assert generate_flags(json.loads((built / "config.json").read_text())["config"]) == "--size real --built-in-share 1.0 --first-object 2"
+    with pytest.raises(InvalidInputError, match="only for --split prior"):
+        generate_pairs(replace(plain, out=tmp_path / "pairs", split="train", built_in_share=0.5))

@@ -49,6 +49,7 @@ class GenerateConfig:
     """``siam generate``: render training pairs for the segmentation network."""
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "n", "pairs_per_object", "width"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"built_in_share"})
 
     out: Path
     """Output folder (pairs.npz and config.json)."""
@@ -71,6 +72,10 @@ class GenerateConfig:
     size: Literal["tabletop", "real", "mixed"] = "tabletop"
     """Object size: tabletop (what the shipped segmenter was trained on), real dimensions, or
     mixed (every other object real)."""
+    built_in_share: float = 0.0
+    """--split prior: the share of real-size safes, dishwashers and cabinets built into a stretch of
+    plain wall flush with their front (``furniture.surround``), as a wall safe, an integrated
+    appliance or a door in its wall are; 0 (the shipped prior's data) builds none in."""
     first_object: int = 0
     """Objects from this one on, in seed order (another dataset of other objects: a dataset of
     ``--n`` views from 0 takes about n / 6 objects)."""
@@ -232,16 +237,17 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
     _refuse_an_earlier_format(Path(cfg.out), data_file, cfg.overwrite)
     out = prepare_run_folder(Path(cfg.out), kind="dataset")
     key = {k: v for k, v in config_doc(cfg).items() if k not in NOT_IN_KEY}
-    if cfg.split == "prior":  # objects rendered before worktops or built-in objects came are not these objects
+    if cfg.split == "prior":  # objects rendered before worktops came are not these objects
         key["worktop_share"] = WORKTOP_SHARE
-        key["built_in_share"] = BUILT_IN_SHARE
+    if not cfg.built_in_share:  # none built in: the objects of datasets made before the option
+        key.pop("built_in_share")
     fn = _prior_object_job if cfg.split == "prior" else _pair_object_job
     items, k, fresh = [], cfg.first_object, cfg.overwrite
     while len(items) < cfg.n:  # rounds of about the objects still needed, in seed order
         chunk = int(np.ceil((cfg.n - len(items)) / cfg.pairs_per_object)) + max(cfg.workers, 1)
         tasks = [Task(f"object_{i:06d}", fn, (SEEN[i % len(SEEN)], _seed_base(cfg.split) + i, cfg.pairs_per_object,
                                                cfg.width, cfg.height, cfg.noise if cfg.depth_noise else None,
-                                               _object_size(cfg, i)))
+                                               _object_size(cfg, i), *_built_in(cfg)))
                  for i in range(k, k + chunk)]
         run = run_tasks(tasks, out / "objects", key, workers=cfg.workers, scheduler=cfg.scheduler,
                         desc="objects", fresh=fresh)
@@ -254,6 +260,13 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
         k, fresh = k + chunk, False  # --overwrite recomputes an object once, not in every round
     _write_dataset(cfg, out, data_file, items)
     return out
+
+
+def _built_in(cfg: GenerateConfig) -> tuple[float, ...]:
+    """The prior job's extra argument (the share built into a wall); none for pairs."""
+    if cfg.split != "prior" and cfg.built_in_share:
+        raise InvalidInputError(f"--built-in-share: only for --split prior, got --split {cfg.split}")
+    return (cfg.built_in_share,) if cfg.split == "prior" else ()
 
 
 def _refuse_an_earlier_format(out: Path, data_file: str, overwrite: bool) -> None:
@@ -281,11 +294,7 @@ WORKTOP_SHARE = 0.5
 """Prior views: the share of real-size base cabinets and dishwashers under a kitchen worktop (a
 slab on top that does not open, as a box's lid does; the benchmark's objects have none)."""
 WORKTOP_CATEGORIES = ("storage", "dishwasher")
-BUILT_IN_SHARE = 0.4
-"""Prior views: the share of real-size safes, dishwashers and cabinets built into a stretch of
-wall (``furniture.surround``: plain static panels flush around the front, as a wall safe, an
-integrated appliance or a door in its wall have them; the benchmark's objects have none)."""
-BUILT_IN_CATEGORIES = ("safe", "dishwasher", "storage")
+BUILT_IN_CATEGORIES = ("safe", "dishwasher", "storage")  # --built-in-share: what may be built into a wall
 MIN_LEVER_M = 0.05  # as the oracle: a hinged part grasped nearer its axis barely turns
 
 
@@ -355,11 +364,11 @@ def _prior_targets(scene, asset, points: np.ndarray, labels: np.ndarray, eye: np
 
 
 def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntrinsics, noise, rng, workdir: Path,
-                           size: str) -> list[dict]:
+                           size: str, built_in_share: float = 0.0) -> list[dict]:
     draw = np.random.default_rng([seed, 13])
     worktop = size == "real" and category in WORKTOP_CATEGORIES and draw.random() < WORKTOP_SHARE
     options = {"worktop_seed": int(draw.integers(2**31))} if worktop else {}
-    if size == "real" and category in BUILT_IN_CATEGORIES and draw.random() < BUILT_IN_SHARE:
+    if size == "real" and category in BUILT_IN_CATEGORIES and built_in_share and draw.random() < built_in_share:
         options["built_in_seed"] = int(draw.integers(2**31))
     asset = generate(category, seed, size=size, **options)
     urdf = write_urdf(asset, workdir / f"{category}_{seed}")
@@ -393,12 +402,12 @@ def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntr
 
 
 def _prior_object_job(category: str, seed: int, n_views: int, width: int, height: int, noise: str | None,
-                      size: str) -> dict:
+                      size: str, built_in_share: float = 0.0) -> dict:
     """One object's prior views, from its own generator (any worker may take it)."""
     K = CameraIntrinsics.realsense_like(width, height)
     rng = np.random.default_rng([seed, 7])
     sensor = _sensor(noise, rng)
     with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp:
-        views = _prior_views_of_object(category, seed, n_views, K, sensor, rng, Path(tmp), size)
+        views = _prior_views_of_object(category, seed, n_views, K, sensor, rng, Path(tmp), size, built_in_share)
     # The network's levels are prefixes of a 2,048-point FPS sample: a view with fewer is left out.
     return {"items": [v for v in views if len(v["points"]) == CloudConfig().n_points]}
