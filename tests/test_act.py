@@ -12,6 +12,7 @@ import pytest
 
 import siam.act
 from siam.act import ProposeConfig, Proposer, estimate_normals
+from siam.act.prior import PriorOutput
 from siam.capture import read_capture, read_frame_file, write_frame
 from siam.cli import main
 from siam.errors import InvalidInputError, NotVisibleError
@@ -144,6 +145,30 @@ def test_no_candidate_beside_a_grasp_found_rigid():
                                                                    rigid=(held,))
     assert len(found) > 3 and all(np.linalg.norm(c.point - held) >= ProposeConfig().nms_m for c in found)
     assert not any(c.point[0] > 0.03 for c in found)  # nothing left on the handle
+
+
+class _SpeckledPrior:
+    """The interaction prior's outputs fixed for a test: every 10th point likely movable, the
+    points around each unlikely (a part seen by too few points)."""
+
+    def predict(self, points, colors, normals, eye, floor_z):
+        movable = np.where(np.arange(len(points)) % 10 == 0, 0.9, 0.1)
+        return PriorOutput(movable=movable, grasp=np.full(len(points), 0.9),
+                           joint_type=np.tile([0.0, 1.0, 0.0], (len(points), 1)), direction=normals.copy())
+
+
+def test_no_point_likely_movable_with_its_neighbours_is_named_as_such():
+    """The best point passes the movable-part threshold but no point's neighbourhood does: the
+    error says that, not that no approach was free."""
+    pts = _grid_front(-0.25, 0.25)
+    cloud = PointCloud(points=pts, colors=np.full((len(pts), 3), 0.5))
+    T = np.eye(4)
+    T[:3, 3] = [1.2, 0.0, 0.45]
+    proposer = Proposer("learned")
+    proposer.prior = _SpeckledPrior()
+    with pytest.raises(NotVisibleError, match="nearest points all reach the movable-part threshold") as exc:
+        proposer.candidates(cloud, cloud, T)
+    assert "free approach" not in str(exc.value)
 
 
 def test_no_movable_part_in_view_is_a_named_error(small_capture):

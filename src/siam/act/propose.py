@@ -27,6 +27,8 @@ DEFAULT_PRIOR_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "prior
 METHODS = ("learned", "heuristic", "random")
 Method = Literal["learned", "heuristic", "random"]
 BOUNDARY_NEIGHBOURS = 8
+_UNSCORED = {"learned": f" (for the learned prior: none whose {BOUNDARY_NEIGHBOURS} nearest points all reach the movable-part "
+                        "threshold, min_movable; the part, if any, shows too few points in this view)"}
 _SOURCE = {"learned": GraspSource.LEARNED, "heuristic": GraspSource.HEURISTIC, "random": GraspSource.RANDOM}
 
 
@@ -180,6 +182,9 @@ class Proposer:
         tree = cKDTree(dense)
         low = points[:, 2] < self.cfg.floor_z + self.cfg.min_height_m
         order = [i for i in np.argsort(-score, kind="stable") if facing[i] and score[i] > 0 and not low[i]]
+        if not order:
+            raise NotVisibleError(f"{self.method} proposer: no point facing the camera, {self.cfg.min_height_m * 100:.0f} cm "
+                                  f"or more above the floor, scores as a grasp{_UNSCORED.get(self.method, '')}")
         chosen: list[Candidate] = []
         for i in order:
             if len(chosen) == self.cfg.top_k:
