@@ -176,3 +176,5 @@ def test_a_built_in_object_is_its_seed_s_object_in_a_plain_wall_flush_with_its_f
             assert b[1, 1] <= lo[1] or b[0, 1] >= hi[1] or b[1, 2] <= lo[2] or b[0, 2] >= hi[2]
         assert min(b[0, 1] for b in panels) < lo[1] - 0.09 and max(b[1, 1] for b in panels) > hi[1] + 0.09
     assert yourdfpy.URDF.load(str(write_urdf(built, tmp_path / category))) is not None
+    with pytest.raises(InvalidInputError, match="only real-size objects"):
+        generate(category, 0, size="tabletop", built_in_seed=1)

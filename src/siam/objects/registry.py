@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from siam.errors import UnknownNameError
+from siam.errors import InvalidInputError, UnknownNameError
 from siam.objects import box, dishwasher, door, kitchenpot, laptop, oven, refrigerator, safe, storage, table
 from siam.objects.asset import Asset, box_between
 from siam.objects.furniture import BODY_COLOURS, WALL_COLOURS, back_wall, pick, surround
@@ -46,6 +46,8 @@ def generate(category: str, seed: int, size: str = "real", built_in_seed: int | 
         raise UnknownNameError(f"category: expected one of {', '.join(CATEGORIES)}; got {category!r}")
     if size not in SIZES:
         raise UnknownNameError(f"size: expected one of {', '.join(SIZES)}; got {size!r}")
+    if built_in_seed is not None and size != "real":
+        raise InvalidInputError(f"built_in_seed: only real-size objects are built into a wall, got size {size!r}")
     rng = np.random.default_rng(seed)
     asset = CATEGORIES[key](rng, size=size, **options)
     if size == "tabletop":
