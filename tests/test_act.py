@@ -15,7 +15,7 @@ from siam.act import ProposeConfig, Proposer, estimate_normals
 from siam.act.prior import PriorOutput
 from siam.capture import read_capture, read_frame_file, write_frame
 from siam.cli import main
-from siam.errors import InvalidInputError, NotVisibleError
+from siam.errors import InvalidInputError, NothingLikelyMovableError, NotVisibleError
 from siam.perceive.cloud import CloudConfig
 from siam.pipeline import SimulateConfig, propose_on_frame, simulate
 from siam.types import GraspSource, PointCloud
@@ -157,18 +157,20 @@ class _SpeckledPrior:
                            joint_type=np.tile([0.0, 1.0, 0.0], (len(points), 1)), direction=normals.copy())
 
 
-def test_no_point_likely_movable_with_its_neighbours_is_named_as_such():
+def test_no_point_likely_movable_with_its_neighbours_is_nothing_likely_movable():
     """The best point passes the movable-part threshold but no point's neighbourhood does: the
-    error says that, not that no approach was free."""
+    view is as unsure as one with no likely point (the robot may still act on the likeliest side
+    with the threshold dropped), and the error says so, not that no approach was free."""
     pts = _grid_front(-0.25, 0.25)
     cloud = PointCloud(points=pts, colors=np.full((len(pts), 3), 0.5))
     T = np.eye(4)
     T[:3, 3] = [1.2, 0.0, 0.45]
     proposer = Proposer("learned")
     proposer.prior = _SpeckledPrior()
-    with pytest.raises(NotVisibleError, match="nearest points all reach the movable-part threshold") as exc:
+    with pytest.raises(NothingLikelyMovableError, match="8 nearest points all reach a movable-part probability") as exc:
         proposer.candidates(cloud, cloud, T)
-    assert "free approach" not in str(exc.value)
+    assert "free approach" not in str(exc.value) and exc.value.best == pytest.approx(0.1)
+    assert len(proposer.with_config(min_movable=0.0).candidates(cloud, cloud, T)) >= 1
 
 
 def test_no_movable_part_in_view_is_a_named_error(small_capture):

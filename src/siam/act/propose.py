@@ -27,8 +27,6 @@ DEFAULT_PRIOR_WEIGHTS = Path(__file__).resolve().parents[1] / "weights" / "prior
 METHODS = ("learned", "heuristic", "random")
 Method = Literal["learned", "heuristic", "random"]
 BOUNDARY_NEIGHBOURS = 8
-_UNSCORED = {"learned": f" (for the learned prior: none whose {BOUNDARY_NEIGHBOURS} nearest points all reach the movable-part "
-                        "threshold, min_movable; the part, if any, shows too few points in this view)"}
 _SOURCE = {"learned": GraspSource.LEARNED, "heuristic": GraspSource.HEURISTIC, "random": GraspSource.RANDOM}
 
 
@@ -169,6 +167,12 @@ class Proposer:
         # 2,048 points lie centimetres apart, may belong to the frame beside it.
         _, nb = cKDTree(cloud.points).query(cloud.points, k=min(BOUNDARY_NEIGHBOURS, len(cloud.points)))
         inner = out.movable[nb].min(axis=1)
+        surest = float(inner[facing].max())
+        if surest < cfg.min_movable:  # likely points, but each beside unlikely ones: as unsure as none
+            raise NothingLikelyMovableError(
+                f"the interaction prior sees no movable part in view: no point facing the camera whose "
+                f"{BOUNDARY_NEIGHBOURS} nearest points all reach a movable-part probability of {cfg.min_movable:.2f} "
+                f"(the best reach {surest:.2f}; its best single point {best:.2f})", surest)
         score = np.where(inner >= cfg.min_movable, inner * out.grasp, 0.0)
         return score, out.direction, out.movable, names
 
@@ -184,7 +188,7 @@ class Proposer:
         order = [i for i in np.argsort(-score, kind="stable") if facing[i] and score[i] > 0 and not low[i]]
         if not order:
             raise NotVisibleError(f"{self.method} proposer: no point facing the camera, {self.cfg.min_height_m * 100:.0f} cm "
-                                  f"or more above the floor, scores as a grasp{_UNSCORED.get(self.method, '')}")
+                                  f"or more above the floor, scores as a grasp")
         chosen: list[Candidate] = []
         for i in order:
             if len(chosen) == self.cfg.top_k:
