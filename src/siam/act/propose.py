@@ -167,12 +167,12 @@ class Proposer:
         # 2,048 points lie centimetres apart, may belong to the frame beside it.
         _, nb = cKDTree(cloud.points).query(cloud.points, k=min(BOUNDARY_NEIGHBOURS, len(cloud.points)))
         inner = out.movable[nb].min(axis=1)
-        surest = float(inner[facing].max())
+        surest = float(inner[facing].max()) if facing.any() else 0.0
         if surest < cfg.min_movable:  # likely points, but each beside unlikely ones: as unsure as none
             raise NothingLikelyMovableError(
                 f"the interaction prior sees no movable part in view: no point facing the camera whose "
                 f"{BOUNDARY_NEIGHBOURS} nearest points all reach a movable-part probability of {cfg.min_movable:.2f} "
-                f"(the best reach {surest:.2f}; its best single point {best:.2f})", surest)
+                f"(the surest neighbourhood reaches {surest:.2f}, the surest point {best:.2f})", surest)
         score = np.where(inner >= cfg.min_movable, inner * out.grasp, 0.0)
         return score, out.direction, out.movable, names
 
