@@ -90,6 +90,8 @@ class GenerateConfig:
 
     def __post_init__(self) -> None:
         check_config(self)
+        if self.split != "prior" and self.built_in_share:
+            raise InvalidInputError(f"--built-in-share: only for --split prior, got --split {self.split}")
 
 
 def _place_camera(scene, T_world_cam: np.ndarray) -> None:
@@ -264,8 +266,6 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
 
 def _built_in(cfg: GenerateConfig) -> tuple[float, ...]:
     """The prior job's extra argument (the share built into a wall); none for pairs."""
-    if cfg.split != "prior" and cfg.built_in_share:
-        raise InvalidInputError(f"--built-in-share: only for --split prior, got --split {cfg.split}")
     return (cfg.built_in_share,) if cfg.split == "prior" else ()
 
 
