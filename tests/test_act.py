@@ -315,6 +315,18 @@ def test_prior_views_do_not_depend_on_the_workers_and_train(tmp_path):
     assert held >= 1 and recipe["views"] + held == 9
     assert 0.0 <= recipe["held_out"][-1]["val_movable_auc"] <= 1.0
     assert Proposer("learned", ProposeConfig(weights=out)).prior is not None
+    # Two datasets train together when their objects differ; the recipe makes both.
+    with pytest.raises(InvalidInputError, match=r"later share 2 objects \(seeds 1-2\)"):
+        train_prior(PriorTrainConfig(data=(one, later), out=tmp_path / "w" / "both.pt", iterations=2, batch=2))
+    assert not (tmp_path / "w" / "both.pt").exists()
+    far = generate_pairs(replace(small, out=tmp_path / "far", n=3, first_object=10))
+    both = train_prior(PriorTrainConfig(data=(one, far), out=tmp_path / "w" / "both.pt", iterations=20, batch=2,
+                                        threads=1))
+    recipe = json.loads(both.with_suffix(".json").read_text())
+    assert recipe["views"] + recipe["held_out"][-1]["val_views"] == 12
+    assert recipe["command"].count("siam generate --split prior") == 2
+    assert f"--first-object 10 --out {far}" in recipe["command"] and f"--data {one} {far}" in recipe["command"]
+    assert len(recipe["data_config"]) == 2
 
 
 def test_held_out_objects_and_recolouring():

@@ -39,8 +39,9 @@ class PriorTrainConfig:
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"batch", "iterations", "lr", "threads"})
     SHARES: ClassVar[frozenset[str]] = frozenset({"val_share"})
 
-    data: Path
-    """Folder written by ``siam generate --split prior`` (views.npz)."""
+    data: tuple[Path, ...]
+    """Folders written by ``siam generate --split prior`` (views.npz), one or more: their views are
+    trained on together (their objects must differ)."""
     out: Path = Path("runs/weights/prior.pt")
     """Weights file to write (and its recipe, ``<out>.json``); the shipped weights are replaced only
     when named here, with ``--overwrite``."""
@@ -66,7 +67,11 @@ class PriorTrainConfig:
     command that made them."""
 
     def __post_init__(self) -> None:
+        if isinstance(self.data, (str, Path)):  # one folder, from Python
+            object.__setattr__(self, "data", (Path(self.data),))
         check_config(self)
+        if not self.data:
+            raise InvalidInputError("--data: expected at least one folder written by `siam generate --split prior`")
         if self.val_every < 0:
             raise InvalidInputError(f"--val-every: expected >= 0, got {self.val_every}")
 
@@ -87,6 +92,21 @@ def load_views(folder: Path) -> dict[str, np.ndarray]:
     points = data["points"].astype(np.float64)
     data["normals"] = np.stack([estimate_normals(p, e) for p, e in zip(points, data["eye"].astype(np.float64))])
     return data
+
+
+def load_datasets(folders: tuple[Path, ...]) -> dict[str, np.ndarray]:
+    """The views of one or more prior datasets, concatenated; two that share an object (a seed)
+    are an error, since a held-out object would then be trained on."""
+    parts = [load_views(f) for f in folders]
+    for i, a in enumerate(parts):
+        for f, b in zip(folders[i + 1:], parts[i + 1:]):
+            if "seed" in a and "seed" in b and np.intersect1d(a["seed"], b["seed"]).size:
+                shared = np.intersect1d(a["seed"], b["seed"])
+                raise InvalidInputError(f"--data: {folders[i]} and {f} share {shared.size} objects (seeds "
+                                        f"{shared.min()}-{shared.max()}); expected datasets of different objects "
+                                        "(`siam generate --first-object`)")
+    keys = set.intersection(*(set(p) for p in parts))
+    return {k: np.concatenate([p[k] for p in parts]) for k in sorted(keys)}
 
 
 def split_objects(seeds: np.ndarray, share: float) -> np.ndarray:
@@ -178,11 +198,11 @@ def train_prior(cfg: PriorTrainConfig) -> Path:
     existing = [p for p in (out, out.with_suffix(".json")) if p.exists()]
     if existing and not cfg.overwrite:
         raise InvalidInputError(f"--out {out}: {existing[0]} exists; pass --overwrite to replace it")
-    data = load_views(cfg.data)
+    data = load_datasets(cfg.data)
     held = split_objects(data["seed"], cfg.val_share) if "seed" in data else np.zeros(len(data["points"]), bool)
     train_idx, val_idx = np.nonzero(~held)[0], np.nonzero(held)[0]
     if len(train_idx) < cfg.batch:
-        raise InvalidInputError(f"{cfg.data}: {len(train_idx)} training views after holding out --val-share "
+        raise InvalidInputError(f"--data {' '.join(map(str, cfg.data))}: {len(train_idx)} training views after holding out --val-share "
                                 f"{cfg.val_share}; expected at least --batch {cfg.batch}")
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
@@ -233,17 +253,31 @@ def _write_recipe(cfg: PriorTrainConfig, out: Path, n: int, seconds: float, log:
                   held_out: list[dict]) -> None:
     """``<out>.json``: the command that reproduces the weights, the data's config, the loss log and
     the held-out scores."""
-    data_config = Path(cfg.data) / "config.json"
-    data_doc = json.loads(data_config.read_text()) if data_config.is_file() else None
-    data_cfg = (data_doc or {}).get("config", {})
-    flags = generate_flags({"size": "real", **data_cfg})
-    command = (f"siam generate --split prior --n {data_cfg.get('n', n)}{' ' + flags if flags else ''} "
-               f"--out {cfg.data} && siam train prior --data {cfg.data} --out {cfg.out} --iterations {cfg.iterations} "
-               f"--batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed} --val-share {cfg.val_share}"
-               + (f" --init {cfg.init}" if cfg.init else "") + (" --overwrite" if cfg.overwrite else ""))
+    docs = [_data_doc(folder) for folder in cfg.data]
+    generate = " && ".join(_generate_command(folder, doc, n if len(cfg.data) == 1 else None)
+                           for folder, doc in zip(cfg.data, docs))
+    command = (f"{generate} && siam train prior --data {' '.join(map(str, cfg.data))} --out {cfg.out} "
+               f"--iterations {cfg.iterations} --batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed} "
+               f"--val-share {cfg.val_share}" + (f" --init {cfg.init}" if cfg.init else "")
+               + (" --overwrite" if cfg.overwrite else ""))
     init_recipe = Path(cfg.init).with_suffix(".json") if cfg.init is not None else None
     if init_recipe is not None and init_recipe.is_file():
         command = f"{json.loads(init_recipe.read_text())['command']} && {command}"
-    write_json(out.with_suffix(".json"), {"command": command, "views": n, "data_config": data_doc,
+    write_json(out.with_suffix(".json"), {"command": command, "views": n,
+                                          "data_config": docs[0] if len(docs) == 1 else docs,
                                           "iterations": cfg.iterations, "train_seconds": round(seconds, 1),
                                           "threads": cfg.threads, "log": log, "held_out": held_out})
+
+
+def _data_doc(folder: Path) -> dict | None:
+    """A dataset's ``config.json`` (None when it has none)."""
+    path = Path(folder) / "config.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _generate_command(folder: Path, doc: dict | None, n_views: int | None) -> str:
+    """The ``siam generate`` command that made the dataset in ``folder``."""
+    data_cfg = (doc or {}).get("config", {})
+    flags = generate_flags({"size": "real", **data_cfg})
+    n = data_cfg.get("n", n_views if n_views is not None else "N")
+    return f"siam generate --split prior --n {n}{' ' + flags if flags else ''} --out {folder}"
