@@ -96,17 +96,28 @@ def load_views(folder: Path) -> dict[str, np.ndarray]:
 
 def load_datasets(folders: tuple[Path, ...]) -> dict[str, np.ndarray]:
     """The views of one or more prior datasets, concatenated; two that share an object (a seed)
-    are an error, since a held-out object would then be trained on."""
-    parts = [load_views(f) for f in folders]
-    for i, a in enumerate(parts):
-        for f, b in zip(folders[i + 1:], parts[i + 1:]):
-            if "seed" in a and "seed" in b and np.intersect1d(a["seed"], b["seed"]).size:
-                shared = np.intersect1d(a["seed"], b["seed"])
+    are an error, since a held-out object would then be trained on (checked before any view is
+    read in full)."""
+    seeds = [_seeds(f) for f in folders]
+    for i, a in enumerate(seeds):
+        for f, b in zip(folders[i + 1:], seeds[i + 1:]):
+            shared = np.intersect1d(a, b)
+            if shared.size:
                 raise InvalidInputError(f"--data: {folders[i]} and {f} share {shared.size} objects (seeds "
                                         f"{shared.min()}-{shared.max()}); expected datasets of different objects "
                                         "(`siam generate --first-object`)")
+    parts = [load_views(f) for f in folders]
     keys = set.intersection(*(set(p) for p in parts))
     return {k: np.concatenate([p[k] for p in parts]) for k in sorted(keys)}
+
+
+def _seeds(folder: Path) -> np.ndarray:
+    """The object seeds of a dataset's views (none when it records none)."""
+    path = Path(folder) / "views.npz"
+    if not path.is_file():
+        return np.zeros(0, np.int64)  # load_views names the missing file
+    with np.load(path) as z:
+        return z["seed"] if "seed" in z.files else np.zeros(0, np.int64)
 
 
 def split_objects(seeds: np.ndarray, share: float) -> np.ndarray:
