@@ -146,8 +146,11 @@ def test_a_lid_and_a_drop_down_door_stay_in_view_as_they_open(tmp_path):
 def test_a_heavy_door_pulled_open_is_still_open_in_the_post_frame(tmp_path):
     """The arm stops a full-size door it pulled open (at least 25% of its range); held until still
     before letting go, the door does not spring back off the gripper and swing shut before the
-    post frame (this door did: 3% of its range observed; two of six doors, seeds 0-5)."""
-    r = simulate(SimulateConfig(out=tmp_path / "cap", category="door", seed=1, views=0))
+    post frame (this door did: 3% of its range observed; two of six doors, seeds 0-5). The oracle
+    grasps its handle, so that what the interaction prior proposes does not decide what this tests
+    (with the weights shipped on 2026-12-24, eleventh session, all three grasps hold the static
+    wall and frame of this door)."""
+    r = simulate(SimulateConfig(out=tmp_path / "cap", category="door", seed=1, views=0, grasp="oracle"))
     assert r.moved and r.moved_fraction >= 0.2
 
 
