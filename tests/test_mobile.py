@@ -2,6 +2,7 @@
 
 import json
 import tempfile
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -257,3 +258,40 @@ def test_a_grasp_seen_from_another_side_is_acted_on_from_the_side_it_faces(monke
     assert out[2] == "facing" and looked == [[0.0, 1.0, 0.0]]
     seen = (T_cam, np.zeros(6), "head-on", SimpleNamespace(score=0.7, approach=np.array([-1.0, 0.0, 0.0])))
     assert interaction._facing(run, None, None, lambda *a, **k: None, None, None, None, view, [], (), seen)[2] == "head-on"
+
+
+def test_no_side_sure_the_robot_goes_back_to_the_surest_then_the_next(monkeypatch):
+    """No side offered a sure proposal: the robot looks again from the surest side (0.55); when
+    that fresh frame no longer offers a grasp, from the next surest (0.5), and acts from there. A
+    side that fails on its second look is recorded with why, and none left is None, each reason
+    kept (the error then names them, not an unreachable viewpoint)."""
+    from types import SimpleNamespace
+
+    from siam.sim import interaction
+
+    def side_of(az):
+        return np.array([np.cos(np.radians(az)), np.sin(np.radians(az)), 0.0])
+
+    looked = []
+
+    def look(side, offers=(-45.0,)):
+        az = float(np.round(np.degrees(np.arctan2(side[1], side[0]))))
+        looked.append(az)
+        if az in offers:
+            return np.eye(4), np.zeros(6), az, SimpleNamespace(score=0.5, approach=-side)
+        return "no candidate grasp facing the camera has a free approach"
+
+    box = SimpleNamespace(center=np.zeros(3))
+    monkeypatch.setattr(interaction.placement, "side_toward", lambda center, start, az: side_of(az))
+    run = SimpleNamespace(ik=SimpleNamespace(base_q=np.zeros(4)))
+    placements, left, sides = [], [], []
+    unsure = [(0.5, -45.0), (0.55, 45.0), (0.3, 90.0)]
+    out = interaction._back_to_unsure(look, run, placements, left, unsure, box, np.zeros(2), sides)
+    assert out[2] == -45.0 and looked == [45.0, -45.0]
+    assert [p.get("why") for p in placements] == ["the surest proposal of all sides", "the next surest proposal (2 of 3)"]
+    assert "left" in placements[0] and left == ["side +45 deg, looked at again: no candidate grasp facing the camera "
+                                                "has a free approach"]
+    looked.clear()
+    left.clear()
+    assert interaction._back_to_unsure(partial(look, offers=()), run, [], left, unsure, box, np.zeros(2), sides) is None
+    assert looked == [45.0, -45.0, 90.0] and len(left) == 3

@@ -693,18 +693,9 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
         final = _face_the_grasp(seen, side, look, run, placements, left, azimuth)
         if final is not None:
             return final
-    if unsure:  # back to the side whose proposal was surest
-        azimuth = max(unsure)[1]
-        sides[:] = _other_sides([u for u in unsure if u[1] != azimuth], (), box, start_xy)
-        side = placement.side_toward(box.center, start_xy, azimuth)
-        seen = look(side)
-        if not isinstance(seen, str):
-            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, score=seen[3].score,
-                                                why="the surest proposal of all sides",
-                                                eye=np.round(seen[0][:3, 3], 4).tolist()))
-            final = _face_the_grasp(seen, side, look, run, placements, left, azimuth)
-            if final is not None:
-                return final
+    final = _back_to_unsure(look, run, placements, left, unsure, box, start_xy, sides)
+    if final is not None:
+        return final
     if unlikely:  # no side shows a likely movable part: act on the likeliest one there is
         best, azimuth = max(unlikely)
         seen = look(placement.side_toward(box.center, start_xy, azimuth), grasp_fn=partial(grasp_fn, min_movable=0.0))
@@ -716,6 +707,28 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
             return seen
         left.append(f"side {azimuth:+.0f} deg, the likeliest: {seen}")
     _no_observation(scene, box, left)
+
+
+def _back_to_unsure(look, run: _Runner, placements: list[dict], left: list[str], unsure: list[tuple[float, float]],
+                    box: _ObjectBox, start_xy: np.ndarray, sides: list):
+    """No side offered a sure proposal: look again from the side whose proposal was surest and act
+    from there (facing its grasp); when that fresh frame no longer offers one, the next surest
+    side, and so on. The view to act from, or None (why each side failed is in ``left``)."""
+    for rank, (_, azimuth) in enumerate(sorted(unsure, reverse=True)):
+        sides[:] = _other_sides([u for u in unsure if u[1] != azimuth], (), box, start_xy)
+        side = placement.side_toward(box.center, start_xy, azimuth)
+        why = "the surest proposal of all sides" if rank == 0 else f"the next surest proposal ({rank + 1} of {len(unsure)})"
+        seen = look(side)
+        if isinstance(seen, str):
+            left.append(f"side {azimuth:+.0f} deg, looked at again: {seen}")
+            placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, why=why, left=seen))
+            continue
+        placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, score=seen[3].score,
+                                            why=why, eye=np.round(seen[0][:3, 3], 4).tolist()))
+        final = _face_the_grasp(seen, side, look, run, placements, left, azimuth)
+        if final is not None:
+            return final
+    return None
 
 
 def _other_sides(unsure: list[tuple[float, float]], unseen, box: _ObjectBox, start_xy: np.ndarray) -> list:
