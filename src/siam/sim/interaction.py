@@ -658,9 +658,9 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
     """Drive to viewpoints around the object, nearest side first, until the grasp proposer finds
     a movable part to act on in the view, with a score of at least ``CONFIDENT_SCORE`` (a less
     sure one is kept while the other sides are tried, and the surest view is taken again at the
-    end); then, when the proposed grasp faces away from that view by more than
-    ``FACE_GRASP_DEG``, look again from the side it faces. The recording starts at the last
-    view's pre frame, which the grasp is proposed from.
+    end, the next surest when that one no longer offers a grasp); then, when the proposed grasp
+    faces away from that view by more than ``FACE_GRASP_DEG``, look again from the side it faces.
+    The recording starts at the last view's pre frame, which the grasp is proposed from.
 
     ``sides`` receives the other sides to look from later, (score, azimuth, unit side), best
     first: those whose proposal was less sure (its score), then those not looked from (score -1).
