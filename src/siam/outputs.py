@@ -99,6 +99,20 @@ def generate_flags(data_config: dict) -> str:
     return " ".join(flags)
 
 
+def dataset_config(folder: Path) -> dict | None:
+    """A generated dataset's ``config.json`` (None when it has none), for a training recipe."""
+    path = Path(folder) / "config.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def after_init_recipe(command: str, init: Path | None) -> str:
+    """``command`` preceded by the recipe of the ``--init`` weights it starts from, when they have one."""
+    recipe = Path(init).with_suffix(".json") if init is not None else None
+    if recipe is not None and recipe.is_file():
+        return f"{json.loads(recipe.read_text())['command']} && {command}"
+    return command
+
+
 def write_config(folder: Path, config, seed: int | None) -> None:
     """``config.json`` next to every result: resolved config, seed, git commit."""
     doc = {"config": _jsonable(config), "config_type": type(config).__name__, "seed": seed, "git_commit": git_commit(),

@@ -11,7 +11,6 @@ proposer uses the network: is the best-scored point facing the camera on a movab
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,7 +26,7 @@ from siam.act.prior import Prior, PriorNet, PriorNetConfig, estimate_normals, pr
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.geometry import rotation_about
-from siam.outputs import generate_flags, write_json
+from siam.outputs import after_init_recipe, dataset_config, generate_flags, write_json
 
 FIELDS = ("points", "colors", "eye", "movable", "grasp", "jtype", "direction")
 
@@ -264,26 +263,17 @@ def _write_recipe(cfg: PriorTrainConfig, out: Path, n: int, seconds: float, log:
                   held_out: list[dict]) -> None:
     """``<out>.json``: the command that reproduces the weights, the data's config, the loss log and
     the held-out scores."""
-    docs = [_data_doc(folder) for folder in cfg.data]
+    docs = [dataset_config(folder) for folder in cfg.data]
     generate = " && ".join(_generate_command(folder, doc, n if len(cfg.data) == 1 else None)
                            for folder, doc in zip(cfg.data, docs))
     command = (f"{generate} && siam train prior --data {' '.join(map(str, cfg.data))} --out {cfg.out} "
                f"--iterations {cfg.iterations} --batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed} "
                f"--val-share {cfg.val_share}" + (f" --init {cfg.init}" if cfg.init else "")
                + (" --overwrite" if cfg.overwrite else ""))
-    init_recipe = Path(cfg.init).with_suffix(".json") if cfg.init is not None else None
-    if init_recipe is not None and init_recipe.is_file():
-        command = f"{json.loads(init_recipe.read_text())['command']} && {command}"
-    write_json(out.with_suffix(".json"), {"command": command, "views": n,
+    write_json(out.with_suffix(".json"), {"command": after_init_recipe(command, cfg.init), "views": n,
                                           "data_config": docs[0] if len(docs) == 1 else docs,
                                           "iterations": cfg.iterations, "train_seconds": round(seconds, 1),
                                           "threads": cfg.threads, "log": log, "held_out": held_out})
-
-
-def _data_doc(folder: Path) -> dict | None:
-    """A dataset's ``config.json`` (None when it has none)."""
-    path = Path(folder) / "config.json"
-    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def _generate_command(folder: Path, doc: dict | None, n_views: int | None) -> str:

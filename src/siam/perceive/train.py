@@ -8,7 +8,6 @@ the vertical at random. Score-head training starts once proposals are meaningful
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -21,7 +20,7 @@ from tqdm import tqdm
 from siam.config_check import check_config
 from siam.errors import InvalidInputError
 from siam.geometry import rotation_about
-from siam.outputs import generate_flags, write_json
+from siam.outputs import after_init_recipe, dataset_config, generate_flags, write_json
 from siam.perceive.segment import (
     PointUNet,
     Segmenter,
@@ -242,19 +241,15 @@ def _save(net: PointUNet, seg_cfg: SegmenterConfig, cfg: TrainConfig, out: Path,
 def _write_recipe(cfg: TrainConfig, out: Path, n: int, seconds: float, log: list[dict]) -> None:
     """``<out>.json``: the command that reproduces the weights (from the data's own config, and
     the recipe of ``--init`` weights before it), the data's config and the loss log."""
-    data_config = Path(cfg.data) / "config.json"
-    data_doc = json.loads(data_config.read_text()) if data_config.is_file() else None
+    data_doc = dataset_config(cfg.data)
     data_cfg = (data_doc or {}).get("config", {})
     flags = generate_flags(data_cfg)
     generate = f"siam generate --split {data_cfg.get('split', 'train')} --n {n}{' ' + flags if flags else ''} --out {cfg.data}"
     command = (f"{generate} && siam train segmenter --data {cfg.data} --out {cfg.out} --iterations {cfg.iterations} "
                f"--batch {cfg.batch} --lr {cfg.lr} --seed {cfg.seed}" + (f" --init {cfg.init}" if cfg.init else "")
                + (" --overwrite" if cfg.overwrite else ""))
-    init_recipe = Path(cfg.init).with_suffix(".json") if cfg.init is not None else None
-    if init_recipe is not None and init_recipe.is_file():
-        command = f"{json.loads(init_recipe.read_text())['command']} && {command}"
     write_json(out.with_suffix(".json"), {
-        "command": command, "pairs": n,
+        "command": after_init_recipe(command, cfg.init), "pairs": n,
         "data_config": data_doc,
         "init": str(cfg.init) if cfg.init else None,
         "iterations": cfg.iterations, "train_seconds": round(seconds, 1),
