@@ -295,3 +295,35 @@ def test_no_side_sure_the_robot_goes_back_to_the_surest_then_the_next(monkeypatc
     left.clear()
     assert interaction._back_to_unsure(partial(look, offers=()), run, [], left, unsure, box, np.zeros(2), sides) is None
     assert looked == [45.0, -45.0, 90.0] and len(left) == 3
+
+
+def test_with_the_survey_the_robot_looks_from_every_side_and_acts_from_the_surest(tmp_path):
+    """Every side offers a sure grasp (score 0.6 or more), surer the nearer the camera stands to
+    the refrigerator's front (+x). Without the survey the robot acts from the first side that
+    offers one; with it, it looks from every side, takes the surest view again and acts from
+    there; either way the door opens."""
+    from dataclasses import replace
+
+    asset = generate("refrigerator", 4)
+    urdf = write_urdf(asset, Path(tempfile.mkdtemp(dir=tmp_path)))
+    T = np.eye(4)
+    T[:3, 3] = [2.2, 0.0, 0.0]  # its doors face away (+x)
+    runs = {}
+    for survey in (False, True):
+        scene = build_scene(T, K_SMALL, urdf=urdf, object_name=asset.name)
+        rng = np.random.default_rng(0)
+
+        def surer_in_front(s, pre, rigid=(), min_movable=None):
+            grasp = handle_grasp(s, asset, pre, rng)
+            return replace(grasp, score=0.6 + 0.3 * float(np.clip(pre.T_world_cam[0, 3] / 5.0, 0.0, 1.0)))
+
+        result, _ = run_interaction(scene, surer_in_front, InteractionConfig(survey=survey), rng, Recording(views=0))
+        assert result.moved, result.reason
+        runs[survey] = [p for p in result.placements if p["phase"] == "observe"]
+    first, looked = runs[False], runs[True]
+    assert not any(p.get("why") == "the surest proposal of all sides" for p in first)
+    assert len([p for p in first if "score" in p]) == 1  # it acted from the first side offering a grasp
+    offered = [p for p in looked if "score" in p and "why" not in p]
+    surest = [p for p in looked if p.get("why") == "the surest proposal of all sides"]
+    assert len(offered) >= 4 and len(surest) == 1 and surest[0] is looked[-1]
+    assert surest[0]["eye"][0] > max(p["eye"][0] for p in offered) - 0.05  # back at the side nearest the front

@@ -38,7 +38,16 @@ from siam.outputs import (
     write_json,
     write_marker,
 )
-from siam.pipeline import ModelConfig, SimulateConfig, StageConfigs, model, sensor_problems, simulate, stage_configs
+from siam.pipeline import (
+    InteractionConfig,
+    ModelConfig,
+    SimulateConfig,
+    StageConfigs,
+    model,
+    sensor_problems,
+    simulate,
+    stage_configs,
+)
 from siam.tasks import RunSummary, Task, default_workers, run_tasks
 
 TEST_SEED_BASE = 1_000_000  # test seeds: disjoint from training seeds, which start at 0
@@ -87,6 +96,9 @@ class BenchConfig(StageConfigs):
     """Procedural objects at real dimensions, or at the tabletop size of earlier versions."""
     robot: Literal["mobile", "fixed"] = "mobile"
     """The xArm6 on a mobile base, or fixed on the floor (with tabletop objects: the earlier world)."""
+    survey: bool = False
+    """The mobile robot looks from every side before its first grasp (``siam simulate
+    --interaction.survey``)."""
     grasp: str = "learned"
     """Who decides where to grasp: learned (the interaction prior), heuristic, random or oracle;
     several, comma-separated (``learned,heuristic,random,oracle``), run one after another into
@@ -349,7 +361,8 @@ def _simulation_row(cfg: BenchConfig, dst: Path, job: _Job) -> dict:
         else:
             r = simulate(SimulateConfig(out=dst, seed=seed, depth_noise=cfg.depth_noise, noise=cfg.noise,
                                         pose_error=cfg.pose_error, overwrite=True, size=cfg.size, robot=cfg.robot,
-                                        grasp=cfg.grasp, **job.source))
+                                        grasp=cfg.grasp, interaction=InteractionConfig(survey=cfg.survey),
+                                        **job.source))
             row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
                    "reason": r.reason, "error": None}
         row["attempts"] = len(json.loads((dst / "capture.json").read_text()).get("attempts", [])) or 1

@@ -39,7 +39,10 @@ NO_VIEW = "no viewpoint the arm reaches sees the object whole"
 FACE_GRASP_DEG = 30.0  # look again, facing the grasp, when the first view is further off it
 CONFIDENT_SCORE = 0.6
 """A proposal scoring less (the learned prior's movable-times-graspable probability) makes the
-robot look from the other sides too and act from the surest view; the oracle's score is 1."""
+robot look from the other sides too and act from the surest view: at the start without
+``InteractionConfig.survey``, and after a failed grasp."""
+CERTAIN_SCORE = 1.0
+"""A proposal this sure (the oracle's) ends the survey of the sides: no side can be surer."""
 STILL_DEPTH_M = 0.005  # a pixel whose depth changed more than this between two looks moved
 STILL_SHARE = 0.002  # the scene is still when fewer pixels than this share moved
 HELD_STILL_M = 0.001  # the held point is still when it moved less than this in 0.1 s
@@ -82,6 +85,13 @@ class InteractionConfig:
     door grasped beside its hinge swings while the held point travels millimetres) ..."""
     seen_motion_share: float = 0.01
     """... this share of the pixels with depth in both images."""
+    survey: bool = False
+    """A mobile robot looks from every side it reaches before its first grasp and acts from the
+    surest proposal of all (seen from behind, a cabinet's top looks like a box's lid); off, it
+    acts from the first side whose proposal scores at least 0.6 (``CONFIDENT_SCORE``), the sides facing
+    where it starts first. On, the first grasp succeeds more often on objects turned away from
+    the robot, and on the others the surest of more proposals is more often a wrong one
+    (docs/benchmarks.md, 2026-12-24, twelfth session)."""
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"control_hz", "max_attempts", "min_held_motion_m", "pull_speed",
                                                     "pull_timeout", "seen_motion_m"})
@@ -401,7 +411,7 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     """
     ik_check = partial(_camera_ik, run)
     placements: list[dict] = []
-    view = _first_view(run, renderer, scene, grasp_fn, ik_check, rng, rec, placements)
+    view = _first_view(run, renderer, scene, grasp_fn, ik_check, rng, rec, placements, cfg.survey)
     attempts, tried = _attempts(run, renderer, scene, grasp_fn, ik_check, cfg, rng, rec, view, placements)
     d = scene.data
     if scene.arm.mobile:
@@ -442,14 +452,14 @@ class _View:
 
 
 def _first_view(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
-                placements: list[dict]) -> _View:
+                placements: list[dict], survey: bool) -> _View:
     footprint = box = None
     sides: list[tuple] = []
     if scene.arm.mobile:
         vertices = np.vstack([m.vertices for m in scene.part_meshes().values()])
         footprint, box = placement.Footprint(vertices), _object_box(scene, vertices)
         T_cam, q, pre, grasp = _observe_mobile(run, renderer, scene, grasp_fn, ik_check, rng, rec, footprint, box,
-                                               placements, sides)
+                                               placements, sides, survey)
     else:
         T_cam, q = _go_to_observation(run, scene, ik_check)
         pre = renderer.render(0.0, rng, rec.noise, rec.pose)
@@ -654,13 +664,16 @@ def _placement_record(phase: str, base_q: np.ndarray, **extra) -> dict:
 
 
 def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
-                    footprint: placement.Footprint, box: _ObjectBox, placements: list[dict], sides: list):
-    """Drive to viewpoints around the object, nearest side first, until the grasp proposer finds
-    a movable part to act on in the view, with a score of at least ``CONFIDENT_SCORE`` (a less
-    sure one is kept while the other sides are tried, and the surest view is taken again at the
-    end, the next surest when that one no longer offers a grasp); then, when the proposed grasp
-    faces away from that view by more than ``FACE_GRASP_DEG``, look again from the side it faces.
-    The recording starts at the last view's pre frame, which the grasp is proposed from.
+                    footprint: placement.Footprint, box: _ObjectBox, placements: list[dict], sides: list,
+                    survey: bool):
+    """Drive to viewpoints around the object, nearest side first: with ``survey``, to every side
+    (unless one offers a certain proposal, ``CERTAIN_SCORE``), and take the surest view again;
+    without, until the grasp proposer finds a movable part to act on in the view with a score of
+    at least ``CONFIDENT_SCORE`` (a less sure one is kept while the other sides are tried, and the
+    surest view is taken again at the end, the next surest when that one no longer offers a
+    grasp). Then, when the proposed grasp faces away from that view by more than
+    ``FACE_GRASP_DEG``, look again from the side it faces. The recording starts at the last
+    view's pre frame, which the grasp is proposed from.
 
     ``sides`` receives the other sides to look from later, (score, azimuth, unit side), best
     first: those whose proposal was less sure (its score), then those not looked from (score -1).
@@ -675,6 +688,7 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
     look = partial(_look_from, run, renderer, scene, box, footprint=footprint, ik_check=ik_check, grasp_fn=grasp_fn,
                    rng=rng, rec=rec)
     left, unsure, unlikely = [], [], []
+    enough = CERTAIN_SCORE if survey else CONFIDENT_SCORE
     for n, azimuth in enumerate(placement.VIEW_AZIMUTHS_DEG):
         side = placement.side_toward(box.center, start_xy, azimuth)
         sides[:] = _other_sides(unsure, placement.VIEW_AZIMUTHS_DEG[n + 1:], box, start_xy)
@@ -687,7 +701,7 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
             continue
         placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, score=seen[3].score,
                                             eye=np.round(seen[0][:3, 3], 4).tolist()))
-        if seen[3].score < CONFIDENT_SCORE:
+        if seen[3].score < enough:
             unsure.append((seen[3].score, azimuth))
             continue
         final = _face_the_grasp(seen, side, look, run, placements, left, azimuth)
@@ -711,9 +725,10 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
 
 def _back_to_unsure(look, run: _Runner, placements: list[dict], left: list[str], unsure: list[tuple[float, float]],
                     box: _ObjectBox, start_xy: np.ndarray, sides: list):
-    """No side offered a sure proposal: look again from the side whose proposal was surest and act
-    from there (facing its grasp); when that fresh frame no longer offers one, the next surest
-    side, and so on. The view to act from, or None (why each side failed is in ``left``)."""
+    """No side offered a sure proposal, or the robot looked from every side: look again from the
+    side whose proposal was surest and act from there (facing its grasp); when that fresh frame
+    no longer offers one, the next surest side, and so on. The view to act from, or None (why
+    each side failed is in ``left``)."""
     for rank, (_, azimuth) in enumerate(sorted(unsure, reverse=True)):
         sides[:] = _other_sides([u for u in unsure if u[1] != azimuth], (), box, start_xy)
         side = placement.side_toward(box.center, start_xy, azimuth)
