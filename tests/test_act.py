@@ -173,6 +173,63 @@ def test_no_point_likely_movable_with_its_neighbours_is_nothing_likely_movable()
     assert len(proposer.with_config(min_movable=0.0).candidates(cloud, cloud, T)) >= 1
 
 
+class _FlatPrior:
+    """The interaction prior's outputs fixed for a test: every point equally likely movable."""
+
+    def __init__(self, movable: float) -> None:
+        self.movable = movable
+
+    def predict(self, points, colors, normals, eye, floor_z):
+        return PriorOutput(movable=np.full(len(points), self.movable), grasp=np.full(len(points), 0.9),
+                           joint_type=np.tile([0.0, 1.0, 0.0], (len(points), 1)), direction=normals.copy())
+
+
+def test_what_other_views_made_of_a_surface_is_averaged_in():
+    """A front the prior finds likely movable (0.7) from one side and unlikely (0.1) from another:
+    averaged, no point reaches 0.5 and the view offers nothing likely; the error says the earlier
+    view was counted. A point the other view saw on a surface turned the other way, or farther
+    than ``other_views_m``, keeps its own probability, and with ``other_views_m`` 0 each view
+    stands alone."""
+    from siam.act.propose import mean_over_views
+
+    pts = _grid_front(-0.25, 0.25)
+    cloud = PointCloud(points=pts, colors=np.full((len(pts), 3), 0.5))
+    T_front, T_side = np.eye(4), np.eye(4)
+    T_front[:3, 3], T_side[:3, 3] = [1.2, 0.0, 0.45], [1.0, 0.8, 0.45]
+    proposer = Proposer("learned", ProposeConfig(other_views_m=0.03))
+    proposer.prior = _FlatPrior(0.1)
+    other = proposer.opinion(cloud, T_side)
+    assert len(other.points) == len(pts) and np.allclose(other.movable, 0.1) and np.all(other.normals[:, 0] > 0.99)
+    proposer.prior = _FlatPrior(0.7)
+    assert proposer.candidates(cloud, cloud, T_front)[0].score == pytest.approx(0.7 * 0.9)
+    with pytest.raises(NothingLikelyMovableError, match="averaged with 1 earlier view"):
+        proposer.candidates(cloud, cloud, T_front, others=(other,))
+    assert proposer.with_config(other_views_m=0.0).candidates(cloud, cloud, T_front, others=(other,))
+    n = estimate_normals(pts, T_front[:3, 3])
+    mean = mean_over_views(pts, n, np.full(len(pts), 0.7), (other,), 0.03)
+    assert np.allclose(mean, 0.4)
+    flipped = siam.act.ViewOpinion(other.points, -other.normals, other.movable)
+    assert np.allclose(mean_over_views(pts, n, np.full(len(pts), 0.7), (flipped,), 0.03), 0.7)
+    far = siam.act.ViewOpinion(other.points + [0.05, 0.0, 0.0], other.normals, other.movable)
+    assert np.allclose(mean_over_views(pts, n, np.full(len(pts), 0.7), (far,), 0.03), 0.7)
+
+
+def test_the_robot_averages_in_what_it_made_of_its_earlier_frames(small_capture, tmp_path):
+    """The robot's proposer keeps what the prior made of every frame it was given, a frame that
+    offered nothing included, and averages the earlier ones into the next frame's proposals."""
+    from siam.pipeline import _opinions_besides
+
+    pre = read_capture(small_capture.capture_dir).pre
+    again = replace(pre)
+    proposer, opinions = Proposer("learned", ProposeConfig(other_views_m=0.03)), []
+    assert _opinions_besides(opinions, proposer, pre) == () and len(opinions) == 1
+    assert _opinions_besides(opinions, proposer, pre) == () and len(opinions) == 1
+    others = _opinions_besides(opinions, proposer, again)
+    assert len(others) == 1 and len(opinions) == 2 and np.allclose(others[0].movable, opinions[0][1].movable)
+    assert _opinions_besides([], Proposer("heuristic"), pre) == ()
+    assert _opinions_besides([], proposer.with_config(other_views_m=0.0), pre) == ()
+
+
 def test_no_movable_part_in_view_is_a_named_error(small_capture):
     cap = read_capture(small_capture.capture_dir)
     strict = Proposer("learned", ProposeConfig(min_movable=1.0))

@@ -330,9 +330,10 @@ def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
     and it moved neither way; the faces they lie on are ruled out (the candidates are proposed again
     when it grows). ``min_movable`` replaces the proposer's threshold for that frame from then on
     (the robot that found no likely movable part on any side, or found every likely one rigid,
-    acts on the likeliest)."""
+    acts on the likeliest). What the prior made of each earlier frame is averaged into the next
+    ones (``ProposeConfig.other_views_m``)."""
     proposer = act.Proposer(cfg.grasp, cfg.propose)
-    memo: dict = {"pre": None, "rigid": -1, "grasps": [], "tried": [], "min_movable": None}
+    memo: dict = {"pre": None, "rigid": -1, "grasps": [], "tried": [], "min_movable": None, "opinions": []}
 
     def grasp_fn(_scene: Scene, pre: RGBDFrame, rigid: tuple[np.ndarray, ...] = (),
                  min_movable: float | None = None) -> GraspProposal:
@@ -341,7 +342,8 @@ def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
         if memo["rigid"] != len(rigid):
             threshold = memo["min_movable"]  # a frame relaxed once stays relaxed
             chosen = proposer if threshold is None else proposer.with_config(min_movable=threshold)
-            memo.update(rigid=len(rigid), grasps=propose_on_frame(chosen, pre, CloudConfig(), rng, rigid))
+            others = _opinions_besides(memo["opinions"], proposer, pre)
+            memo.update(rigid=len(rigid), grasps=propose_on_frame(chosen, pre, CloudConfig(), rng, rigid, others))
         fresh = [g for g in memo["grasps"] if not any(np.linalg.norm(g.point - t) < 1e-3 for t in memo["tried"])]
         grasp = (fresh or memo["grasps"])[0]
         memo["tried"].append(grasp.point.copy())
@@ -349,20 +351,40 @@ def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
     return grasp_fn
 
 
+def _opinions_besides(opinions: list[tuple[RGBDFrame, act.ViewOpinion]], proposer: act.Proposer, frame: RGBDFrame
+                      ) -> tuple[act.ViewOpinion, ...]:
+    """What the prior made of the frames before ``frame`` (``frame``'s own added to ``opinions``
+    the first time it comes, even when it offers no grasp: a side that shows nothing movable
+    there is evidence too)."""
+    if proposer.method != "learned" or proposer.cfg.other_views_m <= 0:
+        return ()
+    if not any(f is frame for f, _ in opinions):
+        try:
+            obj = object_cloud(replace(frame, labels=None), CloudConfig(), "pre frame")
+        except InvalidInputError:
+            obj = None
+        opinion = proposer.opinion(obj.sampled, frame.T_world_cam) if obj is not None else None
+        opinions.append((frame, opinion))
+    return tuple(o for f, o in opinions if f is not frame and o is not None)
+
+
 def propose_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng: np.random.Generator,
-                     rigid: tuple[np.ndarray, ...] = ()) -> list[GraspProposal]:
-    """Ranked grasps from one frame, its labels (simulation only) stripped first."""
-    return [c.grasp(proposer.source) for c in _candidates_on_frame(proposer, frame, cloud, rng, rigid)]
+                     rigid: tuple[np.ndarray, ...] = (), others: tuple[act.ViewOpinion, ...] = ()
+                     ) -> list[GraspProposal]:
+    """Ranked grasps from one frame, its labels (simulation only) stripped first; ``others``: what
+    the prior made of earlier frames of the object."""
+    return [c.grasp(proposer.source) for c in _candidates_on_frame(proposer, frame, cloud, rng, rigid, others)]
 
 
 def _candidates_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng,
-                         rigid: tuple[np.ndarray, ...] = ()) -> list[act.Candidate]:
+                         rigid: tuple[np.ndarray, ...] = (), others: tuple[act.ViewOpinion, ...] = ()
+                         ) -> list[act.Candidate]:
     blind = replace(frame, labels=None)
     try:
         obj = object_cloud(blind, cloud, "pre frame")
     except InvalidInputError as exc:
         raise NotVisibleError(f"nothing to propose on: {exc}") from exc
-    return proposer.candidates(obj.sampled, obj.dense, blind.T_world_cam, rng, rigid)
+    return proposer.candidates(obj.sampled, obj.dense, blind.T_world_cam, rng, rigid, others)
 
 
 @dataclass(frozen=True)

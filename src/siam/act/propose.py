@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import ClassVar, Literal
 
@@ -69,9 +70,25 @@ class ProposeConfig:
     rigid_link: float = 2.5
     """... and that are linked to the grasp through such points no farther apart than this many
     times the cloud's median point spacing."""
+    other_views_m: float = 0.0
+    """With earlier views of the same object (a robot that looked from several sides), a point's
+    movable-part probability is the mean of its own and those the earlier views gave the nearest
+    point they saw within this distance (m) on a surface turned the same way (normals within 60
+    degrees): seen from behind, a cabinet's top looks like a box's lid, and from the front it
+    does not. 0 (the default): each view alone, as ``siam propose`` sees a capture's pre frame."""
 
     def __post_init__(self) -> None:
         check_config(self)
+
+
+@dataclass(frozen=True)
+class ViewOpinion:
+    """What the learned prior made of one view: the points of its object cloud that faced the
+    camera (world frame), their normals (towards that camera) and movable-part probabilities."""
+
+    points: np.ndarray  # N x 3 (m)
+    normals: np.ndarray  # N x 3, unit
+    movable: np.ndarray  # N, probability
 
 
 @dataclass(frozen=True)
@@ -122,11 +139,14 @@ class Proposer:
         return other
 
     def candidates(self, sampled: PointCloud, dense: PointCloud, T_world_cam: np.ndarray,
-                   rng: np.random.Generator | None = None, rigid: tuple[np.ndarray, ...] = ()) -> list[Candidate]:
+                   rng: np.random.Generator | None = None, rigid: tuple[np.ndarray, ...] = (),
+                   others: tuple[ViewOpinion, ...] = ()) -> list[Candidate]:
         """The ranked candidates (at most ``top_k``), none on a face that ``rigid`` (world points
         where the robot held the object and it moved neither way) found static, nor within the
         suppression radius of such a point (the next try is another place, as the candidates of
         one proposal are: a handle's other face beside a rigid grasp on it is the same body).
+        ``others``: what the prior made of earlier views of the object (``opinion``), averaged in
+        (``other_views_m``; the learned proposer only).
 
         Raises:
             NotVisibleError: nothing in view to act on (the prior sees no movable part), or no
@@ -137,10 +157,8 @@ class Proposer:
         if len(points) < 20:
             raise InvalidInputError(f"propose: the object cloud has {len(points)} points; expected at least 20")
         normals = estimate_normals(points, eye)
-        to_eye = eye[None] - points
-        to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True).clip(1e-9)
-        facing = np.einsum("ni,ni->n", normals, to_eye) > self.cfg.facing_cos
-        scored = {"learned": self._learned, "heuristic": _heuristic, "random": _random}[self.method]
+        facing = _facing_mask(points, normals, eye, self.cfg.facing_cos)
+        scored = {"learned": partial(self._learned, others=others), "heuristic": _heuristic, "random": _random}[self.method]
         score, direction, movable, jtype = scored(sampled, normals, facing, eye, self.cfg, rng)
         radius = self._suppression_radius(points)
         ruled_out = rigid_faces(points, normals, rigid, self.cfg) | _near_any(points, rigid, radius)
@@ -154,9 +172,23 @@ class Proposer:
                   rng: np.random.Generator | None = None, rigid: tuple[np.ndarray, ...] = ()) -> list[GraspProposal]:
         return [c.grasp(self.source) for c in self.candidates(sampled, dense, T_world_cam, rng, rigid)]
 
-    def _learned(self, cloud: PointCloud, normals, facing, eye, cfg: ProposeConfig, rng):
+    def opinion(self, sampled: PointCloud, T_world_cam: np.ndarray) -> ViewOpinion | None:
+        """What the learned prior makes of this view, for later views to average in (None for the
+        heuristic and random proposers, which estimate no probability)."""
+        if self.prior is None or len(sampled.points) < 20:
+            return None
+        eye = np.asarray(T_world_cam, float)[:3, 3]
+        normals = estimate_normals(sampled.points, eye)
+        facing = _facing_mask(sampled.points, normals, eye, self.cfg.facing_cos)
+        out = self._predict(sampled, normals, eye)
+        return ViewOpinion(sampled.points[facing].copy(), normals[facing], out.movable[facing])
+
+    def _predict(self, cloud: PointCloud, normals: np.ndarray, eye: np.ndarray):
         colors = cloud.colors if cloud.colors is not None else np.full_like(cloud.points, 0.5)
-        out = self.prior.predict(cloud.points, colors, normals, eye, cfg.floor_z)
+        return self.prior.predict(cloud.points, colors, normals, eye, self.cfg.floor_z)
+
+    def _learned(self, cloud: PointCloud, normals, facing, eye, cfg: ProposeConfig, rng, others=()):
+        out = self._predict(cloud, normals, eye)
         best = float(out.movable[facing].max()) if facing.any() else 0.0
         if best < cfg.min_movable:
             raise NothingLikelyMovableError(
@@ -167,12 +199,15 @@ class Proposer:
         # 2,048 points lie centimetres apart, may belong to the frame beside it.
         _, nb = cKDTree(cloud.points).query(cloud.points, k=min(BOUNDARY_NEIGHBOURS, len(cloud.points)))
         inner = out.movable[nb].min(axis=1)
+        if others and cfg.other_views_m > 0:
+            inner = mean_over_views(cloud.points, normals, inner, others, cfg.other_views_m)
         surest = float(inner[facing].max()) if facing.any() else 0.0
         if surest < cfg.min_movable:  # likely points, but each beside unlikely ones: as unsure as none
+            views = f", averaged with {len(others)} earlier view{'s' if len(others) != 1 else ''}" if others else ""
             raise NothingLikelyMovableError(
                 f"the interaction prior sees no movable part in view: no point facing the camera whose "
-                f"{BOUNDARY_NEIGHBOURS} nearest points all reach a movable-part probability of {cfg.min_movable:.2f} "
-                f"(the surest neighbourhood reaches {surest:.2f}, the surest point {best:.2f})", surest)
+                f"{BOUNDARY_NEIGHBOURS} nearest points all reach a movable-part probability of {cfg.min_movable:.2f}"
+                f"{views} (the surest neighbourhood reaches {surest:.2f}, the surest point {best:.2f})", surest)
         score = np.where(inner >= cfg.min_movable, inner * out.grasp, 0.0)
         return score, out.direction, out.movable, names
 
@@ -204,6 +239,35 @@ class Proposer:
                                   f"({len(order)} scored points, {self.cfg.clearance_m * 100:.1f} cm clearance over "
                                   f"{self.cfg.pregrasp_m * 100:.0f} cm)")
         return chosen
+
+
+SAME_SURFACE_COS = 0.5  # two views' points are on one surface when their normals are within 60 degrees
+
+
+def mean_over_views(points: np.ndarray, normals: np.ndarray, movable: np.ndarray, others: tuple[ViewOpinion, ...],
+                    radius: float) -> np.ndarray:
+    """Each point's ``movable`` averaged with the probabilities ``others`` gave the nearest point
+    they saw within ``radius`` (m) whose normal agrees with its own (``SAME_SURFACE_COS``); a
+    point no other view saw keeps its own."""
+    total, count = movable.astype(np.float64).copy(), np.ones(len(points))
+    for view in others:
+        if not len(view.points):
+            continue
+        gap, j = cKDTree(view.points).query(points, distance_upper_bound=radius)
+        seen = gap < np.inf
+        idx = np.nonzero(seen)[0]
+        agree = np.einsum("ni,ni->n", normals[idx], view.normals[j[idx]]) > SAME_SURFACE_COS
+        idx = idx[agree]
+        total[idx] += view.movable[j[idx]]
+        count[idx] += 1
+    return total / count
+
+
+def _facing_mask(points: np.ndarray, normals: np.ndarray, eye: np.ndarray, facing_cos: float) -> np.ndarray:
+    """The points whose normal is within ``arccos(facing_cos)`` of the ray to ``eye``."""
+    to_eye = eye[None] - points
+    to_eye /= np.linalg.norm(to_eye, axis=1, keepdims=True).clip(1e-9)
+    return np.einsum("ni,ni->n", normals, to_eye) > facing_cos
 
 
 def rigid_faces(points: np.ndarray, normals: np.ndarray, rigid: tuple[np.ndarray, ...], cfg: ProposeConfig) -> np.ndarray:
