@@ -424,6 +424,20 @@ def test_bench_grasp_sources_and_reuse_of_finished_runs(tmp_path):
         _finished_run(replace(done, grasp="learned"))
 
 
+def test_the_bench_simulates_with_its_survey_and_averaging_settings(tmp_path):
+    """``siam bench --survey --other-views-m 0.03`` reaches every object's simulation; by default
+    neither is on, as in ``siam simulate``."""
+    from siam.bench import BenchConfig, _Job, simulate_config
+
+    job = _Job("door", 1000003, "door_1000003", {"category": "door"})
+    sim = simulate_config(BenchConfig(out=tmp_path, survey=True, other_views_m=0.03), tmp_path / "c", job)
+    assert sim.interaction.survey and sim.propose.other_views_m == 0.03
+    assert sim.seed == 1000003 and sim.category == "door" and sim.grasp == "learned"
+    sim = simulate_config(BenchConfig(out=tmp_path), tmp_path / "c", job)
+    default = SimulateConfig(out=tmp_path / "c")
+    assert sim.interaction == default.interaction and sim.propose == default.propose
+
+
 def test_the_robot_decides_on_the_depth_its_capture_holds(tmp_path):
     """The simulated robot proposes on its frame as the capture stores it (millimetre depth), so
     `siam propose` on the written capture gives the grasp the robot executed from that frame

@@ -41,6 +41,7 @@ from siam.outputs import (
 from siam.pipeline import (
     InteractionConfig,
     ModelConfig,
+    ProposeConfig,
     SimulateConfig,
     StageConfigs,
     model,
@@ -99,6 +100,9 @@ class BenchConfig(StageConfigs):
     survey: bool = False
     """The mobile robot looks from every side before its first grasp (``siam simulate
     --interaction.survey``)."""
+    other_views_m: float = 0.0
+    """The learned proposer averages what the prior made of the robot's earlier frames into each
+    new one, within this distance (m; ``siam simulate --propose.other-views-m``; 0: each frame alone)."""
     grasp: str = "learned"
     """Who decides where to grasp: learned (the interaction prior), heuristic, random or oracle;
     several, comma-separated (``learned,heuristic,random,oracle``), run one after another into
@@ -351,6 +355,14 @@ def summary_from_records(cfg: BenchConfig, cats: tuple[str, ...], jobs: list[_Jo
     return summary
 
 
+def simulate_config(cfg: BenchConfig, dst: Path, job: _Job) -> SimulateConfig:
+    """How the benchmark simulates one object into ``dst``."""
+    return SimulateConfig(out=dst, seed=job.seed, depth_noise=cfg.depth_noise, noise=cfg.noise,
+                          pose_error=cfg.pose_error, overwrite=True, size=cfg.size, robot=cfg.robot, grasp=cfg.grasp,
+                          interaction=InteractionConfig(survey=cfg.survey),
+                          propose=ProposeConfig(other_views_m=cfg.other_views_m), **job.source)
+
+
 def _simulation_row(cfg: BenchConfig, dst: Path, job: _Job) -> dict:
     """Simulate one object (or reuse its capture): whether and how far the part moved."""
     t0 = time.perf_counter()
@@ -359,10 +371,7 @@ def _simulation_row(cfg: BenchConfig, dst: Path, job: _Job) -> dict:
         if cfg.reuse_captures and (dst / "capture.json").is_file():
             row = _reused_row(dst, cat, seed)
         else:
-            r = simulate(SimulateConfig(out=dst, seed=seed, depth_noise=cfg.depth_noise, noise=cfg.noise,
-                                        pose_error=cfg.pose_error, overwrite=True, size=cfg.size, robot=cfg.robot,
-                                        grasp=cfg.grasp, interaction=InteractionConfig(survey=cfg.survey),
-                                        **job.source))
+            r = simulate(simulate_config(cfg, dst, job))
             row = {"category": cat, "seed": seed, "wall_s": r.wall_s, "moved": r.moved, "fraction": r.moved_fraction,
                    "reason": r.reason, "error": None}
         row["attempts"] = len(json.loads((dst / "capture.json").read_text()).get("attempts", [])) or 1
