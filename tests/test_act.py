@@ -214,9 +214,10 @@ def test_what_other_views_made_of_a_surface_is_averaged_in():
     assert np.allclose(mean_over_views(pts, n, np.full(len(pts), 0.7), (far,), 0.03), 0.7)
 
 
-def test_the_robot_averages_in_what_it_made_of_its_earlier_frames(small_capture, tmp_path):
-    """The robot's proposer keeps what the prior made of every frame it was given, a frame that
-    offered nothing included, and averages the earlier ones into the next frame's proposals."""
+def test_the_robot_averages_in_what_it_made_of_its_earlier_frames(small_capture):
+    """The robot's proposer keeps what the prior made of every frame it was given, once each (a
+    frame that offers nothing included), and hands the earlier ones to the next frame's proposals;
+    the heuristic, or a distance of 0, keeps none."""
     from siam.pipeline import _opinions_besides
 
     pre = read_capture(small_capture.capture_dir).pre
