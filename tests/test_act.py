@@ -218,17 +218,18 @@ def test_the_robot_averages_in_what_it_made_of_its_earlier_frames(small_capture)
     """The robot's proposer keeps what the prior made of every frame it was given, once each (a
     frame that offers nothing included), and hands the earlier ones to the next frame's proposals;
     the heuristic, or a distance of 0, keeps none."""
-    from siam.pipeline import _opinions_besides
+    from siam.pipeline import _opinions_besides, _proposable_object
 
     pre = read_capture(small_capture.capture_dir).pre
+    obj = _proposable_object(pre, CloudConfig())
     again = replace(pre)
     proposer, opinions = Proposer("learned", ProposeConfig(other_views_m=0.03)), []
-    assert _opinions_besides(opinions, proposer, pre) == () and len(opinions) == 1
-    assert _opinions_besides(opinions, proposer, pre) == () and len(opinions) == 1
-    others = _opinions_besides(opinions, proposer, again)
+    assert _opinions_besides(opinions, proposer, pre, obj) == () and len(opinions) == 1
+    assert _opinions_besides(opinions, proposer, pre, obj) == () and len(opinions) == 1
+    others = _opinions_besides(opinions, proposer, again, obj)
     assert len(others) == 1 and len(opinions) == 2 and np.allclose(others[0].movable, opinions[0][1].movable)
-    assert _opinions_besides([], Proposer("heuristic"), pre) == ()
-    assert _opinions_besides([], proposer.with_config(other_views_m=0.0), pre) == ()
+    assert _opinions_besides([], Proposer("heuristic"), pre, obj) == ()
+    assert _opinions_besides([], proposer.with_config(other_views_m=0.0), pre, obj) == ()
 
 
 def test_no_movable_part_in_view_is_a_named_error(small_capture):

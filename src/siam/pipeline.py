@@ -57,7 +57,7 @@ from siam.outputs import (
     write_marker,
 )
 from siam.perceive import PerceiveConfig, SegmentConfig, without_trajectory
-from siam.perceive.cloud import CloudConfig, object_cloud
+from siam.perceive.cloud import CloudConfig, ObjectCloud, object_cloud
 from siam.perceive.flow import FlowConfig
 from siam.reconstruct import ReconstructConfig
 from siam.registration import align_static, grasp_anchor
@@ -342,8 +342,10 @@ def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
         if memo["rigid"] != len(rigid):
             threshold = memo["min_movable"]  # a frame relaxed once stays relaxed
             chosen = proposer if threshold is None else proposer.with_config(min_movable=threshold)
-            others = _opinions_besides(memo["opinions"], proposer, pre)
-            memo.update(rigid=len(rigid), grasps=propose_on_frame(chosen, pre, CloudConfig(), rng, rigid, others))
+            obj = _proposable_object(pre, CloudConfig())
+            others = _opinions_besides(memo["opinions"], proposer, pre, obj)
+            memo.update(rigid=len(rigid), grasps=chosen.proposals(obj.sampled, obj.dense, pre.T_world_cam, rng, rigid,
+                                                                  others))
         fresh = [g for g in memo["grasps"] if not any(np.linalg.norm(g.point - t) < 1e-3 for t in memo["tried"])]
         grasp = (fresh or memo["grasps"])[0]
         memo["tried"].append(grasp.point.copy())
@@ -351,40 +353,36 @@ def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
     return grasp_fn
 
 
-def _opinions_besides(opinions: list[tuple[RGBDFrame, act.ViewOpinion]], proposer: act.Proposer, frame: RGBDFrame
-                      ) -> tuple[act.ViewOpinion, ...]:
-    """What the prior made of the frames before ``frame`` (``frame``'s own added to ``opinions``
-    the first time it comes, even when it offers no grasp: a side that shows nothing movable
-    there is evidence too)."""
+def _opinions_besides(opinions: list[tuple[RGBDFrame, act.ViewOpinion]], proposer: act.Proposer, frame: RGBDFrame,
+                      obj: ObjectCloud) -> tuple[act.ViewOpinion, ...]:
+    """What the prior made of the frames before ``frame`` (``frame``'s own, from its object cloud
+    ``obj``, added to ``opinions`` the first time it comes, even when it offers no grasp: a side
+    that shows nothing movable there is evidence too)."""
     if proposer.method != "learned" or proposer.cfg.other_views_m <= 0:
         return ()
     if not any(f is frame for f, _ in opinions):
-        try:
-            obj = object_cloud(replace(frame, labels=None), CloudConfig(), "pre frame")
-        except InvalidInputError:
-            obj = None
-        opinion = proposer.opinion(obj.sampled, frame.T_world_cam) if obj is not None else None
-        opinions.append((frame, opinion))
+        opinions.append((frame, proposer.opinion(obj.sampled, frame.T_world_cam)))
     return tuple(o for f, o in opinions if f is not frame and o is not None)
 
 
 def propose_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng: np.random.Generator,
-                     rigid: tuple[np.ndarray, ...] = (), others: tuple[act.ViewOpinion, ...] = ()
-                     ) -> list[GraspProposal]:
-    """Ranked grasps from one frame, its labels (simulation only) stripped first; ``others``: what
-    the prior made of earlier frames of the object."""
-    return [c.grasp(proposer.source) for c in _candidates_on_frame(proposer, frame, cloud, rng, rigid, others)]
+                     rigid: tuple[np.ndarray, ...] = ()) -> list[GraspProposal]:
+    """Ranked grasps from one frame, its labels (simulation only) stripped first."""
+    obj = _proposable_object(frame, cloud)
+    return proposer.proposals(obj.sampled, obj.dense, frame.T_world_cam, rng, rigid)
 
 
-def _candidates_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng,
-                         rigid: tuple[np.ndarray, ...] = (), others: tuple[act.ViewOpinion, ...] = ()
-                         ) -> list[act.Candidate]:
-    blind = replace(frame, labels=None)
+def _candidates_on_frame(proposer: act.Proposer, frame: RGBDFrame, cloud: CloudConfig, rng) -> list[act.Candidate]:
+    obj = _proposable_object(frame, cloud)
+    return proposer.candidates(obj.sampled, obj.dense, frame.T_world_cam, rng)
+
+
+def _proposable_object(frame: RGBDFrame, cloud: CloudConfig) -> ObjectCloud:
+    """The object cut out of ``frame`` with its labels (simulation only) stripped first."""
     try:
-        obj = object_cloud(blind, cloud, "pre frame")
+        return object_cloud(replace(frame, labels=None), cloud, "pre frame")
     except InvalidInputError as exc:
         raise NotVisibleError(f"nothing to propose on: {exc}") from exc
-    return proposer.candidates(obj.sampled, obj.dense, blind.T_world_cam, rng, rigid, others)
 
 
 @dataclass(frozen=True)

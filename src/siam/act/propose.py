@@ -152,12 +152,10 @@ class Proposer:
             NotVisibleError: nothing in view to act on (the prior sees no movable part), or no
                 candidate has a free approach.
         """
-        eye = np.asarray(T_world_cam, float)[:3, 3]
         points = sampled.points
         if len(points) < 20:
             raise InvalidInputError(f"propose: the object cloud has {len(points)} points; expected at least 20")
-        normals = estimate_normals(points, eye)
-        facing = _facing_mask(points, normals, eye, self.cfg.facing_cos)
+        eye, normals, facing = self._seen_from(points, T_world_cam)
         scored = {"learned": partial(self._learned, others=others), "heuristic": _heuristic, "random": _random}[self.method]
         score, direction, movable, jtype = scored(sampled, normals, facing, eye, self.cfg, rng)
         radius = self._suppression_radius(points)
@@ -169,19 +167,24 @@ class Proposer:
         return self._select(points, normals, facing, score, direction, movable, jtype, dense.points, radius)
 
     def proposals(self, sampled: PointCloud, dense: PointCloud, T_world_cam: np.ndarray,
-                  rng: np.random.Generator | None = None, rigid: tuple[np.ndarray, ...] = ()) -> list[GraspProposal]:
-        return [c.grasp(self.source) for c in self.candidates(sampled, dense, T_world_cam, rng, rigid)]
+                  rng: np.random.Generator | None = None, rigid: tuple[np.ndarray, ...] = (),
+                  others: tuple[ViewOpinion, ...] = ()) -> list[GraspProposal]:
+        return [c.grasp(self.source) for c in self.candidates(sampled, dense, T_world_cam, rng, rigid, others)]
 
     def opinion(self, sampled: PointCloud, T_world_cam: np.ndarray) -> ViewOpinion | None:
         """What the learned prior makes of this view, for later views to average in (None for the
         heuristic and random proposers, which estimate no probability)."""
         if self.prior is None or len(sampled.points) < 20:
             return None
-        eye = np.asarray(T_world_cam, float)[:3, 3]
-        normals = estimate_normals(sampled.points, eye)
-        facing = _facing_mask(sampled.points, normals, eye, self.cfg.facing_cos)
+        eye, normals, facing = self._seen_from(sampled.points, T_world_cam)
         out = self._predict(sampled, normals, eye)
         return ViewOpinion(sampled.points[facing].copy(), normals[facing], out.movable[facing])
+
+    def _seen_from(self, points: np.ndarray, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(camera position, normals turned towards it, mask of the points facing it)."""
+        eye = np.asarray(T_world_cam, float)[:3, 3]
+        normals = estimate_normals(points, eye)
+        return eye, normals, _facing_mask(points, normals, eye, self.cfg.facing_cos)
 
     def _predict(self, cloud: PointCloud, normals: np.ndarray, eye: np.ndarray):
         colors = cloud.colors if cloud.colors is not None else np.full_like(cloud.points, 0.5)
