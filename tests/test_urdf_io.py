@@ -1,8 +1,6 @@
 """Strict URDF/MJCF validation in front of the engines, and verify's engine-process isolation."""
 
-import ctypes
 import math
-import os
 import re
 import signal
 import sys
@@ -12,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from engine_children import LOADED, abort_on_load, finish, hang_in_gravity, raise_format_error, segfault_in_sweep
 from siam.cli import main
 from siam.errors import InvalidInputError, ObjectFormatError, SiamError, UnknownNameError
 from siam.export.verify import CheckRow, VerifyConfig, _check_engine, _read_model, run_isolated, verify
@@ -320,44 +319,11 @@ def test_fuzzed_verify_settings_give_errors_not_tracebacks(tmp_path, values, eng
 
 # --- engine isolation -----------------------------------------------------------------------
 
-LOADED = CheckRow("mujoco", "load", True, None, "", "1 movable joint")
-
-
-def _segfault_in_sweep(channel):
-    channel.start("load")
-    channel.add(LOADED)
-    channel.start("sweep joint_door")
-    ctypes.string_at(0)  # reads address 0: SIGSEGV
-
-
-def _abort_on_load(channel):
-    channel.start("load")
-    os.abort()
-
-
-def _hang_in_gravity(channel):
-    channel.start("load")
-    channel.add(LOADED)
-    channel.start("gravity")
-    time.sleep(600)
-
-
-def _raise(channel):
-    channel.add(LOADED)
-    raise ObjectFormatError("bad model (raised in the child)")
-
-
-def _finish(channel, rows):
-    for row in rows:
-        channel.start(row.check)
-        channel.add(row)
-
-
 def test_a_crash_in_the_engine_process_is_a_failed_row_naming_the_check():
-    rows = run_isolated("mujoco", _segfault_in_sweep)
+    rows = run_isolated("mujoco", segfault_in_sweep)
     assert rows == [LOADED, CheckRow("mujoco", "sweep joint_door", False, None, "",
                                      f"engine process died with signal {int(signal.SIGSEGV)} (SIGSEGV)")]
-    (row,) = run_isolated("pybullet", _abort_on_load)
+    (row,) = run_isolated("pybullet", abort_on_load)
     assert row == CheckRow("pybullet", "load", False, None, "",
                            f"engine process died with signal {int(signal.SIGABRT)} (SIGABRT)")
 
@@ -366,24 +332,24 @@ def test_a_hung_engine_process_is_killed_and_fails_the_check_it_was_in():
     start = time.monotonic()
     # The limit counts from the moment the child starts the target, so a busy machine's slow
     # interpreter start-up does not eat into it; the child would sleep 600 s.
-    rows = run_isolated("mujoco", _hang_in_gravity, timeout_s=3.0)
+    rows = run_isolated("mujoco", hang_in_gravity, timeout_s=3.0)
     assert rows == [LOADED, CheckRow("mujoco", "gravity", False, None, "",
                                      "engine process did not finish within 3 s (killed)")]
     assert time.monotonic() - start < 300
-    assert run_isolated("mujoco", _finish, [LOADED], timeout_s=60.0) == [LOADED]  # a finished one is untouched
+    assert run_isolated("mujoco", finish, [LOADED], timeout_s=60.0) == [LOADED]  # a finished one is untouched
 
 
 def test_an_engine_process_that_does_not_start_in_time_is_killed(monkeypatch):
     monkeypatch.setattr(sys.modules["siam.export.verify"], "STARTUP_LIMIT_S", 0.05)  # no interpreter starts that fast
-    rows = run_isolated("mujoco", _finish, [LOADED], timeout_s=0.0)
+    rows = run_isolated("mujoco", finish, [LOADED], timeout_s=0.0)
     assert rows == [CheckRow("mujoco", "load", False, None, "", "engine process did not start within 0.05 s (killed)")]
 
 
 def test_the_engine_process_returns_rows_and_raises_what_it_raised():
     rows = [LOADED, CheckRow("mujoco", "sweep j", False, 12.5, "% range short", "short")]
-    assert run_isolated("mujoco", _finish, rows) == rows
+    assert run_isolated("mujoco", finish, rows) == rows
     with pytest.raises(ObjectFormatError, match="raised in the child"):
-        run_isolated("mujoco", _raise)
+        run_isolated("mujoco", raise_format_error)
 
 
 def test_pybullet_crashing_on_two_parents_is_contained(tmp_path):
