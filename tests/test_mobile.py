@@ -6,6 +6,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from siam.capture import read_capture, read_ground_truth
 from siam.objects import generate
@@ -13,6 +14,7 @@ from siam.objects.asset import write_urdf
 from siam.pipeline import SimulateConfig, simulate
 from siam.sim import placement
 from siam.sim.interaction import (
+    PROTOCOL_MAX_FRACTION,
     InteractionConfig,
     Recording,
     _Runner,
@@ -327,3 +329,38 @@ def test_with_the_survey_the_robot_looks_from_every_side_and_acts_from_the_sures
     surest = [p for p in looked if p.get("why") == "the surest proposal of all sides"]
     assert len(offered) >= 4 and len(surest) == 1 and surest[0] is looked[-1]
     assert surest[0]["eye"][0] > max(p["eye"][0] for p in offered) - 0.05  # back at the side nearest the front
+
+
+def test_a_door_grasped_beside_its_hinge_stops_with_the_hand_at_the_cap(tmp_path):
+    """Held 12 mm from its hinge, a full-size door turns fast for the speed of the held point and,
+    when the pull stopped at the protocol's cap, swung on about the grasp's ball joint (to 84% of
+    its range here, 53% on the external split's `partnet_door_3` with the survey). Holding still,
+    the robot's grip is rigid, as closed fingers are: the door stops with the hand, within the cap."""
+    from dataclasses import replace
+
+    asset = generate("door", 1)
+    urdf = write_urdf(asset, Path(tempfile.mkdtemp(dir=tmp_path)))
+    T = np.diag([-1.0, -1.0, 1.0, 1.0])  # it faces the robot (-x)
+    T[:3, 3] = [2.2, 0.0, 0.0]
+    scene = build_scene(T, K_SMALL, urdf=urdf, object_name=asset.name)
+    rng = np.random.default_rng(0)
+
+    def beside_the_hinge(s, pre, rigid=(), min_movable=None):
+        g = handle_grasp(s, asset, pre, rng)
+        part = next(p for p in s.part_joint if s.parts[p].name == g.part)
+        j = s.part_joint[part]
+        axis, anchor = s.data.xaxis[j], s.data.xanchor[j]
+        points = trimesh.sample.sample_surface(s.part_meshes()[part], 20000, seed=0)[0]
+        face = np.percentile(points[:, 0], 5)  # the panel's face towards the robot (the handle stands out of it)
+        front = points[np.abs(points[:, 0] - face) < 0.002]
+        radial = front - anchor - np.outer((front - anchor) @ axis, axis)
+        near = front[np.argmin(np.abs(np.linalg.norm(radial, axis=1) - 0.012))]  # 12 mm from the axis
+        return replace(g, point=near, approach=np.array([1.0, 0.0, 0.0]))
+
+    cfg = InteractionConfig(target_fraction=(0.3, 0.3))
+    result, _ = run_interaction(scene, beside_the_hinge, cfg, rng, Recording(views=0))
+    part = result.grasped_part
+    j = scene.part_joint[part]
+    span = float(np.diff(scene.model.jnt_range[j])[0])
+    moved = abs(result.states_after[part] - result.states_before[part]) / span
+    assert result.moved and 0.3 <= moved <= PROTOCOL_MAX_FRACTION, moved  # without the rigid grip: 0.84

@@ -11,6 +11,7 @@ moving a part by at most 40% of its range, used only to stop the arm, never by m
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import ClassVar
@@ -45,7 +46,8 @@ CERTAIN_SCORE = 1.0
 """A proposal this sure (the oracle's) ends the survey of the sides: no side can be surer."""
 STILL_DEPTH_M = 0.005  # a pixel whose depth changed more than this between two looks moved
 STILL_SHARE = 0.002  # the scene is still when fewer pixels than this share moved
-HELD_STILL_M = 0.001  # the held point is still when it moved less than this in 0.1 s
+HELD_STILL_M = 0.0005  # the held point is still when it moved less than this in 0.1 s ...
+HELD_STILL_PERIODS = 3  # ... in so many periods in a row
 BASE_SPEED = 0.5  # m/s, planar
 BASE_TURN = 0.8  # rad/s
 LIFT_SPEED = 0.25  # m/s
@@ -1010,17 +1012,42 @@ def depth_changed_share(before: np.ndarray, after: np.ndarray, tolerance_m: floa
     return float(changed.sum() / both.sum())
 
 
+@contextmanager
+def _rigid_grip(run: _Runner, scene: Scene, part: int):
+    """The part welded to the hand at the pose the two have now, for as long as the robot holds
+    still: the grasp's ball joint lets a door held beside its hinge swing on about the fingers
+    (4 rad/s at the end of a pull, 14 mm from the axis), which closed fingers do not."""
+    m, d = run.m, run.d
+    eq = scene.grip_eq[part]
+    b1, b2 = m.eq_obj1id[eq], m.eq_obj2id[eq]
+    R1 = d.xmat[b1].reshape(3, 3)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, (R1.T @ d.xmat[b2].reshape(3, 3)).ravel())
+    m.eq_data[eq] = 0.0  # the weld point: the part body's origin
+    m.eq_data[eq, 3:6] = R1.T @ (d.xpos[b2] - d.xpos[b1])  # the part's pose in the hand's frame now
+    m.eq_data[eq, 6:10] = quat
+    m.eq_data[eq, 10] = 1.0  # torques weigh as forces
+    d.eq_active[eq] = 1
+    try:
+        yield
+    finally:
+        d.eq_active[eq] = 0
+
+
 def _hold_until_still(run: _Runner, period: float = 0.1, min_s: float = 0.3, max_s: float = 3.0) -> None:
     """Keep holding after a pull until the held point (the robot's own TCP, from its joints) has
-    moved less than ``HELD_STILL_M`` over one ``period``, at least ``min_s`` and at most ``max_s``:
-    a heavy door stopped by a stiff arm springs back, and let go while it does, it swings shut."""
+    moved less than ``HELD_STILL_M`` in each of ``HELD_STILL_PERIODS`` periods in a row, at least
+    ``min_s`` and at most ``max_s``: a heavy door stopped by a stiff arm springs back, and let go
+    while it does, it swings shut; a drawer stopped by the arm's servos rocks it for a while (one
+    quiet period can be the turn of a swing)."""
     run.hold(min_s)
-    waited, before = min_s, run.tcp_pose()[:3, 3]
+    waited, before, quiet = min_s, run.tcp_pose()[:3, 3], 0
     while waited < max_s:
         run.hold(period)
         waited += period
         now = run.tcp_pose()[:3, 3]
-        if np.linalg.norm(now - before) < HELD_STILL_M:
+        quiet = quiet + 1 if np.linalg.norm(now - before) < HELD_STILL_M else 0
+        if quiet >= HELD_STILL_PERIODS:
             return
         before = now
 
@@ -1064,8 +1091,9 @@ def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionC
             first = len(run.log["pos"])
             reason = _pull(run, scene, touched, executed, cfg, rng, states_before.get(touched))
             stalls += reason.startswith(STALLED)
-            run.q_cmd = scene.data.qpos[scene.arm.qpos].copy()  # stop where the arm is; let the part rest
-            _hold_until_still(run)
+            run.q_cmd = scene.data.qpos[scene.arm.qpos].copy()  # stop where the arm is, the grip rigid
+            with _rigid_grip(run, scene, touched):
+                _hold_until_still(run)
             path = np.asarray(run.log["pos"][first:])
             held_m = float(np.linalg.norm(path[-1] - path[0])) if len(path) else 0.0
             if held_m >= cfg.min_held_motion_m:

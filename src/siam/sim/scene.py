@@ -3,8 +3,9 @@
 Contacts: the object is fixed to the world and the robot's links carry no collision geometry, so
 the simulation has no contacts. The arm moves the object only through the grasp, a ball-joint
 (connect) equality constraint that is switched on while the gripper touches the part and off
-when it lets go. Object bodies are gravity-compensated, like friction hinges and drawer slides
-that hold a part where it is left.
+when it lets go; while the robot holds still at the end of a pull, a weld at the pose the hand
+and the part have then makes the grip rigid, as closed fingers are. Object bodies are
+gravity-compensated, like friction hinges and drawer slides that hold a part where it is left.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ class Scene:
     part_joint: dict[int, int]  # movable part id -> MuJoCo joint id
     part_body: dict[int, int]  # part id -> its root body
     grasp_eq: dict[int, int]  # part id (0: the static base) -> connect equality id
+    grip_eq: dict[int, int]  # part id -> weld equality id (the rigid grip while holding still)
     T_world_object: np.ndarray
     object_name: str
 
@@ -161,11 +163,12 @@ def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | No
     parts, body_part, part_joint, part_body = _parts(model, arm, urdf or mjcf)
     # Grasp constraints are compile-time equalities: one connect per part, off until grasped (the
     # static base's too: a gripper closed on it holds on, and the pull feels it rigid).
-    spec_eq = {}
+    spec_eq, spec_grip = {}, {}
     for part, body in part_body.items():
-        eq = spec.add_equality(name=f"grasp/{part}", type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                               name1=model.body(arm.ee_body).name, name2=model.body(body).name, active=False)
-        spec_eq[part] = eq.name
+        for names, kind, prefix in ((spec_eq, mujoco.mjtEq.mjEQ_CONNECT, "grasp"), (spec_grip, mujoco.mjtEq.mjEQ_WELD, "grip")):
+            eq = spec.add_equality(name=f"{prefix}/{part}", type=kind, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                                   name1=model.body(arm.ee_body).name, name2=model.body(body).name, active=False)
+            names[part] = eq.name
     model = spec.compile()
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, K.width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, K.height)
@@ -177,11 +180,12 @@ def build_scene(T_world_object: np.ndarray, K: CameraIntrinsics, urdf: Path | No
         model.dof_damping[dof] = max(model.dof_damping[dof], OBJECT_DAMPING_MIN)
     data = mujoco.MjData(model)
     grasp_eq = {part: model.equality(name).id for part, name in spec_eq.items()}
+    grip_eq = {part: model.equality(name).id for part, name in spec_grip.items()}
     for part in part_joint:
         if not model.jnt_limited[part_joint[part]] and model.jnt_type[part_joint[part]] == mujoco.mjtJoint.mjJNT_SLIDE:
             raise ObjectFormatError(f"{urdf or mjcf}: prismatic joint {model.joint(part_joint[part]).name!r} has no limits")
     mujoco.mj_forward(model, data)
-    return Scene(model, data, arm, K, parts, body_part, part_joint, part_body, grasp_eq,
+    return Scene(model, data, arm, K, parts, body_part, part_joint, part_body, grasp_eq, grip_eq,
                  np.asarray(T_world_object, float), object_name)
 
 
