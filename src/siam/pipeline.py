@@ -333,7 +333,8 @@ def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
     acts on the likeliest). What the prior made of each earlier frame is averaged into the next
     ones (``ProposeConfig.other_views_m``)."""
     proposer = act.Proposer(cfg.grasp, cfg.propose)
-    memo: dict = {"pre": None, "rigid": -1, "grasps": [], "tried": [], "min_movable": None, "opinions": []}
+    memo: dict = {"pre": None, "rigid": -1, "grasps": [], "tried": [], "min_movable": None, "opinions": [],
+                  "cut": (None, None)}  # (frame, its object cloud): each frame is cut once
 
     def grasp_fn(_scene: Scene, pre: RGBDFrame, rigid: tuple[np.ndarray, ...] = (),
                  min_movable: float | None = None) -> GraspProposal:
@@ -342,7 +343,9 @@ def _proposing_grasp_fn(cfg: SimulateConfig, rng: np.random.Generator):
         if memo["rigid"] != len(rigid):
             threshold = memo["min_movable"]  # a frame relaxed once stays relaxed
             chosen = proposer if threshold is None else proposer.with_config(min_movable=threshold)
-            obj = _proposable_object(pre, CloudConfig())
+            if memo["cut"][0] is not pre:
+                memo["cut"] = (pre, _proposable_object(pre, CloudConfig()))
+            obj = memo["cut"][1]
             others = _opinions_besides(memo["opinions"], proposer, pre, obj)
             memo.update(rigid=len(rigid), grasps=chosen.proposals(obj.sampled, obj.dense, pre.T_world_cam, rng, rigid,
                                                                   others))
