@@ -124,6 +124,23 @@ def test_a_drawer_metres_away_travels_what_its_points_travel():
     assert info["kept"] and refined.delta == pytest.approx(0.19, abs=0.003)
 
 
+def test_a_refinement_that_still_misses_the_post_cloud_is_not_kept():
+    """An oven door turned down out of the camera's view leaves the post cloud without its face:
+    ICP then fits whatever is near, 28 mm off, and a better-than-before fit of nothing is no
+    refinement. Here the post cloud is the lid seen with 8 mm of noise: its fit misses by about
+    6 mm, kept at the default limit (15 mm), not at a 3 mm one."""
+    rng = np.random.default_rng(2)
+    axis, angle = np.array([0.0, -1.0, 0.0]), 0.6
+    lid = np.column_stack([rng.uniform(0.0, 0.3, 2000), rng.uniform(-0.2, 0.2, 2000), np.zeros(2000)])
+    post = apply(joint_transform(JointType.REVOLUTE, axis, np.zeros(3), angle), lid) + rng.normal(0.0, 0.008, (2000, 3))
+    start = JointEstimate(JointType.REVOLUTE, axis, np.zeros(3), angle - 0.05, 0.0, SolverStatus.CONVERGED)
+    refined, info = refine_joint(start, lid, post, KinematicsConfig())
+    assert info["kept"] and 0.003 < info["residual_after_m"] < 0.015
+    assert abs(refined.delta - angle) < abs(start.delta - angle)
+    kept_as_is, strict = refine_joint(start, lid, post, KinematicsConfig(refine_max_residual_m=0.003))
+    assert not strict["kept"] and kept_as_is is start
+
+
 def test_bad_inputs_raise():
     with pytest.raises(EstimationError, match="at least 6"):
         estimate_joint(np.zeros((3, 3)), np.zeros((3, 3)))

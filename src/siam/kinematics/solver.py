@@ -34,7 +34,7 @@ from siam.types import JointEstimate, JointType, SolverStatus, unit
 class KinematicsConfig:
     """Kinematic induction; the ``use_*`` switches are the energy ablation."""
 
-    POSITIVE: ClassVar[frozenset[str]] = frozenset({"ec_points", "max_iterations", "refine_trim"})
+    POSITIVE: ClassVar[frozenset[str]] = frozenset({"ec_points", "max_iterations", "refine_max_residual_m", "refine_trim"})
     SHARES: ClassVar[frozenset[str]] = frozenset({"min_moving_share", "refine_trim"})
 
     min_moving_share: float = 0.5
@@ -69,6 +69,11 @@ class KinematicsConfig:
     most half; beyond, ICP found another fit and the energies' estimate stands."""
     refine_max_shift_m: float = 0.03
     """The refinement may move a revolute axis at most this much (m), as for the turn."""
+    refine_max_residual_m: float = 0.015
+    """The refinement is kept only when its trimmed fit comes within this (m, the mean distance of
+    the closest ``refine_trim`` share): a fit that misses the post cloud by more found nothing there
+    to fit (an oven door turned down out of the camera's view: 28 mm, where a fit of a seen part
+    misses by 3-10 mm), and the energies' estimate stands."""
     min_rotation_deg: float = 4.0
     """A rigid fit rotating more than this is revolute, else prismatic."""
     min_flow: float = 0.002
@@ -284,7 +289,8 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
     """Refine a joint against the dense clouds: trimmed ICP of the part's pre-interaction points
     onto the post-interaction cloud, started from the joint's motion, read back as a joint of the
     same type (revolute: axis, origin and angle; prismatic: the travel along the estimated axis).
-    The refined joint is kept only when its trimmed fit is better. With an ``anchor`` (the grasped
+    The refined joint is kept only when its trimmed fit is better, and close
+    (``refine_max_residual_m``). With an ``anchor`` (the grasped
     point's start and end) the fit's translation is pinned to it when it misses by more than
     ``pin`` and at most ``pin_limit`` metres (``pin_to_grasp``): the rotation comes from the
     surfaces, the translation from the held point.
@@ -322,6 +328,6 @@ def refine_joint(joint: JointEstimate, part_points: np.ndarray, post_points: np.
         return joint, {"kept": False, "reason": f"the fit moved too far from the estimate (axis {turn:.1f} deg, "
                        f"{shift * 1000:.0f} mm, state {joint.delta:.4f} -> {delta:.4f})"}
     refined = JointEstimate(joint.type, axis, origin, delta, joint.residual, joint.status)
-    kept = after < before
+    kept = after < before and after <= cfg.refine_max_residual_m
     return (refined if kept else joint), {"kept": kept, "residual_before_m": before, "residual_after_m": after,
                                           "pinned_to_grasp": T is not T_fit}
