@@ -89,10 +89,11 @@ def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, to
 
 
 def pca_normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
-    """Unit normals (unoriented) from the covariance of each point's ``k`` nearest neighbours
-    (``tree``: a KD-tree of ``points``)."""
-    _, idx = tree.query(points, k=k)
-    nb = points[idx] - points[idx].mean(axis=1, keepdims=True)
+    """Unit normals (unoriented) from the covariance of each point's ``k`` nearest neighbours in
+    the cloud ``tree`` holds (``points`` themselves, or points of that cloud)."""
+    cloud = tree.data
+    _, idx = tree.query(points, k=min(k, len(cloud)))
+    nb = cloud[idx] - cloud[idx].mean(axis=1, keepdims=True)
     _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
     return vecs[:, :, 0]
 
