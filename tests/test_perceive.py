@@ -219,6 +219,73 @@ def test_a_small_object_keeps_enough_points_at_a_finer_voxel():
     assert len(voxel_downsample(world, cfg.voxel)) < cfg.min_points  # the default voxel would not do
 
 
+def _turn_axis(T: np.ndarray) -> np.ndarray:
+    w = np.array([T[2, 1] - T[1, 2], T[0, 2] - T[2, 0], T[1, 0] - T[0, 1]])
+    return w / np.linalg.norm(w)
+
+
+def test_the_turn_read_from_a_held_point_that_strayed_off_its_arc_is_the_middle_of_those_that_explain_it():
+    """A door's handle, held while it turned 28 degrees on a 0.25 m radius, strayed 1.5 mm along
+    the hinge midway (the hand is not rigid; the arc bows 7 mm from its chord): the plane fitted
+    to the path tilts more than 10 degrees, so the rotation read from it alone does too. The axes square to the chord, each
+    with its circle, are scored, and the middle of those that explain the change alike (here a
+    score flat within 3 degrees of the hinge, falling off beyond) is the guess."""
+    from siam.geometry import joint_transform, screw_path
+    from siam.perceive.flow import _circle_rotation
+    from siam.types import JointType
+
+    axis = np.array([0.0, 0.0, -1.0])
+    hinge = joint_transform(JointType.REVOLUTE, axis, np.array([0.42, -0.3, 0.0]), np.radians(28.0))
+    path = screw_path(hinge, np.array([0.43, -0.05, 0.25]), 60)
+    path[:, 2] += 0.0015 * np.sin(np.linspace(0.0, np.pi, len(path)))
+
+    def off(T: np.ndarray) -> float:
+        return float(np.degrees(np.arccos(min(1.0, abs(_turn_axis(T) @ axis)))))
+
+    def score(T: np.ndarray) -> float:  # explained alike within 3 degrees of the hinge
+        return 0.98 if off(T) < 3.0 else 0.98 - 0.02 * off(T)
+
+    assert off(_circle_rotation(path)) > 10.0
+    T = _circle_rotation(path, score)
+    assert off(T) < 0.6
+    assert np.linalg.norm(T[:3, :3] @ path[0] + T[:3, 3] - path[-1]) < 0.005
+
+
+def test_a_door_front_turned_away_from_the_camera_is_not_explained_by_its_inner_face():
+    """Seen from the side, a 3 cm thick door turns 40 degrees so that its front faces away from
+    the camera, which then sees its inner face. A fit laying the front onto the inner face (the
+    turn, then 3 cm back along the front's normal) lands both sides of the change on seen
+    surfaces, and scored them better than the true turn, which hides the front. A surface turned
+    to face away from the camera is hidden, not explained: the true turn scores at least as well."""
+    from scipy.spatial import cKDTree
+
+    from siam.geometry import joint_transform
+    from siam.perceive.flow import EXPLAINED, _evidence, _MotionScore
+    from siam.types import JointType
+    from test_reconstruct import box, frame, look_at
+
+    floor = box((-2, -2, -0.02), (2, 2, 0.0))
+    carcass = box((0.0, -0.3, 0.0), (0.4, 0.3, 0.62))
+    door = box((0.40, -0.3, 0.02), (0.43, 0.3, 0.6))
+    turn = joint_transform(JointType.REVOLUTE, np.array([0.0, 0.0, 1.0]), np.array([0.43, -0.3, 0.0]), np.radians(-40.0))
+    T = look_at(np.array([1.0, 1.2, 0.6]), [0.43, 0.0, 0.3])
+    pre, post = frame([floor, carcass, door], T), frame([floor, carcass, door.copy().apply_transform(turn)], T, t=1.0)
+    cfg = CloudConfig(floor_margin=0.01)
+    pre_pts, post_pts = object_cloud(pre, cfg).dense.points, object_cloud(post, cfg).dense.points
+    left = pre_pts[(pre_pts[:, 0] > 0.425) & (pre_pts[:, 2] > 0.05)]  # the front, before
+    inner = turn[:3, :3] @ np.array([-1.0, 0.0, 0.0])
+    arrived = post_pts[np.abs((post_pts - turn[:3, 3] - turn[:3, :3] @ [0.4, 0.0, 0.0]) @ inner) < 0.005]
+    assert len(left) > 200 and len(arrived) > 200
+    laid_on = turn.copy()
+    laid_on[:3, 3] += 0.03 * inner  # the front laid onto the inner face
+    trees = cKDTree(pre_pts), cKDTree(post_pts)
+    score = _MotionScore(left, arrived, pre, post, *trees, None, FlowConfig())
+    explained = [np.mean(_evidence(left @ M[:3, :3].T + M[:3, 3], post, trees[1], FlowConfig()) == EXPLAINED)
+                 for M in (turn, laid_on)]
+    assert explained[1] > explained[0] + 0.3  # by position alone, the wrong fit explains more
+    assert score(turn) >= score(laid_on)
+
+
 def test_a_held_point_that_swept_an_arc_rules_out_a_slide_to_the_same_end():
     """A lid lifted along its own arc ends where a straight shift would also put the grasped
     point; the recorded path between tells them apart, and a straight path does not."""

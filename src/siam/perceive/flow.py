@@ -150,23 +150,84 @@ class FlowEstimate:
     motion_of: np.ndarray | None = None  # N int: which motion each point follows (0 none, 1 T_motion, 2 coupled)
 
 
-def _circle_rotation(path: np.ndarray) -> np.ndarray | None:
-    """Rotation that carries the path's start to its end about the circle the path sweeps."""
-    c = path.mean(axis=0)
-    _, s, Vt = np.linalg.svd(path - c)
+ARC_TILTS_DEG = np.arange(-15.0, 15.1, 1.5)
+"""Axis tilts about the held point's chord (from the plane fitted to its path) the tilted
+grasp-rotation hypothesis tries: the fitted plane was up to 14 degrees off on tabletop doors and
+flaps, 1-3 degrees on full-size ones (a larger tilt range let wrong axes score best on small
+turns)."""
+
+
+def _circle_rotation(path: np.ndarray, score=None) -> np.ndarray | None:
+    """Rotation that carries the path's start to its end about the circle the path sweeps.
+
+    Without ``score``: about the normal of the plane fitted to the path. That plane is ill-defined
+    on a short arc: the hand strays 3-6 mm off it while the arc bows 5-10 mm from its chord, and
+    the fitted axis tilts up to 14 degrees. A rotation's axis is square to the chord from start to
+    end: with ``score`` (a motion's score), every axis tilted by ``ARC_TILTS_DEG`` from the
+    plane's (made square to the chord) about the chord is tried, each with the circle fitted in the plane square to it, and the
+    guess is the middle of the best scored tilts (:func:`_plateau_centre`), or None when those
+    score no better than the plane's own axis (``ARC_CLEARLY_BETTER``).
+    """
     chord = path[-1] - path[0]
-    sagitta = np.max(np.linalg.norm(np.cross(path - path[0], unit(chord) if np.linalg.norm(chord) > 1e-6 else Vt[0]), axis=1))
-    if np.linalg.norm(chord) < 0.005 or sagitta < 0.002:
+    if np.linalg.norm(chord) < 0.005:
+        return None
+    u = unit(chord)
+    if np.max(np.linalg.norm(np.cross(path - path[0], u), axis=1)) < 0.002:
         return None  # a straight path: no rotation to read
-    normal, e1, e2 = Vt[2], Vt[0], Vt[1]
+    plane = np.linalg.svd(path - path.mean(axis=0))[2][2]
+    if score is None:
+        return _rotation_about_fitted_circle(path, plane)
+    normal = unit(plane - (plane @ u) * u)
+
+    def about(tilt: float) -> np.ndarray:
+        axis = np.cos(np.radians(tilt)) * normal + np.sin(np.radians(tilt)) * np.cross(u, normal)
+        return _rotation_about_fitted_circle(path, axis)
+
+    scores = np.array([score(about(t)) for t in ARC_TILTS_DEG])
+    if scores[np.argmin(np.abs(ARC_TILTS_DEG))] >= scores.max() - ARC_CLEARLY_BETTER:
+        return None  # the score does not resolve the tilt better than the path's own plane
+    return about(_plateau_centre(ARC_TILTS_DEG, scores))
+
+
+ARC_CLEARLY_BETTER = 0.03
+"""A tilted axis is tried only when it scores this much better than the path plane's: differences
+of a few hundredths come from noise in the score and the tilt it picked was 1-4 degrees worse on
+full-size lids and safes, whose long arcs fix the plane well; on tabletop doors and flaps the
+plane's axis scored 0.05-0.35 below the best."""
+
+
+ARC_PLATEAU = 0.01
+"""Tilts scoring within this of the best, next to it, explain the change alike (a tolerance band,
+about 3 degrees wide on either side of the true axis): the middle of them is the guess."""
+
+
+def _plateau_centre(values: np.ndarray, scores: np.ndarray) -> float:
+    """The middle of the run of ``values`` around the best scored one whose scores lie within
+    ``ARC_PLATEAU`` of the best."""
+    best = int(np.argmax(scores))
+    near = scores >= scores[best] - ARC_PLATEAU
+    lo = hi = best
+    while lo > 0 and near[lo - 1]:
+        lo -= 1
+    while hi < len(values) - 1 and near[hi + 1]:
+        hi += 1
+    return float((values[lo] + values[hi]) / 2)
+
+
+def _rotation_about_fitted_circle(path: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """The rotation about ``axis`` (unit) through the centre of the circle fitted to the path
+    projected on the plane square to it, carrying the path's start to its end."""
+    c = path.mean(axis=0)
+    e1 = unit(np.cross(axis, [1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.cross(axis, [0.0, 1.0, 0.0]))
+    e2 = np.cross(axis, e1)
     uv = np.stack([(path - c) @ e1, (path - c) @ e2], axis=1)
     # Algebraic circle fit: u^2 + v^2 = 2 a u + 2 b v + r^2 - a^2 - b^2.
     A = np.column_stack([2 * uv, np.ones(len(uv))])
     (a, b, _), *_ = np.linalg.lstsq(A, (uv ** 2).sum(axis=1), rcond=None)
     center = c + a * e1 + b * e2
     r0, r1 = path[0] - center, path[-1] - center
-    angle = np.arctan2(np.dot(np.cross(r0, r1), normal), np.dot(r0, r1))
-    return joint_transform(JointType.REVOLUTE, normal, center, float(angle))
+    angle = np.arctan2(np.dot(np.cross(r0, r1), axis), np.dot(r0, r1))
+    return joint_transform(JointType.REVOLUTE, axis, center, float(angle))
 
 
 EXPLAINED, HIDDEN, CONTRADICTED = 0, 1, 2
@@ -286,28 +347,25 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
         src = src[rng.choice(len(src), cfg.max_icp_points, replace=False)]
 
     path = grasp_path(trajectory) if cfg.use_trajectory else None
-    hypotheses = _hypotheses(left, arrived, path, tree_pre, tree_post, pre_dense, post_dense, cfg.min_changed_points)
     # Score both ways: the motion must carry what left onto the post cloud and bring what arrived
     # back onto the pre cloud; a fit sliding the left points along a surface fails the second.
     other = left if reverse else arrived
     back = other if len(other) <= cfg.max_icp_points else other[rng.choice(len(other), cfg.max_icp_points, replace=False)]
     fwd, bwd = (back, src) if reverse else (src, back)
     score = _MotionScore(fwd, bwd, pre_frame, post_frame, tree_pre, tree_post, path, cfg)
-    best = None
-    for name, T0 in hypotheses.items():
-        if reverse:
-            T_icp = np.linalg.inv(trimmed_icp(src, tree_pre, pre_dense, np.linalg.inv(T0), cfg.icp_iterations,
-                                              cfg.icp_trim))
-        else:
-            T_icp = trimmed_icp(src, tree_post, post_dense, T0, cfg.icp_iterations, cfg.icp_trim)
-        # ICP on a partial, partly hidden set can drift from a good start: keep whichever is better.
-        for label, T in ((name, T0), (f"{name} + ICP", T_icp)):
-            s = score(T)
-            if best is None or s > best[0]:
-                best = (s, label, T)
-    support, name, T = best
-    T, support, name, moving = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, T, support, name,
-                                               score, rng, cfg)
+    hypotheses = _hypotheses(left, arrived, path, tree_pre, tree_post, pre_dense, post_dense, cfg.min_changed_points,
+                             score)
+    fits = _fitted_hypotheses(hypotheses, src, reverse, tree_pre, tree_post, pre_dense, post_dense, score, cfg)
+    T, support, name, moving = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, fits[0][2], fits[0][0],
+                                               fits[0][1], score, rng, cfg)
+    if fits[0][1].startswith(TILTED):
+        # The tilt was read from the score: the path plane's own hypothesis, refined on the part as
+        # well, may still explain the change better (a small turn, whose arc barely bows).
+        plain = next(f for f in fits if not f[1].startswith(TILTED))
+        other = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, plain[2], plain[0], plain[1], score,
+                                rng, cfg)
+        if other[1] > support:
+            T, support, name, moving = other
     T_pinned = pin_to_grasp(T, None if path is None else (path[0], path[-1]), cfg.grasp_pin, cfg.grasp_tolerance)
     if T_pinned is not T:
         T, name = T_pinned, f"{name} + grasp pin"
@@ -324,6 +382,28 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
     return FlowEstimate(SceneFlow(points=P, flow=flow), motion_of > 0, T, len(left), float(support), name,
                         SolverStatus.CONVERGED, centroid, len(arrived),
                         coupled=None if coupled is None else coupled[0], motion_of=motion_of)
+
+
+TILTED = "grasp rotation, tilted"
+
+
+def _fitted_hypotheses(hypotheses: dict[str, np.ndarray], src: np.ndarray, reverse: bool, tree_pre: cKDTree,
+                       tree_post: cKDTree, pre_dense: np.ndarray, post_dense: np.ndarray, score,
+                       cfg: FlowConfig) -> list[tuple[float, str, np.ndarray]]:
+    """(score, name, motion) of each hypothesis, as guessed or refined by ICP (``src``: the changed
+    points, of the post cloud when ``reverse``), whichever scores better; best first (ties: in
+    the order of ``hypotheses``)."""
+    fits = []
+    for name, T0 in hypotheses.items():
+        if reverse:
+            T_icp = np.linalg.inv(trimmed_icp(src, tree_pre, pre_dense, np.linalg.inv(T0), cfg.icp_iterations,
+                                              cfg.icp_trim))
+        else:
+            T_icp = trimmed_icp(src, tree_post, post_dense, T0, cfg.icp_iterations, cfg.icp_trim)
+        # ICP on a partial, partly hidden set can drift from a good start: keep whichever is better.
+        s0, s1 = score(T0), score(T_icp)
+        fits.append((s0, name, T0) if s0 >= s1 else (s1, f"{name} + ICP", T_icp))
+    return sorted(fits, key=lambda f: -f[0])
 
 
 def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.ndarray, arrived: np.ndarray,
@@ -409,10 +489,12 @@ def _followers(P: np.ndarray, moving: np.ndarray, own: np.ndarray, T2: np.ndarra
 
 def _hypotheses(left: np.ndarray, arrived: np.ndarray, path: np.ndarray | None, tree_pre: cKDTree,
                 tree_post: cKDTree, pre_dense: np.ndarray, post_dense: np.ndarray,
-                min_points: int) -> dict[str, np.ndarray]:
+                min_points: int, score=None) -> dict[str, np.ndarray]:
     """Initial motions: the shift between what left and what arrived (when one side is too small,
     between that side and the nearest surface of the other cloud), and, while the gripper held the
-    part, its path's translation and the rotation of the circle it followed."""
+    part, its path's translation and the rotation of the circle it followed: about the axis of the
+    plane fitted to the path, and, with ``score``, about the axis square to its chord that
+    explains the change best (:func:`_circle_rotation`)."""
     T = np.eye(4)
     if len(left) >= min_points and len(arrived) >= min_points:
         T[:3, 3] = arrived.mean(axis=0) - left.mean(axis=0)
@@ -428,6 +510,9 @@ def _hypotheses(left: np.ndarray, arrived: np.ndarray, path: np.ndarray | None, 
         R = _circle_rotation(path)
         if R is not None:
             hypotheses["grasp rotation"] = R
+            tilted = None if score is None else _circle_rotation(path, score)
+            if tilted is not None:
+                hypotheses[TILTED] = tilted
     return hypotheses
 
 
@@ -435,18 +520,23 @@ class _MotionScore:
     """How well a motion explains the change, in [0, 1]: what left must land on surfaces the post
     camera saw, what arrived must go back onto surfaces the pre camera saw. A moved surface may
     turn away from the camera, so hidden is no evidence against the motion; a point the camera
-    sees past is. Explained 1, hidden 1/2, contradicted 0."""
+    sees past is. Explained 1, hidden 1/2, contradicted 0. A point the motion turns to face away
+    from the camera is hidden, never explained: the surface seen there is another one (a door's
+    inner face, which a fit laying its front face onto it would otherwise explain better than
+    the door's true turn, which hides the front)."""
 
     CREDIT = np.array([1.0, 0.5, 0.0])
 
     def __init__(self, src, back, pre_frame, post_frame, tree_pre, tree_post, path, cfg: FlowConfig) -> None:
         self.src, self.back, self.pre_frame, self.post_frame = src, back, pre_frame, post_frame
         self.tree_pre, self.tree_post, self.path, self.cfg = tree_pre, tree_post, path, cfg
+        self.src_normals = _facing_normals(src, tree_pre, pre_frame)
+        self.back_normals = _facing_normals(back, tree_post, post_frame)
 
     def __call__(self, T: np.ndarray) -> float:
-        fwd = _evidence(apply(T, self.src), self.post_frame, self.tree_post, self.cfg) if len(self.src) else None
-        bwd = _evidence(apply(np.linalg.inv(T), self.back), self.pre_frame, self.tree_pre, self.cfg) \
-            if len(self.back) else None
+        inv = np.linalg.inv(T)
+        fwd = self._evidence(T, self.src, self.src_normals, self.post_frame, self.tree_post)
+        bwd = self._evidence(inv, self.back, self.back_normals, self.pre_frame, self.tree_pre)
         if fwd is not None and bwd is not None:
             s = float((self.CREDIT[fwd].mean() + self.CREDIT[bwd].mean()) / 2)
         else:  # one side changed only: its evidence alone
@@ -460,6 +550,33 @@ class _MotionScore:
             off = path_deviation(self.path, T)
             s *= float(np.exp(-0.5 * (miss ** 2 + off ** 2) / self.cfg.grasp_tolerance ** 2))
         return s
+
+    def _evidence(self, T: np.ndarray, points: np.ndarray, normals: np.ndarray, frame: RGBDFrame,
+                  tree: cKDTree) -> np.ndarray | None:
+        if not len(points):
+            return None
+        moved = apply(T, points)
+        out = _evidence(moved, frame, tree, self.cfg)
+        to_eye = frame.T_world_cam[:3, 3] - moved
+        away = np.einsum("ij,ij->i", normals @ T[:3, :3].T, to_eye) < -BACK_FACING_COS * np.linalg.norm(to_eye, axis=1)
+        out[(out == EXPLAINED) & away] = HIDDEN
+        return out
+
+
+BACK_FACING_COS = 0.2
+"""A moved point faces away from a camera when its normal is more than 101 degrees off the ray
+to it (a surface seen edge-on keeps noisy normals of either sign)."""
+NORMAL_NEIGHBOURS = 10
+
+
+def _facing_normals(points: np.ndarray, tree: cKDTree, frame: RGBDFrame) -> np.ndarray:
+    """Unit normals of ``points`` (of the cloud ``tree`` holds) from their nearest neighbours
+    there, turned towards the camera of ``frame``, which saw them."""
+    if not len(points):
+        return np.zeros((0, 3))
+    normals = pca_normals(points, tree, NORMAL_NEIGHBOURS)
+    flip = np.einsum("ij,ij->i", normals, frame.T_world_cam[:3, 3] - points) < 0
+    return np.where(flip[:, None], -normals, normals)
 
 
 def path_deviation(path: np.ndarray, T: np.ndarray, share: float = 90.0) -> float:
