@@ -92,6 +92,8 @@ def pca_normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
     """Unit normals (unoriented) from the covariance of each point's ``k`` nearest neighbours in
     the cloud ``tree`` holds (``points`` themselves, or points of that cloud)."""
     cloud = tree.data
+    if not len(points):
+        return np.zeros((0, 3))
     _, idx = tree.query(points, k=min(k, len(cloud)))
     nb = cloud[idx] - cloud[idx].mean(axis=1, keepdims=True)
     _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
