@@ -224,10 +224,6 @@ def _turn_axis(T: np.ndarray) -> np.ndarray:
     return w / np.linalg.norm(w)
 
 
-def _turn_centre(T: np.ndarray) -> np.ndarray:
-    return np.linalg.lstsq(np.eye(3) - T[:3, :3], T[:3, 3], rcond=None)[0]
-
-
 def test_the_turn_read_from_a_held_point_that_strayed_off_its_arc_is_the_middle_of_those_that_explain_it():
     """A door's handle, held while it turned 28 degrees on a 0.25 m radius, strayed 1.5 mm along
     the hinge midway (the hand is not rigid; the arc bows 7 mm from its chord): the plane fitted
@@ -253,39 +249,6 @@ def test_the_turn_read_from_a_held_point_that_strayed_off_its_arc_is_the_middle_
     T = _circle_rotation(path, score)
     assert off(T) < 0.6
     assert np.linalg.norm(T[:3, :3] @ path[0] + T[:3, 3] - path[-1]) < 0.005
-
-
-def test_the_turn_about_the_held_path_is_the_one_the_score_likes_not_the_fitted_circles():
-    """A flap's handle, 0.34 m from its hinge, turned 27 degrees, straying 1.5 mm along the hinge
-    midway, then the arm held it while its servos rocked it by 2 mm along the radius (as a held
-    dishwasher door does): the plane fitted to the path tilts, and the circle fitted to the whole
-    path has the wrong curvature and turns the flap 2 or more degrees too far or short. The turns
-    about axes square to the chord that still carry the held point from start to end are
-    searched, and the one the score likes best (here: the one that lands the flap's points where
-    the true turn does) is the guess, its hinge where the true one is."""
-    from siam.geometry import apply, joint_transform, line_distance, rotation_angle_deg, screw_path
-    from siam.perceive.flow import _circle_rotation
-    from siam.types import JointType
-
-    axis, hinge = np.array([0.17, -0.98, 0.0]) / np.linalg.norm([0.17, -0.98, 0.0]), np.array([0.54, 0.0, 0.0])
-    truth = joint_transform(JointType.REVOLUTE, axis, hinge, np.radians(27.0))
-    handle = np.array([0.2, -0.06, 0.3])
-    handle = hinge + (handle - hinge) - ((handle - hinge) @ axis) * axis
-    arc = screw_path(truth, handle, 100)
-    arc += 0.0015 * np.sin(np.linspace(0.0, np.pi, len(arc)))[:, None] * axis  # strayed along the hinge
-    radial = (arc[-1] - hinge) / np.linalg.norm(arc[-1] - hinge)
-    hold = arc[-1] + 0.002 * np.sin(np.linspace(0.0, 6 * np.pi, 120))[:, None] * radial
-    path = np.vstack([arc, hold, arc[-1:]])
-    flap = hinge + np.random.default_rng(0).uniform([-0.3, -0.05, 0.0], [0.0, 0.05, 0.35], (200, 3))
-
-    def score(T: np.ndarray) -> float:
-        return float(np.exp(-np.linalg.norm(apply(T, flap) - apply(truth, flap), axis=1).mean() / 0.01))
-
-    assert abs(float(rotation_angle_deg(_circle_rotation(path)[:3, :3])) - 27.0) > 2.0
-    T = _circle_rotation(path, score)
-    assert abs(float(rotation_angle_deg(T[:3, :3])) - 27.0) < 0.5
-    assert line_distance(_turn_centre(T), _turn_axis(T), hinge, axis) < 0.003
-    assert np.linalg.norm(apply(T, path[:1])[0] - path[-1]) < 0.002
 
 
 def test_a_door_front_turned_away_from_the_camera_is_not_explained_by_its_inner_face():

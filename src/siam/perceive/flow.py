@@ -42,7 +42,6 @@ from siam.geometry import (
     median_spacing,
     one_joint_motion,
     pair_components,
-    rotation_angle_deg,
     rotation_axis,
     screw_centre,
     screw_path,
@@ -152,7 +151,7 @@ class FlowEstimate:
 
 
 ARC_TILTS_DEG = np.arange(-15.0, 15.1, 1.5)
-"""Axis tilts about the held point's chord (from the plane fitted to its path) the scored
+"""Axis tilts about the held point's chord (from the plane fitted to its path) the tilted
 grasp-rotation hypothesis tries: the fitted plane was up to 14 degrees off on tabletop doors and
 flaps, 1-3 degrees on full-size ones (a larger tilt range let wrong axes score best on small
 turns)."""
@@ -161,17 +160,13 @@ turns)."""
 def _circle_rotation(path: np.ndarray, score=None) -> np.ndarray | None:
     """Rotation that carries the path's start to its end about the circle the path sweeps.
 
-    Without ``score``: about the normal of the plane fitted to the path, by the turn of the circle
-    fitted in it. Both are ill-defined on a short arc: the hand strays 3-6 mm off it and rocks by
-    millimetres while it holds the part, while the arc bows 5-10 mm from its chord; the fitted
-    axis tilts up to 14 degrees, the fitted turn is 2-4 degrees off. With ``score`` (a motion's
-    score), the turn and the tilt are read from the score instead, each about an axis square to
-    the chord and through the chord's bisector, so that the start still goes to the end
-    (:func:`_turn_carrying`): first the best turn about the plane's axis (:func:`_best_turn`),
-    then, at that turn, every axis tilted by ``ARC_TILTS_DEG`` about the chord, the middle of the
-    best scored tilts (:func:`_plateau_centre`), and the best turn about that axis; or None when
-    those tilts score no more than ``ARC_CLEARLY_BETTER`` above the plane's own axis (the plain
-    hypothesis, refined by ICP, then did better on full-size objects and small turns).
+    Without ``score``: about the normal of the plane fitted to the path. That plane is ill-defined
+    on a short arc: the hand strays 3-6 mm off it while the arc bows 5-10 mm from its chord, and
+    the fitted axis tilts up to 14 degrees. A rotation's axis is square to the chord from start to
+    end: with ``score`` (a motion's score), every axis tilted by ``ARC_TILTS_DEG`` from the
+    plane's (made square to the chord) about the chord is tried, each with the circle fitted in the plane square to it, and the
+    guess is the middle of the best scored tilts (:func:`_plateau_centre`), or None when those
+    score no better than the plane's own axis (``ARC_CLEARLY_BETTER``).
     """
     chord = path[-1] - path[0]
     if np.linalg.norm(chord) < 0.005:
@@ -184,56 +179,18 @@ def _circle_rotation(path: np.ndarray, score=None) -> np.ndarray | None:
         return _rotation_about_fitted_circle(path, plane)
     normal = unit(plane - (plane @ u) * u)
 
-    def axis_at(tilt: float) -> np.ndarray:
-        return np.cos(np.radians(tilt)) * normal + np.sin(np.radians(tilt)) * np.cross(u, normal)
+    def about(tilt: float) -> np.ndarray:
+        axis = np.cos(np.radians(tilt)) * normal + np.sin(np.radians(tilt)) * np.cross(u, normal)
+        return _rotation_about_fitted_circle(path, axis)
 
-    circle = float(rotation_angle_deg(_rotation_about_fitted_circle(path, normal)[:3, :3]))
-    angle = _best_turn(path, normal, circle, score)
-    scores = np.array([score(_turn_carrying(path, axis_at(t), angle)) for t in ARC_TILTS_DEG])
+    scores = np.array([score(about(t)) for t in ARC_TILTS_DEG])
     if scores[np.argmin(np.abs(ARC_TILTS_DEG))] >= scores.max() - ARC_CLEARLY_BETTER:
         return None  # the score does not resolve the tilt better than the path's own plane
-    tilt = _plateau_centre(ARC_TILTS_DEG, scores)
-    return _turn_carrying(path, axis_at(tilt), _best_turn(path, axis_at(tilt), angle, score))
-
-
-ARC_TURN_SPAN = 0.4
-"""How far (a share of the starting turn, either way) :func:`_best_turn` searches: the circle
-fitted to a held path turned tabletop flaps 1.5-4.5 degrees (5-15%) too far or short."""
-ARC_TURN_STEPS_DEG = (1.0, 0.25)
-"""The coarse step of that search, then the fine one within a coarse step of the best: a
-quarter degree moves the hinge of a 30-degree turn about 3 mm (the centre lies on the chord's
-bisector)."""
-
-
-def _turn_carrying(path: np.ndarray, axis: np.ndarray, deg: float) -> np.ndarray:
-    """The turn by ``deg`` about ``axis`` that carries the path's start to its end: the axis
-    through the chord's bisector, on the side the path bows away from."""
-    chord = path[-1] - path[0]
-    chord = chord - (chord @ axis) * axis
-    bend = np.mean(path, axis=0) - (path[0] + path[-1]) / 2
-    if np.cross(chord, bend) @ axis > 0:
-        axis = -axis
-    t = np.radians(deg)
-    centre = (path[0] + path[-1]) / 2 + unit(np.cross(axis, chord)) * np.linalg.norm(chord) / 2 / np.tan(t / 2)
-    return joint_transform(JointType.REVOLUTE, axis, centre, t)
-
-
-def _best_turn(path: np.ndarray, axis: np.ndarray, start: float, score) -> float:
-    """The turn (degrees, within ``ARC_TURN_SPAN`` of ``start``) about ``axis`` carrying the path's
-    start to its end that the score likes best. Its peak is sharp where a turn short of the truth
-    leaves the part's points in front of seen surfaces, so the best one is taken, not the middle
-    of a band (that was 1-7 mm worse on tabletop flaps)."""
-    best = start
-    for step in ARC_TURN_STEPS_DEG:
-        lo, hi = (best * (1 - ARC_TURN_SPAN), best * (1 + ARC_TURN_SPAN)) if step == ARC_TURN_STEPS_DEG[0] \
-            else (best - ARC_TURN_STEPS_DEG[0], best + ARC_TURN_STEPS_DEG[0])
-        tried = np.arange(max(lo, step), min(hi, 179.0) + 1e-9, step)
-        best = float(tried[int(np.argmax([score(_turn_carrying(path, axis, d)) for d in tried]))])
-    return best
+    return about(_plateau_centre(ARC_TILTS_DEG, scores))
 
 
 ARC_CLEARLY_BETTER = 0.03
-"""A tilted axis is taken only when it scores this much better than the path plane's: differences
+"""A tilted axis is tried only when it scores this much better than the path plane's: differences
 of a few hundredths come from noise in the score and the tilt it picked was 1-4 degrees worse on
 full-size lids and safes, whose long arcs fix the plane well; on tabletop doors and flaps the
 plane's axis scored 0.05-0.35 below the best."""
@@ -401,10 +358,10 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
     fits = _fitted_hypotheses(hypotheses, src, reverse, tree_pre, tree_post, pre_dense, post_dense, score, cfg)
     T, support, name, moving = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, fits[0][2], fits[0][0],
                                                fits[0][1], score, rng, cfg)
-    if fits[0][1].startswith(SCORED):
+    if fits[0][1].startswith(TILTED):
         # The tilt was read from the score: the path plane's own hypothesis, refined on the part as
         # well, may still explain the change better (a small turn, whose arc barely bows).
-        plain = next(f for f in fits if not f[1].startswith(SCORED))
+        plain = next(f for f in fits if not f[1].startswith(TILTED))
         other = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, plain[2], plain[0], plain[1], score,
                                 rng, cfg)
         if other[1] > support:
@@ -427,7 +384,7 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
                         coupled=None if coupled is None else coupled[0], motion_of=motion_of)
 
 
-SCORED = "grasp rotation, tilted"
+TILTED = "grasp rotation, tilted"
 
 
 def _fitted_hypotheses(hypotheses: dict[str, np.ndarray], src: np.ndarray, reverse: bool, tree_pre: cKDTree,
@@ -536,8 +493,8 @@ def _hypotheses(left: np.ndarray, arrived: np.ndarray, path: np.ndarray | None, 
     """Initial motions: the shift between what left and what arrived (when one side is too small,
     between that side and the nearest surface of the other cloud), and, while the gripper held the
     part, its path's translation and the rotation of the circle it followed: about the axis of the
-    plane fitted to the path, and, with ``score``, by the turn about the axis square to its chord
-    that explain the change best (:func:`_circle_rotation`)."""
+    plane fitted to the path, and, with ``score``, about the axis square to its chord that
+    explains the change best (:func:`_circle_rotation`)."""
     T = np.eye(4)
     if len(left) >= min_points and len(arrived) >= min_points:
         T[:3, 3] = arrived.mean(axis=0) - left.mean(axis=0)
@@ -553,9 +510,9 @@ def _hypotheses(left: np.ndarray, arrived: np.ndarray, path: np.ndarray | None, 
         R = _circle_rotation(path)
         if R is not None:
             hypotheses["grasp rotation"] = R
-            scored = None if score is None else _circle_rotation(path, score)
-            if scored is not None:
-                hypotheses[SCORED] = scored
+            tilted = None if score is None else _circle_rotation(path, score)
+            if tilted is not None:
+                hypotheses[TILTED] = tilted
     return hypotheses
 
 
