@@ -227,9 +227,10 @@ def _turn_axis(T: np.ndarray) -> np.ndarray:
 def test_the_turn_read_from_a_held_point_that_strayed_off_its_arc_is_the_middle_of_those_that_explain_it():
     """A door's handle, held while it turned 28 degrees on a 0.25 m radius, strayed 1.5 mm along
     the hinge midway (the hand is not rigid; the arc bows 7 mm from its chord): the plane fitted
-    to the path tilts more than 10 degrees, so the rotation read from it alone does too. The axes square to the chord, each
-    with its circle, are scored, and the middle of those that explain the change alike (here a
-    score flat within 3 degrees of the hinge, falling off beyond) is the guess."""
+    to the path tilts more than 10 degrees, so the rotation read from it alone does too. The axes
+    square to the chord, each with its circle, are scored, and the middle of those that explain
+    the change alike (here a score flat within 3 degrees of the hinge, falling off beyond) is the
+    guess."""
     from siam.geometry import joint_transform, screw_path
     from siam.perceive.flow import _circle_rotation
     from siam.types import JointType

@@ -163,10 +163,11 @@ def _circle_rotation(path: np.ndarray, score=None) -> np.ndarray | None:
     Without ``score``: about the normal of the plane fitted to the path. That plane is ill-defined
     on a short arc: the hand strays 3-6 mm off it while the arc bows 5-10 mm from its chord, and
     the fitted axis tilts up to 14 degrees. A rotation's axis is square to the chord from start to
-    end: with ``score`` (a motion's score), every axis tilted by ``ARC_TILTS_DEG`` from the
-    plane's (made square to the chord) about the chord is tried, each with the circle fitted in the plane square to it, and the
-    guess is the middle of the best scored tilts (:func:`_plateau_centre`), or None when those
-    score no better than the plane's own axis (``ARC_CLEARLY_BETTER``).
+    end: with ``score`` (a motion's score), every axis tilted by ``ARC_TILTS_DEG`` about the
+    chord from the plane's (made square to the chord) is tried, each with the circle fitted in
+    the plane square to it. The guess is the middle of the best scored tilts
+    (:func:`_plateau_centre`), or None when those score no better than the plane's own axis
+    (``ARC_CLEARLY_BETTER``).
     """
     chord = path[-1] - path[0]
     if np.linalg.norm(chord) < 0.005:
