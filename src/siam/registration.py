@@ -88,16 +88,20 @@ def pin_to_grasp(T: np.ndarray, anchor: tuple[np.ndarray, np.ndarray] | None, to
     return out
 
 
-def pca_normals(points: np.ndarray, tree: cKDTree, k: int = 10) -> np.ndarray:
-    """Unit normals (unoriented) from the covariance of each point's ``k`` nearest neighbours in
-    the cloud ``tree`` holds (``points`` themselves, or points of that cloud)."""
+def pca_normals(points: np.ndarray, tree: cKDTree, k: int = 10, eye: np.ndarray | None = None) -> np.ndarray:
+    """Unit normals from the covariance of each point's ``k`` nearest neighbours (at most the
+    cloud's size) in the cloud ``tree`` holds (``points`` themselves, or points of that cloud):
+    unoriented, or turned towards ``eye`` (a camera position that saw them) when given."""
     cloud = tree.data
     if not len(points):
         return np.zeros((0, 3))
     _, idx = tree.query(points, k=min(k, len(cloud)))
     nb = cloud[idx] - cloud[idx].mean(axis=1, keepdims=True)
     _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))
-    return vecs[:, :, 0]
+    normals = vecs[:, :, 0]
+    if eye is not None:
+        normals = np.where((np.einsum("ij,ij->i", normals, eye - points) < 0)[:, None], -normals, normals)
+    return normals
 
 
 def _plane_step(p: np.ndarray, q: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

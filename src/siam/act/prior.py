@@ -43,9 +43,7 @@ class PriorNetConfig:
 
 def estimate_normals(points: np.ndarray, eye: np.ndarray, k: int = NORMAL_NEIGHBOURS) -> np.ndarray:
     """Unit normals of a cloud from the PCA of each point's ``k`` neighbours, turned towards ``eye``."""
-    normals = pca_normals(points, cKDTree(points), min(k, len(points)))
-    to_eye = eye[None] - points
-    normals *= np.where(np.einsum("ni,ni->n", normals, to_eye) < 0, -1.0, 1.0)[:, None]
+    normals = pca_normals(points, cKDTree(points), k, eye)
     return normals / np.linalg.norm(normals, axis=1, keepdims=True).clip(1e-9)
 
 

@@ -304,7 +304,7 @@ def _settle_ties(P: np.ndarray, both: np.ndarray, shift: np.ndarray, sure_moving
 def _surface_pieces(P: np.ndarray, tree: cKDTree, idx: np.ndarray, link: float, cfg: FlowConfig) -> np.ndarray:
     """Piece label of each point ``P[idx]``: two of them are linked when within ``link`` (m) on one
     smooth surface (normals from all of ``P``; ``tree`` its KD-tree)."""
-    normals = pca_normals(P, tree, min(PIECE_NORMAL_NEIGHBOURS, len(P)))[idx]
+    normals = pca_normals(P[idx], tree, PIECE_NORMAL_NEIGHBOURS)
     Q = P[idx]
     pairs = cKDTree(Q).query_pairs(link, output_type="ndarray")
     i, j = pairs[:, 0], pairs[:, 1]
@@ -531,8 +531,9 @@ class _MotionScore:
     def __init__(self, src, back, pre_frame, post_frame, tree_pre, tree_post, path, cfg: FlowConfig) -> None:
         self.src, self.back, self.pre_frame, self.post_frame = src, back, pre_frame, post_frame
         self.tree_pre, self.tree_post, self.path, self.cfg = tree_pre, tree_post, path, cfg
-        self.src_normals = _facing_normals(src, tree_pre, pre_frame)
-        self.back_normals = _facing_normals(back, tree_post, post_frame)
+        # Normals from the neighbours in the cloud that saw them, turned towards its camera.
+        self.src_normals = pca_normals(src, tree_pre, NORMAL_NEIGHBOURS, pre_frame.T_world_cam[:3, 3])
+        self.back_normals = pca_normals(back, tree_post, NORMAL_NEIGHBOURS, post_frame.T_world_cam[:3, 3])
 
     def __call__(self, T: np.ndarray) -> float:
         inv = np.linalg.inv(T)
@@ -568,16 +569,6 @@ BACK_FACING_COS = 0.2
 """A moved point faces away from a camera when its normal is more than 101 degrees off the ray
 to it (a surface seen edge-on keeps noisy normals of either sign)."""
 NORMAL_NEIGHBOURS = 10
-
-
-def _facing_normals(points: np.ndarray, tree: cKDTree, frame: RGBDFrame) -> np.ndarray:
-    """Unit normals of ``points`` (of the cloud ``tree`` holds) from their nearest neighbours
-    there, turned towards the camera of ``frame``, which saw them."""
-    if not len(points):
-        return np.zeros((0, 3))
-    normals = pca_normals(points, tree, NORMAL_NEIGHBOURS)
-    flip = np.einsum("ij,ij->i", normals, frame.T_world_cam[:3, 3] - points) < 0
-    return np.where(flip[:, None], -normals, normals)
 
 
 def path_deviation(path: np.ndarray, T: np.ndarray, share: float = 90.0) -> float:

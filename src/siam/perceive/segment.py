@@ -388,7 +388,7 @@ def join_front_fragments(proposals: PartProposals, points: np.ndarray, moving: n
     semantic, scores = list(proposals.semantic), list(proposals.scores)
     tree = cKDTree(points)
     spacing = median_spacing(points, tree)
-    normals = pca_normals(points, tree, min(cfg.normal_neighbours, len(points)))
+    normals = pca_normals(points, tree, cfg.normal_neighbours)
     pairs = tree.query_pairs(cfg.link_spacings * spacing, output_type="ndarray")
     free = ~np.any(masks, axis=0) & ~motion if masks else ~motion
     while (join := _fragment_pair(masks, motion, points, normals, pairs, free, cfg)) is not None:
