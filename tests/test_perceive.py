@@ -349,6 +349,22 @@ def test_a_second_door_that_opened_with_the_first_gets_its_own_motion():
     assert not est.moving[x < 0.39].any()  # the carcass stays
 
 
+@pytest.mark.parametrize("deg, z2", [(27.0, 0.0035), (20.0, 0.002)])
+def test_a_second_door_is_found_though_nothing_changed_beside_its_hinge_or_at_the_seam(deg, z2):
+    """Two doors turned alike by a smaller angle, the second under a noisier sensor's tolerance
+    (``static_threshold_z2`` as ``siam model`` widens it): no change shows within 3-4 cm of the
+    second door's hinge, so the hinge lies that far from the door's changed points, and at the
+    doors' seam the first door's motion takes a strip of the second's points, which the second
+    door's turn lands on surface. Neither is the first door's own motion found again."""
+    pre, post, pre_frame, post_frame, trajectory, _ = _double_door(deg, deg)  # both swing out
+    cfg = FlowConfig(static_threshold_z2=z2, tie_spacings=3.0 if z2 > 0.002 else FlowConfig().tie_spacings)
+    est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, cfg)
+    assert est.coupled is not None
+    R = est.coupled[:3, :3]
+    angle = np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1)))
+    assert angle == pytest.approx(deg, abs=2.0) and R[1, 0] - R[0, 1] > 0  # about +z
+
+
 def test_one_door_pulled_alone_has_no_second_motion():
     pre, post, pre_frame, post_frame, trajectory, _ = _double_door(-35.0, 0.0)
     est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())

@@ -29,6 +29,7 @@ is 5-100x more accurate on moving points at about a hundredth of the time.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 from typing import ClassVar
 
 import numpy as np
@@ -42,6 +43,7 @@ from siam.geometry import (
     median_spacing,
     one_joint_motion,
     pair_components,
+    rotation_angle_deg,
     rotation_axis,
     screw_centre,
     screw_path,
@@ -112,15 +114,17 @@ class FlowConfig:
     coupled_min_rotation_deg: float = 4.0
     """... a turn about a fixed axis when it turns at least this much, otherwise a slide."""
     coupled_hinge_m: float = 0.04
-    """... and a turn's axis passes within this (m) of the part's changed points (nobody held the
-    part: a turn about a line shifted along a door's own face explains its change as well, but
-    a hinge lies on its part)."""
+    """... and a turn's axis passes within this (m) of the part's changed points, beyond the band
+    next to the axis whose points move less than the flow's evidence tolerance and so show no
+    change (nobody held the part: a turn about a line shifted along a door's own face explains
+    its change as well, but a hinge lies on its part)."""
     coupled_distinct_m: float = 0.03
     """... and carries its points, by the median, at least this far (m) from where the first
     motion would: otherwise it is the first part's own motion again."""
     coupled_same_body_share: float = 0.1
-    """... and lands under this share of the first part's points on the post surface (a refit of
-    the first part's own motion landed a fifth of a lid's; a door turning the other way, 2-3%)."""
+    """... and lands under this share of the first part's points on the post surface, of those away
+    from its own (a refit of the first part's own motion landed a fifth of a lid's, all of them
+    counted; a door turning the other way, 2-3%, and 10% with the strip at the leaves' seam)."""
     coupled_clearance_m: float = 0.03
     """Change within this of the first moving part (before or after its motion) is its own."""
     grasp_pin: float = 0.005
@@ -433,7 +437,8 @@ def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.n
     seeds = _coupled_seeds(T, rest_left, rest_arrived, region)
     fits = [trimmed_icp(sub[0], trees[1], post.dense.points, T0, cfg.icp_iterations, cfg.icp_trim) for T0 in seeds]
     candidates = [one_joint_motion(c, cfg.coupled_min_rotation_deg) for c in seeds + fits]
-    candidates = [c for c in candidates if _hinge_gap(c, region) <= cfg.coupled_hinge_m]
+    on_part = partial(_hinge_on_part, region=region, tolerance=_evidence_tolerance(region, pre_frame, cfg), cfg=cfg)
+    candidates = [c for c in candidates if on_part(c)]
     if not candidates:
         return None
     support, T2 = max(((score(c), c) for c in candidates), key=lambda sc: sc[0])
@@ -442,7 +447,7 @@ def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.n
     T_ref = _refine_on_part(P, pre.dense.points, post.dense.points, trees[1], post_frame, T2, support, "", score, rng,
                             cfg, among=~own)[0]
     T_ref = one_joint_motion(T_ref, cfg.coupled_min_rotation_deg)
-    s_ref = score(T_ref) if _hinge_gap(T_ref, region) <= cfg.coupled_hinge_m else -1.0
+    s_ref = score(T_ref) if on_part(T_ref) else -1.0
     if s_ref >= support:
         T2, support = T_ref, s_ref
     follows = _followers(P, moving, own, T2, post_frame, trees[1], cfg)
@@ -452,10 +457,20 @@ def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.n
     # first part's own points onto the post surface too, is the first part's (the change its fit
     # left unexplained at the far side of a lid), not another part.
     apart = np.median(np.linalg.norm(apply(T2, P[follows]) - apply(T, P[follows]), axis=1))
-    same_body = np.mean(_evidence(apply(T2, P[own]), post_frame, trees[1], cfg) == EXPLAINED)
-    if apart < cfg.coupled_distinct_m or same_body >= cfg.coupled_same_body_share:
+    if apart < cfg.coupled_distinct_m or _same_body_share(T2, P[own], P[follows], post_frame, trees[1], cfg) \
+            >= cfg.coupled_same_body_share:
         return None
     return T2, support, follows
+
+
+def _same_body_share(T2: np.ndarray, own: np.ndarray, follows: np.ndarray, post_frame: RGBDFrame, tree_post: cKDTree,
+                     cfg: FlowConfig) -> float:
+    """The share of the first part's points ``own`` that the second motion ``T2`` lands on the post
+    surface too, of those farther than ``coupled_clearance_m`` from the points following ``T2``:
+    at the seam of a double door, a strip of either leaf may be taken for the other's (a tenth of
+    the pulled leaf's points, landed by the other leaf's turn)."""
+    apart = own[cKDTree(follows).query(own)[0] > cfg.coupled_clearance_m]
+    return float(np.mean(_evidence(apply(T2, apart), post_frame, tree_post, cfg) == EXPLAINED)) if len(apart) else 0.0
 
 
 def _unexplained_change(own: np.ndarray, T: np.ndarray, left: np.ndarray, arrived: np.ndarray, pre_frame: RGBDFrame,
@@ -591,6 +606,23 @@ def _hinge_gap(T: np.ndarray, region: np.ndarray) -> float:
     centre = screw_centre(T, axis)
     off = region - centre
     return float(np.min(np.linalg.norm(off - np.outer(off @ axis, axis), axis=1)))
+
+
+def _evidence_tolerance(points: np.ndarray, frame: RGBDFrame, cfg: FlowConfig) -> float:
+    """The flow's evidence tolerance (m) at the median depth of ``points`` in ``frame``'s camera:
+    a surface that moved less shows no change."""
+    _, z = observed_depth(frame, points)
+    return float(cfg.static_threshold + cfg.static_threshold_z2 * np.median(np.clip(z, 0.0, None)) ** 2)
+
+
+def _hinge_on_part(T: np.ndarray, region: np.ndarray, tolerance: float, cfg: FlowConfig) -> bool:
+    """Whether a turn ``T``'s axis could be the hinge of the part whose changed points are
+    ``region``: it passes within ``coupled_hinge_m`` of them, beyond the band next to it where a
+    point moves less than ``tolerance`` (m) and so shows no change (a double door's leaf turned
+    27 degrees changes nothing within 3 cm of its hinge at a 1.3 m depth)."""
+    angle = float(np.radians(rotation_angle_deg(T[:3, :3])))
+    still = tolerance / (2 * np.sin(angle / 2)) if angle > 1e-9 else 0.0
+    return _hinge_gap(T, region) <= cfg.coupled_hinge_m + still
 
 
 def _coupled_seeds(T: np.ndarray, rest_left: np.ndarray, rest_arrived: np.ndarray, region: np.ndarray) -> list[np.ndarray]:
