@@ -355,3 +355,42 @@ def test_views_without_joint_states_are_left_out():
     gt, pre, post, views = _box_world(None)
     known, left = V.frames_with_states(gt, pre, post, views)
     assert len(known) == 2 and left == 1
+
+
+# --- the parts the interaction moved -------------------------------------------------------------
+
+
+def _double_door_eval(right_turn: float, proposals: list[np.ndarray]):
+    """A double door (parts 1 and 2 on a base 0) whose left leaf the robot pulled 0.5 rad and whose
+    right leaf turned ``right_turn`` with it; ``proposals``: masks over the 300 points, each
+    a moving revolute proposal with the leaf's true joint."""
+    from siam.evaluate.report import evaluate_object
+    from siam.types import GroundTruth, GTJoint, GTPart, JointEstimate, PartProposals, SolverStatus
+
+    labels = np.repeat([0, 1, 2], 100)
+    joints = [GTJoint("left", 1, JointType.REVOLUTE, np.array([0, 0, -1.0]), np.array([0.4, -0.3, 0]), 0.0, 1.5, 0.0, 0.5),
+              GTJoint("right", 2, JointType.REVOLUTE, np.array([0, 0, 1.0]), np.array([0.4, 0.3, 0]), 0.0, 1.5, 0.0,
+                      right_turn)]
+    gt = GroundTruth([GTPart(0, "base", ["base"]), GTPart(1, "left", ["left"]), GTPart(2, "right", ["right"])], joints, 1,
+                     np.eye(4), {})
+    masks = np.array(proposals)
+    props = PartProposals(masks, [JointType.REVOLUTE] * len(masks), np.ones(len(masks)))
+    est = {k: JointEstimate(JointType.REVOLUTE, j.axis, j.origin, j.state_after, 0.0, SolverStatus.CONVERGED)
+           for k, j in enumerate(joints[:len(masks)])}
+    flow = np.zeros((300, 3))
+    return evaluate_object(labels, gt, props, np.ones(len(masks), bool), est, flow, flow, {}).metrics
+
+
+def test_a_leaf_that_turned_with_the_pulled_one_is_a_moved_part_too():
+    """The second leaf of a double door turned with the first (one handle opens both): it counts
+    as a moved part, in the moved parts' AP50 and with a joint of its own; a leaf that did not
+    move does not."""
+    left, right = np.repeat([False, True, False], 100), np.repeat([False, False, True], 100)
+    both = _double_door_eval(0.5, [left, right])
+    assert both.segmentation.ap50_moved == pytest.approx(1.0)
+    assert [j.part for j in both.joints] == ["left", "right"]
+    assert all(j.type_correct and j.axis_angle_error_deg < 1e-6 for j in both.joints)
+    missed = _double_door_eval(0.5, [left])  # the model found one leaf
+    assert missed.segmentation.ap50_moved < 1.0 and missed.joints[1].pred_type is None
+    alone = _double_door_eval(0.01, [left])  # the right leaf barely stirred: not moved
+    assert alone.segmentation.ap50_moved == pytest.approx(1.0) and len(alone.joints) == 1

@@ -6,7 +6,9 @@ expressed in the pre-interaction configuration, so that is where the parts are s
 
 * ``ap50_all``: every proposal against every movable part.
 * ``ap50_moved``: the proposals that move (most of their points follow the estimated motion)
-  against the part the interaction moved.
+  against the parts the interaction moved: the one it held, and any other whose joint moved at
+  least ``MOVED_SHARE`` of its range with it (a double door's second leaf, one handle opening
+  both).
 * joints: each moved part is matched to the moving proposal of highest IoU.
 """
 
@@ -84,14 +86,15 @@ def evaluate_object(labels: np.ndarray, gt: GroundTruth, proposals: PartProposal
         flow_pred, flow_true: N x 3 estimated and true scene flow.
     """
     inst = true_instances(labels, gt)
+    moved = moved_parts(gt)
     gt_all = [(m, t.value) for _, m, t in inst]
-    gt_moved = [(m, t.value) for part, m, t in inst if part == gt.moved_part]
+    gt_moved = [(m, t.value) for part, m, t in inst if part in moved]
     preds = [(proposals.masks[k], proposals.semantic[k].value, float(proposals.scores[k])) for k in range(len(proposals.scores))]
     preds_moved = [p for p, mv in zip(preds, moving) if mv]
     ap_all = M.average_precision([preds], [gt_all], classes=["revolute", "prismatic"])
     ap_moved = M.average_precision([preds_moved], [gt_moved], classes=["revolute", "prismatic"])
 
-    joint_rows = [] if gt.moved_part is None else [_joint_score(labels, gt, proposals, joints)]
+    joint_rows = [_joint_score(labels, gt, part, proposals, joints) for part in moved]
     true_moving = np.linalg.norm(flow_true, axis=1) > 1e-9
     fm_moving = M.flow_metrics(flow_pred, flow_true, true_moving)
     fm_all = M.flow_metrics(flow_pred, flow_true)
@@ -102,17 +105,33 @@ def evaluate_object(labels: np.ndarray, gt: GroundTruth, proposals: PartProposal
     return ObjectEval(preds, preds_moved, gt_all, gt_moved, metrics)
 
 
-def _joint_score(labels: np.ndarray, gt: GroundTruth, proposals: PartProposals,
+MOVED_SHARE = 0.05
+"""A part the robot did not hold moved with the one it did when its joint moved this share of its
+range (a full turn for a continuous joint): the interaction's own success threshold."""
+
+
+def moved_parts(gt: GroundTruth) -> list[int]:
+    """The parts the interaction moved: the one held first, then the others that moved with it
+    (``MOVED_SHARE``), by id; none when it moved nothing."""
+    if gt.moved_part is None:
+        return []
+    def share(j) -> float:
+        span = min(j.upper - j.lower, 2 * np.pi) if j.type is not JointType.PRISMATIC else j.upper - j.lower
+        return abs(j.state_after - j.state_before) / span if span > 0 else 0.0
+    return [gt.moved_part] + sorted(j.part for j in gt.joints if j.part != gt.moved_part and share(j) >= MOVED_SHARE)
+
+
+def _joint_score(labels: np.ndarray, gt: GroundTruth, part: int, proposals: PartProposals,
                  joints: dict[int, JointEstimate]) -> JointScore:
-    """The moved part's joint against the moving proposal of highest IoU with it."""
-    j = gt.joint_of(gt.moved_part)
-    m_gt = labels == gt.moved_part
+    """The joint of moved ``part`` against the moving proposal of highest IoU with it."""
+    j = gt.joint_of(part)
+    m_gt = labels == part
     best, best_iou = None, 0.0
     for k in joints:
         iou = M.mask_iou(proposals.masks[k], m_gt)
         if iou > best_iou:
             best, best_iou = k, iou
-    name = gt.parts[gt.moved_part].name
+    name = gt.parts[part].name
     if best is None:
         return JointScore(name, j.type.value, best_iou, None, False, None, None, None)
     e = joints[best]

@@ -38,7 +38,7 @@ class SegmentationScores:
 
 @dataclass(frozen=True)
 class JointScore:
-    """The moved part's joint against the moving proposal of highest IoU with it."""
+    """A moved part's joint against the moving proposal of highest IoU with it."""
 
     part: str
     gt_type: str
