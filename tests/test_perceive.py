@@ -365,6 +365,29 @@ def test_a_second_door_is_found_though_nothing_changed_beside_its_hinge_or_at_th
     assert angle == pytest.approx(deg, abs=2.0) and R[1, 0] - R[0, 1] > 0  # about +z
 
 
+def test_a_door_held_beside_its_hinge_turns_about_it():
+    """The gripper took the door 2 cm from its hinge: turned 32 degrees, the held point travels a
+    1 cm arc, which bows under a millimetre and reads as a straight path, and its slide explains
+    nothing (under a noisier sensor's tolerance, as ``siam model`` widens it). A fit to the
+    surfaces gets the turn right and its hinge wrong; set to carry the held point where it went,
+    it is the door's."""
+    from siam.geometry import rotation_axis, screw_path
+    from siam.types import EETrajectory
+
+    pre, post, pre_frame, post_frame, _, hinges = _double_door(32.0, 0.0)
+    path = screw_path(hinges[0], np.array([0.43, -0.28, 0.25]), 60)
+    n = len(path)
+    trajectory = EETrajectory(t=np.linspace(0, 1, n), positions=path, quaternions=np.tile([1.0, 0, 0, 0], (n, 1)),
+                              gripper=np.ones(n), force=np.zeros(n))
+    est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig(static_threshold_z2=0.0028,
+                                                                                 tie_spacings=3.0))
+    axis = rotation_axis(est.T_motion[:3, :3])
+    assert abs(axis[2]) > np.cos(np.radians(5.0))
+    corner = np.array([0.42, 0.0, 0.25])  # the door's free edge, 30 cm from the hinge
+    carried = est.T_motion[:3, :3] @ corner + est.T_motion[:3, 3]
+    assert np.linalg.norm(carried - (hinges[0][:3, :3] @ corner + hinges[0][:3, 3])) < 0.02
+
+
 def test_one_door_pulled_alone_has_no_second_motion():
     pre, post, pre_frame, post_frame, trajectory, _ = _double_door(-35.0, 0.0)
     est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())

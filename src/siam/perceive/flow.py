@@ -59,7 +59,8 @@ class FlowConfig:
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"grasp_tolerance", "icp_trim", "max_icp_points", "static_threshold",
                                                     "tie_link_spacings", "tie_step_m", "tie_surface_deg", "vote_neighbours"})
-    SHARES: ClassVar[frozenset[str]] = frozenset({"coupled_same_body_share", "icp_trim", "tie_component_share"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"coupled_same_body_share", "held_point_fallback", "icp_trim",
+                                                    "tie_component_share"})
 
     static_threshold: float = 0.008
     """A pre point with a post point this close (m) has not changed."""
@@ -127,6 +128,13 @@ class FlowConfig:
     counted; a door turning the other way, 2-3%, and 10% with the strip at the leaves' seam)."""
     coupled_clearance_m: float = 0.03
     """Change within this of the first moving part (before or after its motion) is its own."""
+    held_point_fallback: float = 0.5
+    """When the best motion explains the change less well than this (the score), the fits to the
+    changed points that missed the held point by more than ``grasp_tolerance`` are tried again,
+    each set to carry it where the gripper let go; a door held 3 cm from its hinge drew a 2 cm
+    path, too short to show its arc, and its turn, which the surfaces showed, missed the held
+    point (0.15 without; 0.998 with). Not sooner: a better-explained motion kept its part
+    refinement's axis, which such a fit to the changed points alone tilted by 2-3 degrees."""
     grasp_pin: float = 0.005
     """When the motion carries the grasped point farther than this (m), but no farther than
     ``grasp_tolerance``, from where the gripper let go, it is shifted to carry it there exactly
@@ -360,15 +368,20 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
     score = _MotionScore(fwd, bwd, pre_frame, post_frame, tree_pre, tree_post, path, cfg)
     hypotheses = _hypotheses(left, arrived, path, tree_pre, tree_post, pre_dense, post_dense, cfg.min_changed_points,
                              score)
-    fits = _fitted_hypotheses(hypotheses, src, reverse, tree_pre, tree_post, pre_dense, post_dense, score, cfg)
-    T, support, name, moving = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, fits[0][2], fits[0][0],
-                                               fits[0][1], score, rng, cfg)
+    fits, pinned = _fitted_hypotheses(hypotheses, src, reverse, tree_pre, tree_post, pre_dense, post_dense, score, cfg)
+    refine = partial(_refine_on_part, P, pre_dense, post_dense, tree_post, post_frame, score=score, rng=rng, cfg=cfg)
+    T, support, name, moving = refine(fits[0][2], fits[0][0], fits[0][1])
     if fits[0][1].startswith(TILTED):
         # The tilt was read from the score: the path plane's own hypothesis, refined on the part as
         # well, may still explain the change better (a small turn, whose arc barely bows).
         plain = next(f for f in fits if not f[1].startswith(TILTED))
-        other = _refine_on_part(P, pre_dense, post_dense, tree_post, post_frame, plain[2], plain[0], plain[1], score,
-                                rng, cfg)
+        other = refine(plain[2], plain[0], plain[1])
+        if other[1] > support:
+            T, support, name, moving = other
+    if support < cfg.held_point_fallback and pinned and pinned[0][0] > support:
+        # Nothing explains the change: a fit to the surfaces that got the turn right but missed
+        # the held point may, set to carry it where it went.
+        other = refine(pinned[0][2], pinned[0][0], pinned[0][1])
         if other[1] > support:
             T, support, name, moving = other
     T_pinned = pin_to_grasp(T, None if path is None else (path[0], path[-1]), cfg.grasp_pin, cfg.grasp_tolerance)
@@ -394,11 +407,12 @@ TILTED = "grasp rotation, tilted"
 
 def _fitted_hypotheses(hypotheses: dict[str, np.ndarray], src: np.ndarray, reverse: bool, tree_pre: cKDTree,
                        tree_post: cKDTree, pre_dense: np.ndarray, post_dense: np.ndarray, score,
-                       cfg: FlowConfig) -> list[tuple[float, str, np.ndarray]]:
+                       cfg: FlowConfig) -> tuple[list[tuple[float, str, np.ndarray]], list[tuple[float, str, np.ndarray]]]:
     """(score, name, motion) of each hypothesis, as guessed or refined by ICP (``src``: the changed
-    points, of the post cloud when ``reverse``), whichever scores better; best first (ties: in
-    the order of ``hypotheses``)."""
-    fits = []
+    points, of the post cloud when ``reverse``), whichever scores better, best first (ties: in
+    the order of ``hypotheses``); and, best first, the refined ones that missed the held point,
+    set to carry it where it went (:func:`_pinned_to_held_point`)."""
+    fits, pinned = [], []
     for name, T0 in hypotheses.items():
         if reverse:
             T_icp = np.linalg.inv(trimmed_icp(src, tree_pre, pre_dense, np.linalg.inv(T0), cfg.icp_iterations,
@@ -408,7 +422,26 @@ def _fitted_hypotheses(hypotheses: dict[str, np.ndarray], src: np.ndarray, rever
         # ICP on a partial, partly hidden set can drift from a good start: keep whichever is better.
         s0, s1 = score(T0), score(T_icp)
         fits.append((s0, name, T0) if s0 >= s1 else (s1, f"{name} + ICP", T_icp))
-    return sorted(fits, key=lambda f: -f[0])
+        held = _pinned_to_held_point(T_icp, score.path, cfg)
+        if held is not None:
+            pinned.append((score(held), f"{name} + ICP + held point", held))
+    return sorted(fits, key=lambda f: -f[0]), sorted(pinned, key=lambda f: -f[0])
+
+
+def _pinned_to_held_point(T: np.ndarray, path: np.ndarray | None, cfg: FlowConfig) -> np.ndarray | None:
+    """``T``'s rotation with its translation set to carry the held point from where the gripper
+    took the part to where it let go, when ``T`` misses that by more than ``grasp_tolerance``
+    (else None: the motion score's grasp terms judge a nearer miss as it is). A fit to the
+    surfaces can get a door's turn right and its hinge wrong: a door grasped 3 cm from its hinge
+    held a 2 cm path, too short to show its arc, and the turn the surfaces showed missed it."""
+    if path is None:
+        return None
+    miss = path[-1] - apply(T, path[:1])[0]
+    if np.linalg.norm(miss) <= cfg.grasp_tolerance:
+        return None
+    out = T.copy()
+    out[:3, 3] += miss
+    return out
 
 
 def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.ndarray, arrived: np.ndarray,
