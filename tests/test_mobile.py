@@ -236,6 +236,45 @@ def test_after_a_rigid_grasp_an_unsure_view_sends_the_robot_round_the_object(mon
     assert out[3].score == 0.9 and looked == [-90.0]
 
 
+def test_with_every_candidate_here_found_rigid_the_robot_acts_on_the_likeliest_other_side(monkeypatch):
+    """Two grasps found the faces in this view rigid, and the sides looked from after them showed
+    nothing likely movable (their likeliest neighbourhoods 0.36, 0.50, 0.48): the robot looks from
+    this view's side again for a less likely candidate, and, with every one there on a rigid face,
+    from the other sides, the likeliest first, and acts from the first that offers one."""
+    from types import SimpleNamespace
+
+    from siam.sim import interaction
+
+    def side_of(az):
+        return np.array([np.cos(np.radians(az)), np.sin(np.radians(az)), 0.0])
+
+    looked = []
+
+    def look(run, renderer, scene, box, side, footprint, ik_check, grasp_fn, rng, rec, offers=(-135.0,)):
+        az = float(np.round(np.degrees(np.arctan2(side[1], side[0]))))
+        looked.append(az)
+        if az in offers:
+            return np.eye(4), np.zeros(6), az, SimpleNamespace(score=0.02)
+        return "learned proposer: every candidate in view lies on a face already found rigid"
+
+    monkeypatch.setattr(interaction, "_look_from", look)
+    monkeypatch.setattr(interaction, "_take_view", lambda run, scene, view, seen: None)
+    T_cam = np.eye(4)
+    T_cam[:3, 3] = [2.0, 0.0, 1.0]  # this view's side: +x
+    view = SimpleNamespace(T_cam=T_cam, box=SimpleNamespace(center=np.zeros(3)), footprint=None, sides=[],
+                           unlikely=[(0.36, side_of(45.0)), (0.50, side_of(180.0)), (0.48, side_of(-135.0))])
+    run = SimpleNamespace(ik=SimpleNamespace(base_q=np.zeros(4)))
+    attempts = [{}]
+    grasp, action = interaction._less_likely_here(run, None, None, lambda *a, **k: None, None, None, None, view, [],
+                                                  (), attempts, "")
+    assert looked == [0.0, 180.0, -135.0] and grasp.score == 0.02 and action.startswith("next candidate, less likely")
+    looked.clear()
+    monkeypatch.setattr(interaction, "_look_from", partial(look, offers=()))
+    grasp, action = interaction._less_likely_here(run, None, None, lambda *a, **k: None, None, None, None, view, [],
+                                                  (), attempts, "")
+    assert grasp is None and looked == [0.0, 180.0, -135.0, 45.0] and "none less likely" in attempts[-1]["then"]
+
+
 def test_a_grasp_seen_from_another_side_is_acted_on_from_the_side_it_faces(monkeypatch):
     """The side looked from after a rigid grasp offers a candidate on a face turned 90 degrees
     from it (a door seen edge-on gives the model a few dozen points): the robot looks again from

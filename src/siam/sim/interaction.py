@@ -451,6 +451,8 @@ class _View:
     qpos_pre: np.ndarray
     t_start: float
     sides: list[tuple] = field(default_factory=list)  # (score, azimuth, unit side) of the sides to look from later
+    unlikely: list[tuple] = field(default_factory=list)  # (likeliest point's probability, unit side) of the sides
+    # looked from after a failed grasp that showed nothing likely movable
 
 
 def _first_view(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_check, rng, rec: Recording,
@@ -554,9 +556,12 @@ def _less_likely_here(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp
                       view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], attempts: list[dict],
                       here: str):
     """``_less_likely_grasp`` after looking from the other sides: this view's side looked from
-    again, and the likeliest candidate there, however unlikely."""
+    again, and the likeliest candidate there, however unlikely; when every candidate there lies
+    on a face found rigid, the same on the sides that showed nothing likely, the likeliest first
+    (a door on the far side of a box whose top two grasps found rigid)."""
+    others = [(best, side) for best, side in sorted(view.unlikely, key=lambda u: -u[0])]
     seen = _look_again(run, renderer, scene, partial(grasp_fn, min_movable=0.0), ik_check, rng, rec, view,
-                       placements, rigid, [(-1.0, _side_of(view.T_cam, view.box))])
+                       placements, rigid, [(-1.0, _side_of(view.T_cam, view.box)), *others])
     if isinstance(seen, str):
         attempts[-1]["then"] = f"no candidate left: {here}; none less likely either: {seen}"
         return None, "none left"
@@ -584,6 +589,8 @@ def _surer_side(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
         moved = True
         why = ("no candidate left in view" if grasp is None else "after a failed grasp, the side whose proposal was "
                "surer" if score >= 0 else f"after a failed grasp, what is left in view is unsure ({here:.2f})")
+        if isinstance(seen, _Unlikely):
+            view.unlikely.append((seen.best, np.asarray(side)))
         if isinstance(seen, str):
             placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, why=why, left=seen))
             continue
