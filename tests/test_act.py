@@ -173,38 +173,6 @@ def test_no_point_likely_movable_with_its_neighbours_is_nothing_likely_movable()
     assert len(proposer.with_config(min_movable=0.0).candidates(cloud, cloud, T)) >= 1
 
 
-class _PushDownOnTopPrior:
-    """The prior's outputs fixed for a test: every point 0.8 likely movable and 0.9 graspable; on
-    faces turned up it says to push straight down into them, elsewhere to pull out of the face."""
-
-    def predict(self, points, colors, normals, eye, floor_z):
-        up = normals[:, 2] > 0.9
-        direction = np.where(up[:, None], -normals, normals)
-        return PriorOutput(movable=np.full(len(points), 0.8), grasp=np.full(len(points), 0.9),
-                           joint_type=np.tile([0.0, 1.0, 0.0], (len(points), 1)), direction=direction)
-
-
-def test_pushing_down_into_a_top_counts_half():
-    """A cabinet's top and front, equally likely movable to the prior, which says to push straight
-    down into the top: no part it was taught opens so, and the top's candidates count half, below
-    the front's pull; at weight 1 they score as the front's."""
-    front = _grid_front(-0.25, 0.25)
-    top = np.array([[x, y, 0.7] for x in np.arange(-0.4, -0.01, 0.0125) for y in np.arange(-0.25, 0.25, 0.0125)])
-    pts = np.vstack([front, top])
-    cloud = PointCloud(points=pts, colors=np.full((len(pts), 3), 0.5))
-    T = np.eye(4)
-    T[:3, 3] = [0.9, 0.0, 1.5]  # in front of the cabinet and well above it: the top faces the camera
-    proposer = Proposer("learned")
-    proposer.prior = _PushDownOnTopPrior()
-    best = proposer.candidates(cloud, cloud, T)[0]
-    assert best.primitive == "pull" and best.point[0] == pytest.approx(0.0, abs=0.02)
-    assert best.score == pytest.approx(0.8 * 0.9, abs=0.01)
-    tops = [c for c in proposer.with_config(top_k=50).candidates(cloud, cloud, T) if c.point[2] > 0.69]
-    assert tops and all(c.score == pytest.approx(0.5 * 0.8 * 0.9, abs=0.01) and c.primitive == "push" for c in tops)
-    unweighted = proposer.with_config(push_down_weight=1.0, top_k=50).candidates(cloud, cloud, T)
-    assert max(c.score for c in unweighted if c.point[2] > 0.69) == pytest.approx(0.8 * 0.9, abs=0.01)
-
-
 class _FlatPrior:
     """The interaction prior's outputs fixed for a test: every point equally likely movable."""
 

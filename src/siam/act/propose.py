@@ -37,7 +37,7 @@ class ProposeConfig:
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"clearance_m", "min_height_m", "nms_m", "pregrasp_m", "rigid_link",
                                                     "rigid_plane_m", "rigid_radius_m", "top_k"})
-    SHARES: ClassVar[frozenset[str]] = frozenset({"min_movable", "nms_share", "push_down_weight"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"min_movable", "nms_share"})
 
     weights: Path = DEFAULT_PRIOR_WEIGHTS
     """Interaction-prior weights (``siam train prior``)."""
@@ -70,14 +70,6 @@ class ProposeConfig:
     rigid_link: float = 2.5
     """... and that are linked to the grasp through such points no farther apart than this many
     times the cloud's median point spacing."""
-    push_down_weight: float = 0.5
-    """The learned prior's score of a point counts this share when it says to push straight down
-    into a face turned up (normal within ``UP_FACING_DEG`` of vertical): no part of the seen
-    categories opens so (a closed lid or top lifts, a drop-down door's top edge moves out), so
-    the prior was never taught it, and it says so where it does not know the face. Every such
-    first attempt of the last runs held a rigid top (25 of 25, seen, unseen and external), seen
-    from the side of a cabinet whose fronts face away, which scored 0.6-0.7 like a box's lid; at
-    half, the robot looks from the other sides before it acts. 1: off; 0: never such a grasp."""
     other_views_m: float = 0.0
     """With earlier views of the same object (a robot that looked from several sides), a point's
     movable-part probability is the mean of its own and those the earlier views gave the nearest
@@ -220,7 +212,6 @@ class Proposer:
                 f"{BOUNDARY_NEIGHBOURS} nearest points all reach a movable-part probability of {cfg.min_movable:.2f}"
                 f"{views} (the surest neighbourhood reaches {surest:.2f}, the surest point {best:.2f})", surest)
         score = np.where(inner >= cfg.min_movable, inner * out.grasp, 0.0)
-        score = np.where(pushes_down_into_a_top(normals, out.direction), cfg.push_down_weight * score, score)
         return score, out.direction, out.movable, names
 
     def _suppression_radius(self, points: np.ndarray) -> float:
@@ -251,17 +242,6 @@ class Proposer:
                                   f"({len(order)} scored points, {self.cfg.clearance_m * 100:.1f} cm clearance over "
                                   f"{self.cfg.pregrasp_m * 100:.0f} cm)")
         return chosen
-
-
-UP_FACING_DEG = 25.0  # a face turned up: its normal within this of vertical
-
-
-def pushes_down_into_a_top(normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """Mask of the points on a face turned up (``UP_FACING_DEG``) whose direction pushes into it
-    (the push primitive: within 60 degrees of the inward normal)."""
-    up = normals[:, 2] > np.cos(np.radians(UP_FACING_DEG))
-    d = directions / np.linalg.norm(directions, axis=1, keepdims=True).clip(1e-9)
-    return up & (np.einsum("ni,ni->n", d, normals) < -0.5)
 
 
 SAME_SURFACE_COS = 0.5  # two views' points are on one surface when their normals are within 60 degrees
