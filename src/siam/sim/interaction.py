@@ -556,10 +556,10 @@ def _less_likely_here(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp
                       view: _View, placements: list[dict], rigid: tuple[np.ndarray, ...], attempts: list[dict],
                       here: str):
     """``_less_likely_grasp`` after looking from the other sides: this view's side looked from
-    again, and the likeliest candidate there, however unlikely; when every candidate there lies
-    on a face found rigid, the same on the sides that showed nothing likely, the likeliest first
-    (a door on the far side of a box whose top two grasps found rigid)."""
-    others = [(best, side) for best, side in sorted(view.unlikely, key=lambda u: -u[0])]
+    again, and the likeliest candidate there, however unlikely; when none is left there (every
+    one on a face found rigid), the same on the sides that showed nothing likely after a failed
+    grasp, the likeliest first (a door on the far side of a box whose top two grasps found rigid)."""
+    others = sorted(view.unlikely, key=lambda u: -u[0])
     seen = _look_again(run, renderer, scene, partial(grasp_fn, min_movable=0.0), ik_check, rng, rec, view,
                        placements, rigid, [(-1.0, _side_of(view.T_cam, view.box)), *others])
     if isinstance(seen, str):
