@@ -388,6 +388,32 @@ def test_a_door_held_beside_its_hinge_turns_about_it():
     assert np.linalg.norm(carried - (hinges[0][:3, :3] @ corner + hinges[0][:3, 3])) < 0.02
 
 
+def test_noise_round_a_static_base_the_gripper_held_is_not_set_to_carry_the_held_point():
+    """Nothing moved: the gripper held the cabinet's side, its held point drifted 2 mm, and 600
+    pixels of the post frame read 2-4 cm off. No motion explains that change; a fit to it set to
+    carry the held point explains a third of it, too little to be taken for the part's motion."""
+    from dataclasses import replace
+
+    from siam.types import EETrajectory
+    from test_reconstruct import box, frame, look_at
+
+    floor, cabinet = box((-2, -2, -0.02), (2, 2, 0.0)), box((0.0, -0.3, 0.0), (0.42, 0.3, 0.5))
+    T = look_at(np.array([1.5, -0.1, 1.0]), [0.3, 0.0, 0.25])
+    pre, post = frame([floor, cabinet], T), frame([floor, cabinet], T, t=1.0)
+    rng = np.random.default_rng(2)
+    depth = post.depth.copy()
+    ys, xs = np.nonzero(depth > 0)
+    pick = rng.choice(len(ys), 600, replace=False)
+    depth[ys[pick], xs[pick]] += rng.choice([-1, 1], 600) * rng.uniform(0.02, 0.04, 600)
+    post = replace(post, depth=depth.astype(post.depth.dtype))
+    path = np.array([0.43, -0.1, 0.3]) + np.linspace(0, 1, 40)[:, None] * np.array([0.002, 0.001, 0.0])
+    trajectory = EETrajectory(t=np.linspace(0, 1, 40), positions=path, quaternions=np.tile([1.0, 0, 0, 0], (40, 1)),
+                              gripper=np.ones(40), force=np.zeros(40))
+    cfg = CloudConfig(floor_margin=0.01)
+    est = estimate_flow(object_cloud(pre, cfg), object_cloud(post, cfg), pre, post, trajectory, FlowConfig())
+    assert "held point" not in est.hypothesis and est.support < 0.5
+
+
 def test_one_door_pulled_alone_has_no_second_motion():
     pre, post, pre_frame, post_frame, trajectory, _ = _double_door(-35.0, 0.0)
     est = estimate_flow(pre, post, pre_frame, post_frame, trajectory, FlowConfig())

@@ -131,10 +131,13 @@ class FlowConfig:
     held_point_fallback: float = 0.5
     """When the best motion explains the change less well than this (the score), the fits to the
     changed points that missed the held point by more than ``grasp_tolerance`` are tried again,
-    each set to carry it where the gripper let go; a door held 3 cm from its hinge drew a 2 cm
-    path, too short to show its arc, and its turn, which the surfaces showed, missed the held
-    point (0.15 without; 0.998 with). Not sooner: a better-explained motion kept its part
-    refinement's axis, which such a fit to the changed points alone tilted by 2-3 degrees."""
+    each set to carry it where the gripper let go, and the best is taken when it explains the
+    change at least this well; a door held 3 cm from its hinge drew a 2 cm path, too short to
+    show its arc, and its turn, which the surfaces showed, missed the held point (0.15 without;
+    0.998 with). Not sooner: a better-explained motion kept its part refinement's axis, which
+    such a fit to the changed points alone tilted by 2-3 degrees. Not lower: where nothing moved
+    and the gripper held the static base, such fits to the noise scored 0.31-0.50 and made up a
+    19-degree joint on a refrigerator."""
     grasp_pin: float = 0.005
     """When the motion carries the grasped point farther than this (m), but no farther than
     ``grasp_tolerance``, from where the gripper let go, it is shifted to carry it there exactly
@@ -370,20 +373,7 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
                              score)
     fits, pinned = _fitted_hypotheses(hypotheses, src, reverse, tree_pre, tree_post, pre_dense, post_dense, score, cfg)
     refine = partial(_refine_on_part, P, pre_dense, post_dense, tree_post, post_frame, score=score, rng=rng, cfg=cfg)
-    T, support, name, moving = refine(fits[0][2], fits[0][0], fits[0][1])
-    if fits[0][1].startswith(TILTED):
-        # The tilt was read from the score: the path plane's own hypothesis, refined on the part as
-        # well, may still explain the change better (a small turn, whose arc barely bows).
-        plain = next(f for f in fits if not f[1].startswith(TILTED))
-        other = refine(plain[2], plain[0], plain[1])
-        if other[1] > support:
-            T, support, name, moving = other
-    if support < cfg.held_point_fallback and pinned and pinned[0][0] > support:
-        # Nothing explains the change: a fit to the surfaces that got the turn right but missed
-        # the held point may, set to carry it where it went.
-        other = refine(pinned[0][2], pinned[0][0], pinned[0][1])
-        if other[1] > support:
-            T, support, name, moving = other
+    T, support, name, moving = _best_refined(fits, pinned, refine, cfg)
     T_pinned = pin_to_grasp(T, None if path is None else (path[0], path[-1]), cfg.grasp_pin, cfg.grasp_tolerance)
     if T_pinned is not T:
         T, name = T_pinned, f"{name} + grasp pin"
@@ -403,6 +393,22 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
 
 
 TILTED = "grasp rotation, tilted"
+
+
+def _best_refined(fits: list, pinned: list, refine, cfg: FlowConfig) -> tuple[np.ndarray, float, str, np.ndarray]:
+    """The best fit refined on the part (``refine``): (motion, score, name, moving points)."""
+    best = refine(fits[0][2], fits[0][0], fits[0][1])
+    if fits[0][1].startswith(TILTED):
+        # The tilt was read from the score: the path plane's own hypothesis, refined on the part as
+        # well, may still explain the change better (a small turn, whose arc barely bows).
+        plain = next(f for f in fits if not f[1].startswith(TILTED))
+        best = max(best, refine(plain[2], plain[0], plain[1]), key=lambda r: r[1])  # the first of equals
+    if best[1] < cfg.held_point_fallback <= (pinned[0][0] if pinned else 0.0):
+        # Nothing explains the change: a fit to the surfaces that got the turn right but missed
+        # the held point may, set to carry it where it went, when it then explains half of it
+        # (not noise round a static base the gripper held).
+        best = max(best, refine(pinned[0][2], pinned[0][0], pinned[0][1]), key=lambda r: r[1])
+    return best
 
 
 def _fitted_hypotheses(hypotheses: dict[str, np.ndarray], src: np.ndarray, reverse: bool, tree_pre: cKDTree,
