@@ -128,16 +128,18 @@ class FlowConfig:
     counted; a door turning the other way, 2-3%, and 10% with the strip at the leaves' seam)."""
     coupled_clearance_m: float = 0.03
     """Change within this of the first moving part (before or after its motion) is its own."""
-    held_point_fallback: float = 0.5
-    """When the best motion explains the change less well than this (the score), the fits to the
-    changed points that missed the held point by more than ``grasp_tolerance`` are tried again,
-    each set to carry it where the gripper let go, and the best is taken when it explains the
-    change at least this well; a door held 3 cm from its hinge drew a 2 cm path, too short to
-    show its arc, and its turn, which the surfaces showed, missed the held point (0.15 without;
-    0.998 with). Not sooner: a better-explained motion kept its part refinement's axis, which
-    such a fit to the changed points alone tilted by 2-3 degrees. Not lower: where nothing moved
-    and the gripper held the static base, such fits to the noise scored 0.31-0.50 and made up a
-    19-degree joint on a refrigerator."""
+    held_point_fallback: float = 0.25
+    """When the best motion explains the change less well than this (the score: a motion that
+    hides all it moves scores 0.5, so below a quarter most of the evidence contradicts it), the
+    fits to the changed points that missed the held point by more than ``grasp_tolerance`` are
+    tried again, each set to carry it where the gripper let go, and the best is taken when it
+    scores at least 0.5; a door held 3 cm from its hinge drew a 2 cm path, too short to show its
+    arc, and its turn, which the surfaces showed, missed the held point (0.15 without; 0.998
+    with). Not sooner: a box lid's right turn, at 0.499, gave way to such a fit at 0.503 and its
+    axis went 0.04 -> 0.48 degrees off, and on a synthetic door such fits beat part refinements
+    with the better axis. Not below 0.5: where nothing moved and the gripper held the static
+    base, such fits to the noise scored 0.31-0.50 and made up a 19-degree joint on a
+    refrigerator."""
     grasp_pin: float = 0.005
     """When the motion carries the grasped point farther than this (m), but no farther than
     ``grasp_tolerance``, from where the gripper let go, it is shifted to carry it there exactly
@@ -403,10 +405,10 @@ def _best_refined(fits: list, pinned: list, refine, cfg: FlowConfig) -> tuple[np
         # well, may still explain the change better (a small turn, whose arc barely bows).
         plain = next(f for f in fits if not f[1].startswith(TILTED))
         best = max(best, refine(plain[2], plain[0], plain[1]), key=lambda r: r[1])  # the first of equals
-    if best[1] < cfg.held_point_fallback <= (pinned[0][0] if pinned else 0.0):
+    if best[1] < cfg.held_point_fallback and pinned and pinned[0][0] >= _MotionScore.CREDIT[HIDDEN]:
         # Nothing explains the change: a fit to the surfaces that got the turn right but missed
-        # the held point may, set to carry it where it went, when it then explains half of it
-        # (not noise round a static base the gripper held).
+        # the held point may, set to carry it where it went, when it then explains it at least as
+        # well as a motion that hid all it moved (not noise round a static base the gripper held).
         best = max(best, refine(pinned[0][2], pinned[0][0], pinned[0][1]), key=lambda r: r[1])
     return best
 
