@@ -651,7 +651,9 @@ def _hinge_gap(T: np.ndarray, region: np.ndarray) -> float:
 
 def _evidence_tolerance(points: np.ndarray, frame: RGBDFrame, cfg: FlowConfig) -> float:
     """The flow's evidence tolerance (m) at the median depth of ``points`` in ``frame``'s camera:
-    a surface that moved less shows no change."""
+    a surface that moved less shows no change (``static_threshold`` alone for no points)."""
+    if not len(points):
+        return cfg.static_threshold
     _, z = observed_depth(frame, points)
     return float(cfg.static_threshold + cfg.static_threshold_z2 * np.median(np.clip(z, 0.0, None)) ** 2)
 
