@@ -258,7 +258,7 @@ def _evidence(points: np.ndarray, frame: RGBDFrame, tree: cKDTree, cfg: FlowConf
     CONTRADICTED (the camera saw past it, so nothing is there). The tolerance is
     ``static_threshold`` plus ``static_threshold_z2`` times the point's depth squared."""
     seen, z = observed_depth(frame, points)
-    tol = cfg.static_threshold + cfg.static_threshold_z2 * np.clip(z, 0.0, None) ** 2
+    tol = _tolerance_at(z, cfg)
     d, _ = tree.query(points, distance_upper_bound=float(tol.max(initial=cfg.static_threshold)), workers=-1)
     out = np.full(len(points), HIDDEN, dtype=np.int8)
     out[(seen > z + tol)] = CONTRADICTED
@@ -373,9 +373,10 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
     score = _MotionScore(fwd, bwd, pre_frame, post_frame, tree_pre, tree_post, path, cfg)
     hypotheses = _hypotheses(left, arrived, path, tree_pre, tree_post, pre_dense, post_dense, cfg.min_changed_points,
                              score)
-    fits, pinned = _fitted_hypotheses(hypotheses, src, reverse, tree_pre, tree_post, pre_dense, post_dense, score, cfg)
+    fits, icp_fits = _fitted_hypotheses(hypotheses, src, reverse, tree_pre, tree_post, pre_dense, post_dense, score,
+                                        cfg)
     refine = partial(_refine_on_part, P, pre_dense, post_dense, tree_post, post_frame, score=score, rng=rng, cfg=cfg)
-    T, support, name, moving = _best_refined(fits, pinned, refine, cfg)
+    T, support, name, moving = _best_refined(fits, icp_fits, refine, score, cfg)
     T_pinned = pin_to_grasp(T, None if path is None else (path[0], path[-1]), cfg.grasp_pin, cfg.grasp_tolerance)
     if T_pinned is not T:
         T, name = T_pinned, f"{name} + grasp pin"
@@ -397,15 +398,18 @@ def estimate_flow(pre: ObjectCloud, post: ObjectCloud, pre_frame: RGBDFrame, pos
 TILTED = "grasp rotation, tilted"
 
 
-def _best_refined(fits: list, pinned: list, refine, cfg: FlowConfig) -> tuple[np.ndarray, float, str, np.ndarray]:
-    """The best fit refined on the part (``refine``): (motion, score, name, moving points)."""
+def _best_refined(fits: list, icp_fits: list, refine, score, cfg: FlowConfig) -> tuple[np.ndarray, float, str, np.ndarray]:
+    """The best fit refined on the part (``refine``): (motion, score, name, moving points). When it
+    explains the change less than ``held_point_fallback``, the ICP fits (``icp_fits``: (name,
+    motion)) that missed the held point are scored set to carry it (:func:`_pinned_to_held_point`)."""
     best = refine(fits[0][2], fits[0][0], fits[0][1])
     if fits[0][1].startswith(TILTED):
         # The tilt was read from the score: the path plane's own hypothesis, refined on the part as
         # well, may still explain the change better (a small turn, whose arc barely bows).
         plain = next(f for f in fits if not f[1].startswith(TILTED))
         best = max(best, refine(plain[2], plain[0], plain[1]), key=lambda r: r[1])  # the first of equals
-    if best[1] < cfg.held_point_fallback and pinned and pinned[0][0] >= _MotionScore.CREDIT[HIDDEN]:
+    pinned = _pinned_to_held_point(icp_fits, score, cfg) if best[1] < cfg.held_point_fallback else []
+    if pinned and pinned[0][0] >= _MotionScore.CREDIT[HIDDEN]:
         # Nothing explains the change: a fit to the surfaces that got the turn right but missed
         # the held point may, set to carry it where it went, when it then explains it at least as
         # well as a motion that hid all it moved (not noise round a static base the gripper held).
@@ -415,12 +419,11 @@ def _best_refined(fits: list, pinned: list, refine, cfg: FlowConfig) -> tuple[np
 
 def _fitted_hypotheses(hypotheses: dict[str, np.ndarray], src: np.ndarray, reverse: bool, tree_pre: cKDTree,
                        tree_post: cKDTree, pre_dense: np.ndarray, post_dense: np.ndarray, score,
-                       cfg: FlowConfig) -> tuple[list[tuple[float, str, np.ndarray]], list[tuple[float, str, np.ndarray]]]:
+                       cfg: FlowConfig) -> tuple[list[tuple[float, str, np.ndarray]], list[tuple[str, np.ndarray]]]:
     """(score, name, motion) of each hypothesis, as guessed or refined by ICP (``src``: the changed
     points, of the post cloud when ``reverse``), whichever scores better, best first (ties: in
-    the order of ``hypotheses``); and, best first, the refined ones that missed the held point,
-    set to carry it where it went (:func:`_pinned_to_held_point`)."""
-    fits, pinned = [], []
+    the order of ``hypotheses``); and (name, motion) of each one refined by ICP."""
+    fits, icp_fits = [], []
     for name, T0 in hypotheses.items():
         if reverse:
             T_icp = np.linalg.inv(trimmed_icp(src, tree_pre, pre_dense, np.linalg.inv(T0), cfg.icp_iterations,
@@ -430,26 +433,27 @@ def _fitted_hypotheses(hypotheses: dict[str, np.ndarray], src: np.ndarray, rever
         # ICP on a partial, partly hidden set can drift from a good start: keep whichever is better.
         s0, s1 = score(T0), score(T_icp)
         fits.append((s0, name, T0) if s0 >= s1 else (s1, f"{name} + ICP", T_icp))
-        held = _pinned_to_held_point(T_icp, score.path, cfg)
-        if held is not None:
-            pinned.append((score(held), f"{name} + ICP + held point", held))
-    return sorted(fits, key=lambda f: -f[0]), sorted(pinned, key=lambda f: -f[0])
+        icp_fits.append((name, T_icp))
+    return sorted(fits, key=lambda f: -f[0]), icp_fits
 
 
-def _pinned_to_held_point(T: np.ndarray, path: np.ndarray | None, cfg: FlowConfig) -> np.ndarray | None:
-    """``T``'s rotation with its translation set to carry the held point from where the gripper
-    took the part to where it let go, when ``T`` misses that by more than ``grasp_tolerance``
-    (else None: the motion score's grasp terms judge a nearer miss as it is). A fit to the
-    surfaces can get a door's turn right and its hinge wrong: a door grasped 3 cm from its hinge
-    held a 2 cm path, too short to show its arc, and the turn the surfaces showed missed it."""
+def _pinned_to_held_point(icp_fits: list[tuple[str, np.ndarray]], score, cfg: FlowConfig
+                          ) -> list[tuple[float, str, np.ndarray]]:
+    """(score, name, motion), best first, of the ICP fits that miss the held point by more than
+    ``grasp_tolerance``, each with its translation set to carry it from where the gripper took
+    the part to where it let go (a nearer miss the motion score's grasp terms judge as it is). A
+    fit to the surfaces can get a door's turn right and its hinge wrong: a door grasped 3 cm from
+    its hinge held a 2 cm path, too short to show its arc, and the turn the surfaces showed
+    missed it."""
+    path = score.path
     if path is None:
-        return None
-    miss = path[-1] - apply(T, path[:1])[0]
-    if np.linalg.norm(miss) <= cfg.grasp_tolerance:
-        return None
-    out = T.copy()
-    out[:3, 3] += miss
-    return out
+        return []
+    pinned = []
+    for name, T in icp_fits:
+        held = pin_to_grasp(T, (path[0], path[-1]), cfg.grasp_tolerance)
+        if held is not T:
+            pinned.append((score(held), f"{name} + ICP + held point", held))
+    return sorted(pinned, key=lambda f: -f[0])
 
 
 def _coupled_motion(P: np.ndarray, moving: np.ndarray, T: np.ndarray, left: np.ndarray, arrived: np.ndarray,
@@ -654,8 +658,13 @@ def _evidence_tolerance(points: np.ndarray, frame: RGBDFrame, cfg: FlowConfig) -
     a surface that moved less shows no change (``static_threshold`` alone for no points)."""
     if not len(points):
         return cfg.static_threshold
-    _, z = observed_depth(frame, points)
-    return float(cfg.static_threshold + cfg.static_threshold_z2 * np.median(np.clip(z, 0.0, None)) ** 2)
+    return float(_tolerance_at(np.median(np.clip(observed_depth(frame, points)[1], 0.0, None)), cfg))
+
+
+def _tolerance_at(z, cfg: FlowConfig):
+    """The evidence tolerance (m) at camera depth ``z`` (m): ``static_threshold`` plus
+    ``static_threshold_z2`` times its square."""
+    return cfg.static_threshold + cfg.static_threshold_z2 * np.clip(z, 0.0, None) ** 2
 
 
 def _hinge_on_part(T: np.ndarray, region: np.ndarray, tolerance: float, cfg: FlowConfig) -> bool:
