@@ -338,6 +338,60 @@ def test_no_side_sure_the_robot_goes_back_to_the_surest_then_the_next(monkeypatc
     assert looked == [45.0, -45.0, 90.0] and len(left) == 3
 
 
+def _observe_with(monkeypatch, offers: dict[float, tuple[float, str]]):
+    """``_observe_mobile`` with each side's look replaced by ``offers``: azimuth -> (score, what)
+    of the grasp proposed from there, what one of ``top`` (lift off the top), ``front`` (pull out
+    of the face turned to that side) or ``flap`` (lift, grasped on that face); a side not in it
+    offers none. Returns the grasp acted on and the azimuths looked from, in order."""
+    from types import SimpleNamespace
+
+    import mujoco
+
+    from siam.sim import interaction
+
+    def side_of(center, start, az):
+        return np.array([np.cos(np.radians(az)), np.sin(np.radians(az)), 0.0])
+
+    looked, up = [], np.array([0.0, 0.0, 1.0])
+
+    def look(run, renderer, scene, box, side, **kw):
+        az = float(np.round(np.degrees(np.arctan2(side[1], side[0]))))
+        looked.append(az)
+        if az not in offers:
+            return "no candidate grasp facing the camera has a free approach"
+        score, what = offers[az]
+        approach, pull = {"top": (-up, up), "front": (-side, side), "flap": (-side, up)}[what]
+        T = np.eye(4)
+        T[:3, 3] = 2.0 * side
+        return T, np.zeros(6), az, SimpleNamespace(score=score, approach=approach, pull=pull)
+
+    monkeypatch.setattr(interaction.placement, "side_toward", side_of)
+    monkeypatch.setattr(interaction, "_look_from", look)
+    arm = "".join('<body><joint type="hinge"/><geom size="0.01" mass="0.1"/>' for _ in range(6)) + "</body>" * 6
+    model = mujoco.MjModel.from_xml_string(f"<mujoco><worldbody>{arm}</worldbody></mujoco>")
+    scene = SimpleNamespace(model=model, data=mujoco.MjData(model), arm=SimpleNamespace(qpos=np.arange(6)),
+                            object_name="cabinet")
+    run = SimpleNamespace(q_cmd=None, base_cmd=np.zeros(4), ik=SimpleNamespace(base_q=np.zeros(4)))
+    box = SimpleNamespace(center=np.zeros(3))
+    seen = interaction._observe_mobile(run, None, scene, None, None, None, None, None, box, [], [], survey=False)
+    return seen[3], looked
+
+
+def test_a_lift_off_a_top_is_acted_on_only_when_no_side_offers_a_surer_grasp(monkeypatch):
+    """Seen from where the robot starts, a cabinet whose fronts face away offers a lift off its
+    top (0.65, sure enough on its own); the robot looks on and pulls the front seen from behind
+    it (0.75). With no side surer than the top (a box's lid: pulls at 0.62 and 0.64 elsewhere,
+    each sure enough on its own but less sure than the top), it looks from every side, goes back
+    and lifts the top. A lift grasped on a front (a flap) is acted on at once, as is a certain
+    lift off a top (the oracle's)."""
+    grasp, looked = _observe_with(monkeypatch, {0.0: (0.65, "top"), 180.0: (0.75, "front")})
+    assert grasp.score == 0.75 and looked == [0.0, 45.0, -45.0, 90.0, -90.0, 135.0, -135.0, 180.0]
+    grasp, looked = _observe_with(monkeypatch, {0.0: (0.65, "top"), 90.0: (0.62, "front"), 180.0: (0.64, "front")})
+    assert grasp.score == 0.65 and grasp.approach[2] == -1.0 and looked[-1] == 0.0 and len(looked) == 9
+    assert _observe_with(monkeypatch, {0.0: (0.65, "flap"), 180.0: (0.75, "front")})[1] == [0.0]
+    assert _observe_with(monkeypatch, {0.0: (1.0, "top"), 180.0: (0.75, "front")})[1] == [0.0]
+
+
 def test_with_the_survey_the_robot_looks_from_every_side_and_acts_from_the_surest(tmp_path):
     """Every side offers a sure grasp (score 0.6 or more), surer the nearer the camera stands to
     the refrigerator's front (+x). Without the survey the robot acts from the first side that
@@ -363,7 +417,7 @@ def test_with_the_survey_the_robot_looks_from_every_side_and_acts_from_the_sures
         runs[survey] = [p for p in result.placements if p["phase"] == "observe"]
     first, looked = runs[False], runs[True]
     assert not any(p.get("why") == "the surest proposal of all sides" for p in first)
-    assert len([p for p in first if "score" in p]) == 1  # it acted from the first side offering a grasp
+    assert len([p for p in first if "score" in p and "why" not in p]) == 1  # it acted from the first side offering a grasp
     offered = [p for p in looked if "score" in p and "why" not in p]
     surest = [p for p in looked if p.get("why") == "the surest proposal of all sides"]
     assert len(offered) >= 4 and len(surest) == 1 and surest[0] is looked[-1]

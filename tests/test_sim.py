@@ -228,7 +228,8 @@ def test_a_rigid_face_is_not_proposed_again(tmp_path):
 
 def test_a_wrong_direction_is_retried_the_other_way(tmp_path):
     """The robot pushes a door shut against its stop, senses that the held point does not move,
-    and pulls instead, without letting go: judged from its own sensing, recorded in the attempt."""
+    and pulls instead, without letting go: judged from its own sensing, recorded in the attempt
+    (the push as proposed, the pull as the last direction)."""
     scene, T = _cabinet_scene(tmp_path)
     front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
     edge = T[:3, :3] @ np.array([0.17, -0.12, 0.2]) + T[:3, 3]  # the door's free edge, outer face
@@ -241,6 +242,8 @@ def test_a_wrong_direction_is_retried_the_other_way(tmp_path):
     (attempt,) = result.attempts
     assert attempt["action"] == "proposed" and attempt["directions_pulled"] == 2 and not attempt["rigid"]
     assert attempt["primitive"] == "pull" and attempt["held_point_moved_m"] >= 0.01
+    assert attempt["proposed_primitive"] == "push" and np.allclose(attempt["proposed_direction"], -front)
+    assert np.allclose(attempt["approach"], -front)
     assert result.moved and np.dot(grasp.pull, front) > 0.99
     (part,) = scene.part_joint
     assert result.states_after[part] - result.states_before[part] > 0.1

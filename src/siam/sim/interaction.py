@@ -44,6 +44,9 @@ robot look from the other sides too and act from the surest view: at the start w
 ``InteractionConfig.survey``, and after a failed grasp."""
 CERTAIN_SCORE = 1.0
 """A proposal this sure (the oracle's) ends the survey of the sides: no side can be surer."""
+TOP_DEG = 25.0
+"""A grasp whose approach is within this of straight down holds a face turned up (a top); a lift
+off a top, however sure, makes the robot look from the other sides before it acts (``lifts_a_top``)."""
 STILL_DEPTH_M = 0.005  # a pixel whose depth changed more than this between two looks moved
 STILL_SHARE = 0.002  # the scene is still when fewer pixels than this share moved
 HELD_STILL_M = 0.0005  # the held point is still when it moved less than this in 0.1 s ...
@@ -90,7 +93,8 @@ class InteractionConfig:
     survey: bool = False
     """A mobile robot looks from every side it reaches before its first grasp and acts from the
     surest proposal of all (seen from behind, a cabinet's top looks like a box's lid); off, it
-    acts from the first side whose proposal scores at least 0.6 (``CONFIDENT_SCORE``), the sides facing
+    acts from the first side whose proposal scores at least 0.6 (``CONFIDENT_SCORE``) and is no
+    lift off a top (``lifts_a_top``: that one only when no side is surer), the sides facing
     where it starts first. On, the first grasp succeeds more often on objects turned away from
     the robot, and on the others the surest of more proposals is more often a wrong one
     (docs/benchmarks.md, 2026-12-24, twelfth session)."""
@@ -502,7 +506,7 @@ def _attempts(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_
             tried = _Tried(grasp, None, f"{UNREACHED}: {exc}", 0.0, 0, 0, cfg.min_held_motion_m)
         if tried.touched is not None and not tried.moved:
             tried = replace(tried, seen_share=_seen_motion(run, renderer, scene, view, cfg, rec))
-        attempts.append(_attempt_record(k, action, tried, run, view.t_start))
+        attempts.append(_attempt_record(k, action, grasp, tried, run, view.t_start))
         if tried.moved:
             break
         if tried.rigid:
@@ -678,7 +682,8 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
     """Drive to viewpoints around the object, nearest side first: with ``survey``, to every side
     (unless one offers a certain proposal, ``CERTAIN_SCORE``), and take the surest view again;
     without, until the grasp proposer finds a movable part to act on in the view with a score of
-    at least ``CONFIDENT_SCORE`` (a less sure one is kept while the other sides are tried, and the
+    at least ``CONFIDENT_SCORE``, surer than every side before and not a lift off a top
+    (``lifts_a_top``; a less sure one, or a top, is kept while the other sides are tried, and the
     surest view is taken again at the end, the next surest when that one no longer offers a
     grasp). Then, when the proposed grasp faces away from that view by more than
     ``FACE_GRASP_DEG``, look again from the side it faces. The recording starts at the last
@@ -710,7 +715,7 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
             continue
         placements.append(_placement_record("observe", run.ik.base_q, azimuth_deg=azimuth, score=seen[3].score,
                                             eye=np.round(seen[0][:3, 3], 4).tolist()))
-        if seen[3].score < enough:
+        if seen[3].score < enough or lifts_a_top(seen[3]) or any(seen[3].score <= s for s, _ in unsure):
             unsure.append((seen[3].score, azimuth))
             continue
         final = _face_the_grasp(seen, side, look, run, placements, left, azimuth)
@@ -730,6 +735,19 @@ def _observe_mobile(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_f
             return seen
         left.append(f"side {azimuth:+.0f} deg, the likeliest: {seen}")
     _no_observation(scene, box, left)
+
+
+def lifts_a_top(grasp: GraspProposal) -> bool:
+    """Whether ``grasp`` lifts off a face turned up (approach within ``TOP_DEG`` of straight down,
+    the lift primitive) and is less than certain. Every object has a top, and it is seen from every
+    side; the learned prior rates a closed one 0.6-0.7 likely to lift, like a box's lid, whatever
+    the object: on the external split's last run, 12 of the 13 attempts that lifted an object's top
+    held a rigid one (the fronts faced away, and scored 0.64-0.82 from their own side), where the
+    seen split's 5 box lids all lifted. A front and its handle are seen from their own side only.
+    So the robot acts on such a proposal only when no other side offers a surer one."""
+    approach = unit(np.asarray(grasp.approach, float))
+    return (grasp.score < CERTAIN_SCORE and approach[2] < -np.cos(np.radians(TOP_DEG))
+            and motion_primitive(grasp.pull, grasp.approach) == "lift")
 
 
 def _back_to_unsure(look, run: _Runner, placements: list[dict], left: list[str], unsure: list[tuple[float, float]],
@@ -765,14 +783,16 @@ def _other_sides(unsure: list[tuple[float, float]], unseen, box: _ObjectBox, sta
 def _face_the_grasp(seen, side: np.ndarray, look, run: _Runner, placements: list[dict], left: list[str],
                     azimuth: float):
     """The view to act from: ``seen``, or the one facing its grasp when that is more than
-    ``FACE_GRASP_DEG`` off; None when neither still offers a grasp."""
+    ``FACE_GRASP_DEG`` off, whatever that view proposes (a lift off a top there was a rigid top
+    once and a pot's lid once: docs/benchmarks.md, seventeenth session), or ``seen``'s side looked
+    from again when that view proposes nothing; None when neither offers a grasp."""
     facing = -np.array([seen[3].approach[0], seen[3].approach[1], 0.0])
     if np.linalg.norm(facing) <= 0.5 or np.degrees(np.arccos(np.clip(unit(facing) @ side, -1, 1))) <= FACE_GRASP_DEG:
         return seen
     again = look(unit(facing))
     if not isinstance(again, str):
         placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp",
-                                            eye=np.round(again[0][:3, 3], 4).tolist()))
+                                            score=again[3].score, eye=np.round(again[0][:3, 3], 4).tolist()))
         return again
     placements.append(_placement_record("observe", run.ik.base_q, why="facing the proposed grasp", left=again))
     seen = look(side)
@@ -1112,10 +1132,13 @@ def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionC
                   min_seen_share=cfg.seen_motion_share)
 
 
-def _attempt_record(k: int, action: str, tried: _Tried, run: _Runner, t_start: float) -> dict:
-    """One attempt as capture.json records it (times from the pre frame, s)."""
+def _attempt_record(k: int, action: str, proposed: GraspProposal, tried: _Tried, run: _Runner, t_start: float) -> dict:
+    """One attempt as capture.json records it (times from the pre frame, s): the grasp as proposed
+    (``proposed_*``, ``approach``) and the last direction pulled (``primitive``, ``direction``)."""
     grasp = tried.grasp
     return {"attempt": k + 1, "action": action, "grasp_source": grasp.source.value, "score": float(grasp.score),
+            "proposed_primitive": motion_primitive(proposed.pull, proposed.approach),
+            "proposed_direction": unit(proposed.pull).tolist(), "approach": unit(proposed.approach).tolist(),
             "primitive": motion_primitive(grasp.pull, grasp.approach),
             "grasp_point": grasp.point.tolist(), "direction": unit(grasp.pull).tolist(), "part": grasp.part,
             "held": tried.touched is not None, "directions_pulled": tried.directions, "rigid": tried.rigid,
