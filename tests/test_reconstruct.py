@@ -549,3 +549,27 @@ def test_the_post_frame_trims_a_part_that_bled_past_its_front():
         assert rec.parts[1].is_watertight
         outside[voters] = float(np.mean((np.abs(s[:, 1]) > 0.185) | (s[:, 2] > 0.255) | (s[:, 2] < 0.045)))
     assert outside[4000] < 0.75 * outside[0]  # 0.19 against 0.30 of the part's surface when written
+
+
+def test_a_door_pushed_away_from_the_camera_is_no_wall_revealed_behind_it():
+    """A door in a wall, pushed open away from the camera: in the post frame it stands behind
+    where the pre frame saw it. Its free edge, labelled static as the pre cloud's sparse labels
+    leave a part's edge, must not be taken for the inside the motion revealed: the base stays
+    within the wall's thickness instead of filling the space the door swung into."""
+    from siam.perceive.cloud import object_cloud
+
+    wall = [box((0.0, -0.6, 0.0), (0.1, -0.25, 1.2)), box((0.0, 0.25, 0.0), (0.1, 0.6, 1.2)),
+            box((0.0, -0.25, 0.9), (0.1, 0.25, 1.2))]
+    door = box((0.0, -0.245, 0.005), (0.03, 0.245, 0.895))
+    axis, origin, angle = np.array([0.0, 0.0, 1.0]), np.array([0.03, -0.245, 0.0]), np.radians(-35.0)
+    pushed = door.copy().apply_transform(joint_transform(JointType.REVOLUTE, axis, origin, angle))
+    T = look_at(np.array([-1.5, 0.1, 0.8]), [0.05, 0.0, 0.6])
+    capture = make_capture([*wall, door, FLOOR], [*wall, pushed, FLOOR], [], grasp_point=(0.0, 0.2, 0.45), T=T)
+    points = object_points(capture)
+    on_door = (np.abs(points[:, 1]) < 0.245) & (points[:, 2] < 0.895) & (points[:, 0] < 0.035)
+    labels = np.where(on_door & (points[:, 1] < 0.2), 1, 0)  # the free edge's last 4.5 cm read static
+    joint = JointEstimate(JointType.REVOLUTE, axis, origin, angle, 0.0, SolverStatus.CONVERGED)
+    post_points = object_cloud(capture.post).dense.points
+    assert (post_points[:, 0] > 0.15).sum() > 100  # the pushed door stands well behind the wall in post
+    rec = reconstruct(capture, points, labels, {1: joint}, CUT, ReconstructConfig(), post_points=post_points)
+    assert rec.parts[0].bounds[1, 0] < 0.13  # the wall's back is at x = 0.1 (the swept space filled: 0.28)

@@ -268,6 +268,7 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
         if lab in refs:
             cost[:, i] = np.where(allowed[:, i], refs[lab].query(back[i], distance_upper_bound=cfg.near)[0], np.inf)
     out = np.where(np.isfinite(cost.min(axis=1)), np.asarray(labels)[np.argmin(cost, axis=1)], -1)
+    _carried_onto_the_pre_surface(out, back, labels, allowed, refs, cfg)
     out[(out < 0) & allowed[:, 0] & (seen > 0)] = STATIC  # the pre frame saw something in front of it
     rest = (out < 0) & allowed.any(axis=1)
     if rest.any():
@@ -284,6 +285,24 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
         own_side = np.isin(nearest, list(turned)) & (d.min(axis=1) <= cfg.part_thickness)
         out[rest] = np.where(allowed[rest, 0] & ~own_side, STATIC, nearest)
     return out
+
+
+def _carried_onto_the_pre_surface(out: np.ndarray, back: list[np.ndarray], labels: list[int], allowed: np.ndarray,
+                                  refs: dict[int, cKDTree], cfg: ReconstructConfig) -> None:
+    """Label (in place) the points no surface of their own label explains (``out`` -1) that a
+    part's inverse motion carries onto the pre-interaction surface, whatever that surface's
+    label: that part. The labels of the pre cloud come from 2,048 points centimetres apart, so a
+    door's edge may read static; pushed away from the camera, that edge then stands behind what
+    the pre frame saw and was taken for the inside the motion revealed."""
+    rest = np.nonzero(out < 0)[0]
+    if not len(rest) or len(labels) < 2:
+        return
+    gap = np.full((len(rest), len(labels)), np.inf)
+    for i in range(1, len(labels)):
+        near = np.min([tree.query(back[i][rest], distance_upper_bound=cfg.near)[0] for tree in refs.values()], axis=0)
+        gap[:, i] = np.where(allowed[rest, i], near, np.inf)
+    carried = np.isfinite(gap.min(axis=1))
+    out[rest[carried]] = np.asarray(labels)[np.argmin(gap[carried], axis=1)]
 
 
 def _seen_past(frame: RGBDFrame, where: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
@@ -358,7 +377,8 @@ def _fuse(capture: Capture, points: np.ndarray, point_labels: np.ndarray, joints
     moving = {k: j for k, j in joints.items() if np.any(point_labels == k)}
     frames = _frames_in_motion(capture, points, point_labels, moving, cfg, notes)
     pre_box = _upright_box(points, cut.floor_z, capture.pre.T_world_cam[:3, 3], cfg.extent_margin)
-    revealed, behind = _revealed_walls(post_points, capture.pre, capture.post, pre_box, cfg)
+    moved_in_post = [(frames[1].motions[k], points[point_labels == k]) for k in moving]
+    revealed, behind = _revealed_walls(post_points, capture.pre, capture.post, pre_box, cfg, moved_in_post)
     # Frames are cut to a box round both object clouds (an opened door stands outside the pre
     # cloud's box) and the revealed walls.
     clouds = [points] if post_points is None else [points, post_points]
@@ -533,7 +553,8 @@ def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.nda
 
 
 def _revealed_walls(post_points: np.ndarray | None, pre: RGBDFrame, post: RGBDFrame, pre_box: _Box,
-                    cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
+                    cfg: ReconstructConfig, moved: list[tuple[np.ndarray, np.ndarray]] = ()
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """The post points the motion revealed inside the object, and where the wall behind them ends.
 
     A post point the pre camera saw something in front of (an oven's back wall behind the closed
@@ -541,16 +562,36 @@ def _revealed_walls(post_points: np.ndarray | None, pre: RGBDFrame, post: RGBDFr
     the post camera's ray: up to the face of ``pre_box`` (the box round the pre-interaction cloud),
     where the object's outside was already seen, and ``cfg.wall_thickness`` where the revealed
     surface lies beyond that box (no frame saw that wall's outside). A post point where the pre
-    camera saw past (an opened lid standing in what was free space) or saw nothing is neither.
+    camera saw past (an opened lid standing in what was free space) or saw nothing is neither, and
+    nor is one of a moved part (``moved``: each part's pre -> post motion and its pre points): a
+    door pushed away from the camera stands behind where the pre frame saw it, and is no wall.
     """
     if post_points is None or not len(post_points):
         return np.zeros((0, 3)), np.zeros((0, 3))
     seen, z = observed_depth(pre, post_points, np.linalg.inv(pre.T_world_cam))
     revealed = post_points[(seen > 0) & (z > seen + _carve_margin(seen, cfg))]  # behind what the pre frame saw
+    revealed = revealed[~_on_a_moved_part(revealed, moved)]
     ray = revealed - post.T_world_cam[:3, 3]
     ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
     depth = np.minimum(cfg.wall_thickness or 0.0, _exit_distance(pre_box, revealed, ray))
     return revealed, revealed + depth[:, None] * ray
+
+
+MOVED_PART_SPACINGS = 2.0  # a post point mapped back this many point spacings from a part's pre points is not on it
+
+
+def _on_a_moved_part(post_points: np.ndarray, moved: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Which post points a moved part explains: carried back by the part's inverse motion, the
+    point lands beside the part's own pre points (``MOVED_PART_SPACINGS`` of their spacing)."""
+    out = np.zeros(len(post_points), bool)
+    for motion, part_points in moved:
+        if len(part_points) < 2 or not len(post_points):
+            continue
+        tree = cKDTree(part_points)
+        spacing = float(np.median(tree.query(part_points, k=2)[0][:, 1]))
+        back = apply(np.linalg.inv(motion), post_points)
+        out |= tree.query(back, distance_upper_bound=MOVED_PART_SPACINGS * spacing)[0] < np.inf
+    return out
 
 
 def _exit_distance(box: _Box, points: np.ndarray, ray: np.ndarray) -> np.ndarray:
