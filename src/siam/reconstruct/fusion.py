@@ -242,7 +242,7 @@ def _object_points(f: _Frame, box: _Box, pad: float, cut: DepthCut, gripper: np.
 
 
 def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: ReconstructConfig,
-             turned: frozenset[int] = frozenset()) -> np.ndarray:
+             turned: frozenset[int] = frozenset(), reach: float = 0.0) -> np.ndarray:
     """Label each point of a frame taken after the motion: the static base or the moving part
     whose pre-interaction surface explains it after undoing the part's motion; -1 for points
     nothing can explain.
@@ -252,7 +252,8 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     it (the inside the motion revealed); where it read nothing there (a far floor beyond the
     sensor's range behind an opened lid), a part that turned (``turned``: its labels) whose
     surface lies within a part's thickness of it, else static; where it saw past it, the
-    allowed part nearest it.
+    allowed part nearest it. Before those rules, one a part's inverse motion carries onto the pre
+    surface within ``reach`` (m) of that part's own pre points takes that part.
     """
     x = f.points
     n = len(x)
@@ -268,8 +269,9 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
         if lab in refs:
             cost[:, i] = np.where(allowed[:, i], refs[lab].query(back[i], distance_upper_bound=cfg.near)[0], np.inf)
     out = np.where(np.isfinite(cost.min(axis=1)), np.asarray(labels)[np.argmin(cost, axis=1)], -1)
-    _carried_onto_the_pre_surface(out, back, labels, allowed, refs, cfg)
-    out[(out < 0) & allowed[:, 0] & (seen > 0)] = STATIC  # the pre frame saw something in front of it
+    behind = (out < 0) & allowed[:, 0] & (seen > 0)  # the pre frame saw something in front of it
+    _carried_onto_the_pre_surface(out, behind, back, labels, allowed, refs, cfg, reach)
+    out[(out < 0) & behind] = STATIC
     rest = (out < 0) & allowed.any(axis=1)
     if rest.any():
         # Newly revealed where the pre frame cannot say it is static: the allowed part nearest;
@@ -287,20 +289,32 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     return out
 
 
-def _carried_onto_the_pre_surface(out: np.ndarray, back: list[np.ndarray], labels: list[int], allowed: np.ndarray,
-                                  refs: dict[int, cKDTree], cfg: ReconstructConfig) -> None:
-    """Label (in place) the points no surface of their own label explains (``out`` -1) that a
-    part's inverse motion carries onto the pre-interaction surface, whatever that surface's
-    label: that part. The labels of the pre cloud come from 2,048 points centimetres apart, so a
-    door's edge may read static; pushed away from the camera, that edge then stands behind what
-    the pre frame saw and was taken for the inside the motion revealed."""
-    rest = np.nonzero(out < 0)[0]
-    if not len(rest) or len(labels) < 2:
+CARRIED_SPACINGS = 3.0
+"""A frame's point carried onto the pre surface this many sampled-point spacings from a part's own
+pre points may be that part (the pre labels come from the nearest sampled point)."""
+
+
+def _carried_onto_the_pre_surface(out: np.ndarray, behind: np.ndarray, back: list[np.ndarray], labels: list[int],
+                                  allowed: np.ndarray, refs: dict[int, cKDTree], cfg: ReconstructConfig,
+                                  reach: float) -> None:
+    """Label (in place) the points ``behind`` what the pre frame saw that no surface of their own
+    label explains (``out`` -1, else static as the inside the motion revealed) that a
+    part's inverse motion carries onto the pre-interaction surface (whatever that surface's label)
+    within ``reach`` (m) of the part's own pre points: that part. The labels of the pre cloud come
+    from 2,048 points centimetres apart, so a door's edge may read static; pushed away from the
+    camera, that edge then stands behind what the pre frame saw and was taken for the inside the
+    motion revealed. Farther from the part, a carried point is more likely the revealed inside
+    (a refrigerator's, turned back onto its front by the door's inverse motion)."""
+    rest = np.nonzero((out < 0) & behind)[0]
+    if not len(rest) or len(labels) < 2 or reach <= 0:
         return
     gap = np.full((len(rest), len(labels)), np.inf)
     for i in range(1, len(labels)):
+        if labels[i] not in refs:
+            continue
         near = np.min([tree.query(back[i][rest], distance_upper_bound=cfg.near)[0] for tree in refs.values()], axis=0)
-        gap[:, i] = np.where(allowed[rest, i], near, np.inf)
+        own = refs[labels[i]].query(back[i][rest], distance_upper_bound=reach)[0] < np.inf
+        gap[:, i] = np.where(allowed[rest, i] & own, near, np.inf)
     carried = np.isfinite(gap.min(axis=1))
     out[rest[carried]] = np.asarray(labels)[np.argmin(gap[carried], axis=1)]
 
@@ -624,9 +638,10 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
             f.labels = np.where(np.isin(labels, list(f.motions)), labels, STATIC)
     pre_pts, pre_labels = frames[0].points, frames[0].labels
     refs = {lab: cKDTree(pre_pts[pre_labels == lab]) for lab in np.unique(pre_labels)}
+    reach = CARRIED_SPACINGS * float(np.median(sampled.query(points, k=2)[0][:, 1])) if len(points) > 1 else 0.0
     for f in frames:
         if f.moved:
-            f.labels = _segment(f, refs, pre, cfg, turned)
+            f.labels = _segment(f, refs, pre, cfg, turned, reach)
     return pre_pts, pre_labels
 
 
