@@ -249,6 +249,29 @@ def test_a_wrong_direction_is_retried_the_other_way(tmp_path):
     assert result.states_after[part] - result.states_before[part] > 0.1
 
 
+def test_a_gripper_that_closed_on_nothing_reaches_deeper_and_holds(tmp_path):
+    """The contact point lies 2.5 cm in front of the door (as a noisy cloud at range gives it):
+    the gripper closes on air, senses it, opens, reaches further along the approach and closes
+    on the door; the attempt records how much deeper. With reaching deeper off, it holds nothing."""
+    scene, T = _cabinet_scene(tmp_path)
+    front = T[:3, :3] @ np.array([1.0, 0.0, 0.0])
+    edge = T[:3, :3] @ np.array([0.17 + 0.025, -0.12, 0.2]) + T[:3, 3]  # 2.5 cm in front of the outer face
+
+    def pull_out(s, pre, rigid=()):
+        return GraspProposal(point=edge, approach=-front, pull=front, source=GraspSource.USER, part="door")
+
+    result, _ = run_interaction(scene, pull_out, InteractionConfig(max_attempts=1), np.random.default_rng(0),
+                                Recording(views=0))
+    (attempt,) = result.attempts
+    assert attempt["held"] and attempt["reached_deeper_m"] == pytest.approx(0.015) and result.moved
+    (tmp_path / "again").mkdir()
+    scene, _ = _cabinet_scene(tmp_path / "again")
+    result, _ = run_interaction(scene, pull_out, InteractionConfig(max_attempts=1, reach_deeper_m=0.0),
+                                np.random.default_rng(0), Recording(views=0))
+    (attempt,) = result.attempts
+    assert not attempt["held"] and "reached_deeper_m" not in attempt and not result.moved
+
+
 def test_object_without_joints_is_rejected(tmp_path):
     path = tmp_path / "rock.urdf"
     path.write_text('<robot name="rock"><link name="base"><visual><geometry><box size=".1 .1 .1"/></geometry></visual></link></robot>')

@@ -90,6 +90,12 @@ class InteractionConfig:
     door grasped beside its hinge swings while the held point travels millimetres) ..."""
     seen_motion_share: float = 0.01
     """... this share of the pixels with depth in both images."""
+    reach_deeper_m: float = 0.015
+    """When the gripper closes on nothing (the fingers close fully: the contact point the cloud
+    gave lay in front of the surface, by the sensor's noise at range), it opens, reaches this much
+    further along the approach and closes again ...  (m; 0: never)"""
+    reach_deeper_times: int = 2
+    """... at most this many times, before the attempt counts as one that held nothing."""
     survey: bool = False
     """A mobile robot looks from every side it reaches before its first grasp and acts from the
     surest proposal of all (seen from behind, a cabinet's top looks like a box's lid); off, it
@@ -1092,6 +1098,7 @@ class _Tried:
     min_held_m: float  # the robot's own threshold of a held point that moved (m)
     seen_share: float | None = None  # share of the wrist camera's pixels seen moved after it (None: not looked)
     min_seen_share: float = 1.0  # the robot's own threshold of that share
+    deeper_m: float = 0.0  # how much further than the contact point the gripper reached after closing on nothing
 
     @property
     def moved(self) -> bool:
@@ -1111,6 +1118,10 @@ def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionC
     the pre frame (``states_before``), so a motion the robot did not notice is not added to."""
     _reach_and_close(run, grasp, cfg)
     touched, reason = _engage(run, scene, cfg)
+    deeper = 0
+    while touched is None and deeper < cfg.reach_deeper_times and cfg.reach_deeper_m > 0 and _reach_deeper(run, grasp, cfg):
+        deeper += 1
+        touched, reason = _engage(run, scene, cfg)
     held_m, executed, directions, stalls = 0.0, grasp, 0, 0
     if touched is not None:
         for pull in (grasp.pull, -grasp.pull):
@@ -1129,7 +1140,7 @@ def _attempt(run: _Runner, scene: Scene, grasp: GraspProposal, cfg: InteractionC
         run.active_eq = None
     _open_and_retreat(run, grasp)
     return _Tried(executed, touched, reason, held_m, directions, stalls, cfg.min_held_motion_m,
-                  min_seen_share=cfg.seen_motion_share)
+                  min_seen_share=cfg.seen_motion_share, deeper_m=deeper * cfg.reach_deeper_m)
 
 
 def _attempt_record(k: int, action: str, proposed: GraspProposal, tried: _Tried, run: _Runner, t_start: float) -> dict:
@@ -1143,6 +1154,7 @@ def _attempt_record(k: int, action: str, proposed: GraspProposal, tried: _Tried,
             "grasp_point": grasp.point.tolist(), "direction": unit(grasp.pull).tolist(), "part": grasp.part,
             "held": tried.touched is not None, "directions_pulled": tried.directions, "rigid": tried.rigid,
             "stopped": tried.reason, "held_point_moved_m": tried.held_m, "t_end_s": float(run.d.time - t_start),
+            **({"reached_deeper_m": round(tried.deeper_m, 4)} if tried.deeper_m else {}),
             **({} if tried.seen_share is None else {"seen_moved_share": round(tried.seen_share, 5)})}
 
 
@@ -1178,6 +1190,20 @@ def _reach_and_close(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig)
     run.move_joints(q_pre, 1.5)
     run.move_cartesian(T_grasp, 1.0, "grasp pose")
     run.set_gripper(True, 0.4)
+
+
+def _reach_deeper(run: _Runner, grasp: GraspProposal, cfg: InteractionConfig) -> bool:
+    """Open the gripper, move the fingertips ``cfg.reach_deeper_m`` further along the approach and
+    close it again; False (the gripper left open) when the arm cannot reach there."""
+    run.set_gripper(False, 0.3)
+    T = run.ik.frame_pose(run.q_cmd)
+    T[:3, 3] = run.tcp_pose()[:3, 3] + unit(grasp.approach) * cfg.reach_deeper_m
+    try:
+        run.move_cartesian(T, 0.5, "deeper grasp pose")
+    except UnreachableError:
+        return False
+    run.set_gripper(True, 0.4)
+    return True
 
 
 def _engage(run: _Runner, scene: Scene, cfg: InteractionConfig) -> tuple[int | None, str]:
