@@ -252,8 +252,9 @@ def _segment(f: _Frame, refs: dict[int, cKDTree], pre: RGBDFrame, cfg: Reconstru
     it (the inside the motion revealed); where it read nothing there (a far floor beyond the
     sensor's range behind an opened lid), a part that turned (``turned``: its labels) whose
     surface lies within a part's thickness of it, else static; where it saw past it, the
-    allowed part nearest it. Before those rules, one a part's inverse motion carries onto the pre
-    surface within ``reach`` (m) of that part's own pre points takes that part.
+    allowed part nearest it. Of the points behind what the pre frame saw, one that a part's inverse
+    motion carries onto the pre surface within ``reach`` (m) of that part's own pre points takes
+    that part instead of static (``_carried_onto_the_pre_surface``; 0: none).
     """
     x = f.points
     n = len(x)
