@@ -28,7 +28,7 @@ from siam.artifacts import Reconstruction
 from siam.camera import backproject, floor_heights, observed_depth
 from siam.config_check import check_config
 from siam.errors import EstimationError
-from siam.geometry import apply, joint_transform
+from siam.geometry import apply, joint_transform, median_spacing
 from siam.reconstruct import splat
 from siam.reconstruct.colour import part_label_image, vertex_colours
 from siam.reconstruct.meshing import drop_unseen, hollow, mesh_from_field
@@ -599,11 +599,13 @@ def _on_a_moved_part(post_points: np.ndarray, moved: list[tuple[np.ndarray, np.n
     """Which post points a moved part explains: carried back by the part's inverse motion, the
     point lands beside the part's own pre points (``MOVED_PART_SPACINGS`` of their spacing)."""
     out = np.zeros(len(post_points), bool)
+    if not len(post_points):
+        return out
     for motion, part_points in moved:
-        if len(part_points) < 2 or not len(post_points):
+        if len(part_points) < 2:
             continue
         tree = cKDTree(part_points)
-        spacing = float(np.median(tree.query(part_points, k=2)[0][:, 1]))
+        spacing = median_spacing(part_points, tree)
         back = apply(np.linalg.inv(motion), post_points)
         out |= tree.query(back, distance_upper_bound=MOVED_PART_SPACINGS * spacing)[0] < np.inf
     return out
@@ -639,7 +641,7 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
             f.labels = np.where(np.isin(labels, list(f.motions)), labels, STATIC)
     pre_pts, pre_labels = frames[0].points, frames[0].labels
     refs = {lab: cKDTree(pre_pts[pre_labels == lab]) for lab in np.unique(pre_labels)}
-    reach = CARRIED_SPACINGS * float(np.median(sampled.query(points, k=2)[0][:, 1])) if len(points) > 1 else 0.0
+    reach = CARRIED_SPACINGS * median_spacing(points, sampled) if len(points) > 1 else 0.0
     for f in frames:
         if f.moved:
             f.labels = _segment(f, refs, pre, cfg, turned, reach)
