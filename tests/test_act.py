@@ -453,6 +453,27 @@ def test_the_robot_decides_on_the_depth_its_capture_holds(tmp_path):
     np.testing.assert_allclose(best.point, first["grasp_point"], atol=1e-9)
 
 
+def test_prior_views_of_tall_storage(tmp_path):
+    """--tall-share 1: the real-size cabinet (object 4) is a tall unit, which the view's cloud
+    shows (over 1.5 m tall); the recipe names the flag; the other categories are the objects
+    they were (a dishwasher's views unchanged); pairs refuse it."""
+    from siam.generate import GenerateConfig, generate_pairs
+    from siam.outputs import generate_flags
+
+    plain = GenerateConfig(out=tmp_path / "plain", split="prior", n=2, pairs_per_object=1, width=320, height=240,
+                           size="real", first_object=3, workers=0)
+    a = np.load(generate_pairs(plain) / "views.npz")
+    tall = generate_pairs(replace(plain, out=tmp_path / "tall", tall_share=1.0))
+    b = np.load(tall / "views.npz")
+    assert list(a["category"]) == list(b["category"]) == ["laptop", "storage"]
+    np.testing.assert_array_equal(a["points"][0], b["points"][0])
+    heights = [float(np.ptp(p[:, 2])) for p in (a["points"][1], b["points"][1])]
+    assert heights[0] < 1.0 < 1.5 < heights[1]
+    assert generate_flags(json.loads((tall / "config.json").read_text())["config"]) == "--size real --tall-share 1.0 --first-object 3"
+    with pytest.raises(InvalidInputError, match="--tall-share: only for --split prior"):
+        generate_pairs(replace(plain, out=tmp_path / "pairs", split="train", tall_share=0.5))
+
+
 def test_prior_views_of_objects_built_into_a_wall(tmp_path):
     """--built-in-share 1: the real-size dishwasher (object 2) stands in a plain wall, which widens
     the view's cloud; the recipe names the flag; pairs refuse it."""

@@ -152,6 +152,23 @@ def test_a_worktop_is_one_static_slab_over_the_object_the_seed_gives(category, t
     assert yourdfpy.URDF.load(str(write_urdf(topped, tmp_path / category))) is not None
 
 
+def test_a_tall_storage_unit_has_full_height_doors_and_the_seed_s_colours(tmp_path):
+    """tall_seed: a 1.8-2.2 m unit whose tallest door spans most of it, hinged on a vertical
+    edge, in the body colour the plain cabinet of that seed has; only for a real-size cabinet."""
+    for seed in SEEDS:
+        plain, tall = generate("storage", seed), generate("storage", seed, tall_seed=seed + 5)
+        lo, hi = tall.extent
+        assert 1.8 - 1e-6 <= hi[2] - lo[2] <= 2.2 + 0.3  # a wall behind reaches 0.2 m above
+        doors = [link for link in tall.links[1:] if link.name.startswith("door")]
+        span = max(link.pieces[0].mesh().bounds[1, 2] - link.pieces[0].mesh().bounds[0, 2] for link in doors)
+        assert span > 0.55 * (hi[2] - lo[2])
+        assert all(abs(j.axis[2]) == 1.0 for j in tall.joints if j.name.startswith("door"))
+        assert plain.links[0].pieces[0].rgba == tall.links[0].pieces[0].rgba
+    assert yourdfpy.URDF.load(str(write_urdf(tall, tmp_path / "tall"))) is not None
+    with pytest.raises(InvalidInputError, match="tall_seed"):
+        generate("storage", 0, size="tabletop", tall_seed=1)
+
+
 @pytest.mark.parametrize("category", ["safe", "dishwasher", "storage"])
 def test_a_built_in_object_is_its_seed_s_object_in_a_plain_wall_flush_with_its_front(category, tmp_path):
     """The joints and the moving parts are those the seed gives; the wall's panels are static

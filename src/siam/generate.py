@@ -49,7 +49,7 @@ class GenerateConfig:
     """``siam generate``: render training pairs for the segmentation network."""
 
     POSITIVE: ClassVar[frozenset[str]] = frozenset({"height", "n", "pairs_per_object", "width"})
-    SHARES: ClassVar[frozenset[str]] = frozenset({"built_in_share"})
+    SHARES: ClassVar[frozenset[str]] = frozenset({"built_in_share", "tall_share"})
 
     out: Path
     """Output folder (pairs.npz and config.json)."""
@@ -76,6 +76,10 @@ class GenerateConfig:
     """--split prior: the share of real-size safes, dishwashers and cabinets built into a stretch of
     plain wall flush with their front (``furniture.surround``), as a wall safe, an integrated
     appliance or a door in its wall are; 0 (the shipped prior's data) builds none in."""
+    tall_share: float = 0.0
+    """--split prior: the share of real-size storage drawn as a tall unit instead (a pantry
+    cabinet or wardrobe, 1.8-2.2 m, full-height doors: ``storage.generate(tall_seed=...)``); 0
+    draws none, as every dataset made before the option."""
     first_object: int = 0
     """Objects from this one on, in seed order (another dataset of other objects: a dataset of
     ``--n`` views from 0 takes about n / 6 objects)."""
@@ -90,8 +94,9 @@ class GenerateConfig:
 
     def __post_init__(self) -> None:
         check_config(self)
-        if self.split != "prior" and self.built_in_share:
-            raise InvalidInputError(f"--built-in-share: only for --split prior, got --split {self.split}")
+        for name in ("built_in_share", "tall_share"):
+            if self.split != "prior" and getattr(self, name):
+                raise InvalidInputError(f"--{name.replace('_', '-')}: only for --split prior, got --split {self.split}")
 
 
 def _place_camera(scene, T_world_cam: np.ndarray) -> None:
@@ -241,8 +246,9 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
     key = {k: v for k, v in config_doc(cfg).items() if k not in NOT_IN_KEY}
     if cfg.split == "prior":  # objects rendered before worktops came are not these objects
         key["worktop_share"] = WORKTOP_SHARE
-    if not cfg.built_in_share:  # none built in: the objects of datasets made before the option
-        key.pop("built_in_share")
+    for name in ("built_in_share", "tall_share"):  # none: the objects of datasets made before the option
+        if not getattr(cfg, name):
+            key.pop(name)
     fn = _prior_object_job if cfg.split == "prior" else _pair_object_job
     items, k, fresh = [], cfg.first_object, cfg.overwrite
     while len(items) < cfg.n:  # rounds of about the objects still needed, in seed order
@@ -265,8 +271,8 @@ def generate_pairs(cfg: GenerateConfig) -> Path:
 
 
 def _built_in(cfg: GenerateConfig) -> tuple[float, ...]:
-    """The prior job's extra argument (the share built into a wall); none for pairs."""
-    return (cfg.built_in_share,) if cfg.split == "prior" else ()
+    """The prior job's extra arguments (the shares built into a wall and tall); none for pairs."""
+    return (cfg.built_in_share, cfg.tall_share) if cfg.split == "prior" else ()
 
 
 def _refuse_an_earlier_format(out: Path, data_file: str, overwrite: bool) -> None:
@@ -363,13 +369,22 @@ def _prior_targets(scene, asset, points: np.ndarray, labels: np.ndarray, eye: np
     return {"movable": movable, "jtype": jtype, "direction": direction, "grasp": grasp}
 
 
-def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntrinsics, noise, rng, workdir: Path,
-                           size: str, built_in_share: float = 0.0) -> list[dict]:
+def _prior_options(category: str, seed: int, size: str, built_in_share: float, tall_share: float) -> dict:
+    """The generator options of a prior object (worktop, built in, tall), from their own draws: an
+    object drawn with a share of 0 is the one datasets made before that share had."""
     draw = np.random.default_rng([seed, 13])
     worktop = size == "real" and category in WORKTOP_CATEGORIES and draw.random() < WORKTOP_SHARE
     options = {"worktop_seed": int(draw.integers(2**31))} if worktop else {}
     if size == "real" and category in BUILT_IN_CATEGORIES and built_in_share and draw.random() < built_in_share:
         options["built_in_seed"] = int(draw.integers(2**31))
+    if size == "real" and category == "storage" and tall_share and draw.random() < tall_share:
+        options["tall_seed"] = int(draw.integers(2**31))
+    return options
+
+
+def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntrinsics, noise, rng, workdir: Path,
+                           size: str, built_in_share: float = 0.0, tall_share: float = 0.0) -> list[dict]:
+    options = _prior_options(category, seed, size, built_in_share, tall_share)
     asset = generate(category, seed, size=size, **options)
     urdf = write_urdf(asset, workdir / f"{category}_{seed}")
     T_world_object = free_object_pose(asset.extent, rng)
@@ -402,12 +417,13 @@ def _prior_views_of_object(category: str, seed: int, n_views: int, K: CameraIntr
 
 
 def _prior_object_job(category: str, seed: int, n_views: int, width: int, height: int, noise: str | None,
-                      size: str, built_in_share: float = 0.0) -> dict:
+                      size: str, built_in_share: float = 0.0, tall_share: float = 0.0) -> dict:
     """One object's prior views, from its own generator (any worker may take it)."""
     K = CameraIntrinsics.realsense_like(width, height)
     rng = np.random.default_rng([seed, 7])
     sensor = _sensor(noise, rng)
     with tempfile.TemporaryDirectory(prefix="siam-generate-") as tmp:
-        views = _prior_views_of_object(category, seed, n_views, K, sensor, rng, Path(tmp), size, built_in_share)
+        views = _prior_views_of_object(category, seed, n_views, K, sensor, rng, Path(tmp), size, built_in_share,
+                                       tall_share)
     # The network's levels are prefixes of a 2,048-point FPS sample: a view with fewer is left out.
     return {"items": [v for v in views if len(v["points"]) == CloudConfig().n_points]}

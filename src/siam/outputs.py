@@ -92,8 +92,9 @@ def generate_flags(data_config: dict) -> str:
         flags.append("--no-depth-noise")
     if data_config.get("noise", "structured") != "structured":
         flags.append(f"--noise {data_config['noise']}")
-    if data_config.get("built_in_share", 0.0):
-        flags.append(f"--built-in-share {data_config['built_in_share']}")
+    for share in ("built_in_share", "tall_share"):
+        if data_config.get(share, 0.0):
+            flags.append(f"--{share.replace('_', '-')} {data_config[share]}")
     if data_config.get("first_object", 0):
         flags.append(f"--first-object {data_config['first_object']}")
     return " ".join(flags)

@@ -21,6 +21,8 @@ from siam.objects.furniture import (
 PART_KINDS = ("drawer", "door")
 MAX_HEIGHT = 0.62
 MAX_FRONTS = 8
+TALL_HEIGHT_M = (1.8, 2.2)
+"""``tall_seed``: a tall unit's height (a pantry cabinet, a wardrobe, a broom cupboard)."""
 
 
 def _random_layout(rng: np.random.Generator) -> list[list[str]]:
@@ -46,6 +48,23 @@ def _real_layout(rng: np.random.Generator, w: float, mounted: bool) -> list[list
             break
         rows.append([kind] * n)
     return rows or [["door"]]
+
+
+def _tall_unit(rng: np.random.Generator) -> tuple[list[list[str]], list[float], float, float, float]:
+    """A tall unit from its own generator: 0.4-1.2 m wide, 1.8-2.2 m tall, one or two full-height
+    doors, sometimes a row of drawers below them or a short row of doors above (as a pantry or a
+    wardrobe has). Returns the rows (bottom to top), their heights, the width, depth and plinth."""
+    w, d, height = rng.uniform(0.4, 1.2), rng.uniform(0.4, 0.62), rng.uniform(*TALL_HEIGHT_M)
+    n = 1 if w < 0.6 else 2
+    rows, row_h = [["door"] * n], [1.0]
+    below = rng.uniform()
+    if below < 0.25:
+        rows, row_h = [["drawer"] * n] + rows, [0.2] + row_h
+    elif below < 0.5:
+        rows, row_h = rows + [["door"] * n], row_h + [0.35]
+    plinth, t = rng.uniform(0.05, 0.1), 0.018
+    scale = (height - plinth - t * (len(rows) + 1)) / sum(row_h)
+    return rows, [rh * scale for rh in row_h], w, d, plinth
 
 
 def _dimensions(rng: np.random.Generator, rows, size: str, mounted: bool, w: float):
@@ -75,7 +94,7 @@ def _hinge(rng: np.random.Generator, n: int, c: int, size: str) -> str:
 
 
 def generate(rng: np.random.Generator, layout: list[list[str]] | None = None, size: str = "tabletop",
-             worktop_seed: int | None = None) -> Asset:
+             worktop_seed: int | None = None, tall_seed: int | None = None) -> Asset:
     """Args:
         layout: rows of cells from the bottom, e.g. ``[["door"], ["drawer"]]``; random when None.
         size: ``tabletop`` (at most ``MAX_HEIGHT`` tall) or ``real``: base cabinets 0.7-0.9 m
@@ -83,7 +102,11 @@ def generate(rng: np.random.Generator, layout: list[list[str]] | None = None, si
             handle, half against a wall; or (a quarter) wall cabinets hung at 1.4-1.5 m.
         worktop_seed: a base cabinet carries a kitchen worktop (``furniture.worktop``) drawn from
             this seed (its own generator: the cabinet is the one ``rng`` gives without it); None: none.
+        tall_seed: real size only: a tall unit instead (``_tall_unit``, drawn from this seed), its
+            colours, handles and wall still drawn from ``rng``; it takes no worktop.
     """
+    if tall_seed is not None and (size != "real" or layout is not None):
+        raise InvalidInputError(f"storage tall_seed: only a real-size cabinet of random layout, got size {size!r}")
     mounted, w, wall = False, 0.0, False
     if size == "real":
         mounted = layout is None and rng.uniform() < 0.25
@@ -95,6 +118,9 @@ def generate(rng: np.random.Generator, layout: list[list[str]] | None = None, si
             if cell not in PART_KINDS:
                 raise InvalidInputError(f"storage layout: expected cells in {PART_KINDS}, got {cell!r}")
     w, d, row_h, t, plinth = _dimensions(rng, rows, size, mounted, w)
+    if tall_seed is not None:
+        rows, row_h, w, d, plinth = _tall_unit(np.random.default_rng(tall_seed))
+        mounted, worktop_seed = False, None
     h = plinth + sum(row_h) + t * (len(rows) + 1)
     styles = HANDLE_STYLES if size == "tabletop" else REAL_HANDLE_STYLES
     body, handle_rgba, style = pick(rng, BODY_COLOURS), pick(rng, HANDLE_COLOURS), pick(rng, styles)
