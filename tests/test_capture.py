@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from siam.capture import read_capture, validate_capture, write_capture
-from siam.errors import CaptureFormatError, InvalidInputError
+from siam.errors import CaptureFormatError, ContractError, InvalidInputError
 from siam.outputs import write_atomically
 from siam.types import CameraIntrinsics, Capture, CaptureMeta, EETrajectory, GraspProposal, GraspSource, RGBDFrame
 
@@ -53,6 +53,29 @@ def test_round_trip(tmp_path):
     np.testing.assert_allclose(back.grasp.point, cap.grasp.point)
     assert back.grasp.source is GraspSource.ORACLE and back.meta.moved and back.meta.robot == "xarm6"
     assert validate_capture(tmp_path / "cap") == []
+
+
+def test_looks_round_the_object_round_trip_and_a_capture_without_them_reads(tmp_path):
+    """frames.looks: frames from other poses before the pre frame (negative t) come back as
+    written; a capture.json written before looks existed (no frames.looks) reads with none."""
+    from dataclasses import replace
+
+    cap = synthetic_capture()
+    looks = [replace(cap.views[0], t=-3.0), replace(cap.views[1], t=-1.5)]
+    write(replace(cap, looks=looks), tmp_path / "cap")
+    assert (tmp_path / "cap" / "looks" / "001_depth.png").is_file()
+    back = read_capture(tmp_path / "cap")
+    assert [f.t for f in back.looks] == [-3.0, -1.5]
+    for a, b in zip(looks, back.looks):
+        np.testing.assert_array_equal(a.rgb, b.rgb)
+        np.testing.assert_allclose(a.depth, b.depth, atol=0.0005 + 1e-6)
+    write(cap, tmp_path / "old")
+    doc = json.loads((tmp_path / "old" / "capture.json").read_text())
+    assert doc["frames"].pop("looks") == [] and not (tmp_path / "old" / "looks").exists()
+    (tmp_path / "old" / "capture.json").write_text(json.dumps(doc))
+    assert read_capture(tmp_path / "old").looks == []
+    with pytest.raises(ContractError, match="looks\\[0\\].t: expected at most pre's"):
+        replace(cap, looks=[replace(cap.views[0], t=1.0)])
 
 
 def test_missing_file_is_named(tmp_path):

@@ -83,6 +83,10 @@ def test_a_refrigerator_facing_away_is_reached_from_its_front(tmp_path):
     (part,) = [p for p in scene.part_joint if scene.parts[p].name == grasp.part]
     moved = abs(result.states_after[part] - result.states_before[part])
     assert moved >= 0.05 * 1.5
+    # The looks from the sides it left, before the pre frame: the untouched object, other poses.
+    assert result.looks and all(f.t < 0 for f in result.looks) and result.look_states == [result.states_before] * len(result.looks)
+    eyes = np.array([f.T_world_cam[:3, 3] for f in [result.pre, *result.looks]])
+    assert min(np.linalg.norm(a - b) for i, a in enumerate(eyes) for b in eyes[i + 1:]) >= 0.05
 
 
 def test_a_real_size_capture_records_where_the_base_stood(tmp_path):

@@ -573,3 +573,28 @@ def test_a_door_pushed_away_from_the_camera_is_no_wall_revealed_behind_it():
     assert (post_points[:, 0] > 0.15).sum() > 100  # the pushed door stands well behind the wall in post
     rec = reconstruct(capture, points, labels, {1: joint}, CUT, ReconstructConfig(), post_points=post_points)
     assert rec.parts[0].bounds[1, 0] < 0.13  # the wall's back is at x = 0.1 (the swept space filled: 0.28)
+
+
+def test_a_look_from_the_side_gives_an_object_seen_from_the_front_its_depth():
+    """A 0.7 m deep cabinet the pre frame sees only the front of (a refrigerator's door): without
+    the robot's look from the side its model is a slab; with it, its depth is the truth's, and a
+    box standing 1.6 m behind the front, inside the pre frame's silhouette, is not the object."""
+    from dataclasses import replace
+
+    obj = box((0.8, -0.3, 0.0), (1.5, 0.3, 1.2))
+    far = box((2.3, -0.2, 0.0), (2.5, 0.2, 0.5))
+    world = [obj, far, FLOOR]
+    T = look_at(np.array([-0.6, 0.0, 0.8]), [0.8, 0.0, 0.6])
+    capture = make_capture(world, world, [], T=T)
+    side = look_at(np.array([1.15, -1.5, 1.8]), [1.15, 0.0, 0.55])  # from above: the top and a side
+    capture = replace(capture, looks=[frame(world, side, t=-5.0)])
+    points = object_points(capture)
+    labels = np.zeros(len(points), np.int64)
+    slab = reconstruct(capture, points, labels, {}, CUT, cfg=ReconstructConfig(looks=0, wall_thickness=None))
+    whole = reconstruct(capture, points, labels, {}, CUT, cfg=ReconstructConfig(wall_thickness=None))
+    assert slab.extent[0] < 0.1
+    assert whole.extent[0] == pytest.approx(0.7, abs=0.03)
+    assert whole.parts[0].bounds[1, 0] < 1.55  # the far box left out
+    assert chamfer_distance_mm(sample(slab.parts[0]), sample(obj, seed=1)) > 100.0
+    assert chamfer_distance_mm(sample(whole.parts[0]), sample(obj, seed=1)) < 1500 * whole.voxel  # 8.6 mm voxels
+    assert abs(whole.parts[0].volume - obj.volume) / obj.volume < 0.05

@@ -5,6 +5,7 @@ Layout (paths relative to the folder)::
     capture.json            format, intrinsics, depth scale, frames (pose, time), grasp, robot, object
     pre/rgb.png  pre/depth.png          post/rgb.png  post/depth.png
     views/000_rgb.png  views/000_depth.png ...
+    looks/000_rgb.png  looks/000_depth.png ...   (optional) the untouched object from other poses
     ee_trajectory.csv       t,x,y,z,qw,qx,qy,qz,gripper,force (end-effector in world)
     gt/                     simulation only: joints.json, labels/*.png, parts/*.obj, object/
 
@@ -102,11 +103,14 @@ def write_capture(capture: Capture, folder: Path, ground_truth: GroundTruth | No
         Image.fromarray(frame.rgb).save(folder / name / "rgb.png")
         _write_depth(folder / name / "depth.png", frame.depth)
         entries[name] = _frame_entry(frame, f"{name}/")
-    entries["views"] = []
-    for i, frame in enumerate(capture.views):
-        Image.fromarray(frame.rgb).save(folder / "views" / f"{i:03d}_rgb.png")
-        _write_depth(folder / "views" / f"{i:03d}_depth.png", frame.depth)
-        entries["views"].append(_frame_entry(frame, f"views/{i:03d}_"))
+    for key, listed in (("views", capture.views), ("looks", capture.looks)):
+        entries[key] = []
+        if listed:
+            (folder / key).mkdir(exist_ok=True)
+        for i, frame in enumerate(listed):
+            Image.fromarray(frame.rgb).save(folder / key / f"{i:03d}_rgb.png")
+            _write_depth(folder / key / f"{i:03d}_depth.png", frame.depth)
+            entries[key].append(_frame_entry(frame, f"{key}/{i:03d}_"))
     g, meta = capture.grasp, capture.meta
     doc = {
         "format": FORMAT,
@@ -154,11 +158,13 @@ def _write_ground_truth(gt_dir: Path, capture: Capture, gt: GroundTruth, object_
         if frame.labels is not None:
             _write_labels(gt_dir / "labels" / f"{name}.png", frame.labels)
             labels[name] = f"gt/labels/{name}.png"
-    labels["views"] = []
-    for i, frame in enumerate(capture.views):
-        if frame.labels is not None:
-            _write_labels(gt_dir / "labels" / "views" / f"{i:03d}.png", frame.labels)
-            labels["views"].append(f"gt/labels/views/{i:03d}.png")
+    for key, listed in (("views", capture.views), ("looks", capture.looks)):
+        labels[key] = []
+        (gt_dir / "labels" / key).mkdir(exist_ok=True)
+        for i, frame in enumerate(listed):
+            if frame.labels is not None:
+                _write_labels(gt_dir / "labels" / key / f"{i:03d}.png", frame.labels)
+                labels[key].append(f"gt/labels/{key}/{i:03d}.png")
     meshes = {}
     for part_id, mesh in gt.meshes.items():
         rel = f"gt/parts/{part_id}_{gt.parts[part_id].name}.obj"
@@ -176,8 +182,8 @@ def _write_ground_truth(gt_dir: Path, capture: Capture, gt: GroundTruth, object_
             "type": j.type.value, "axis": j.axis.tolist(), "origin": j.origin.tolist(),
             "lower": j.lower, "upper": j.upper, "state_before": j.state_before, "state_after": j.state_after,
         } for j in gt.joints],
-        "view_states": None if gt.view_states is None else [
-            {gt.parts[part].name: state for part, state in sorted(states.items())} for states in gt.view_states],
+        "view_states": _named_states(gt, gt.view_states),
+        "look_states": _named_states(gt, gt.look_states),
         "moved_part": moved,
         "moved_part_name": gt.parts[moved].name if moved is not None else None,
         "frame": "world (robot base), pre-interaction state; axis/origin: joint axis and a point on it",
@@ -186,6 +192,13 @@ def _write_ground_truth(gt_dir: Path, capture: Capture, gt: GroundTruth, object_
         "object_files": "gt/object/" if object_files is not None else None,
     }
     write_json(gt_dir / "joints.json", doc)
+
+
+def _named_states(gt: GroundTruth, per_frame: list[dict[int, float]] | None) -> list[dict[str, float]] | None:
+    """Per frame, part name -> joint state (None where not recorded)."""
+    if per_frame is None:
+        return None
+    return [{gt.parts[part].name: state for part, state in sorted(states.items())} for states in per_frame]
 
 
 # --- reading and validation -----------------------------------------------------------------
@@ -292,7 +305,7 @@ def read_capture(folder: Path, with_labels: bool = False) -> Capture:
     if type(doc.get("format_version")) is not int or doc["format_version"] != FORMAT_VERSION:
         problems.append(f"format_version: expected {FORMAT_VERSION}, got {doc.get('format_version')!r}")
     labels = _LabelPaths(folder, problems) if with_labels else None
-    pre, post, views = _read_frames(folder, doc, problems, labels)
+    pre, post, views, looks = _read_frames(folder, doc, problems, labels)
     grasp = _read_grasp(doc, problems)
     trajectory = None  # "trajectory": null: the robot logged none
     traj_name = doc.get("trajectory", "ee_trajectory.csv")
@@ -303,7 +316,7 @@ def read_capture(folder: Path, with_labels: bool = False) -> Capture:
     if problems:
         raise CaptureFormatError(format_problems(where, problems))
     try:
-        return Capture(pre=pre, post=post, views=views, trajectory=trajectory, grasp=grasp, meta=meta)
+        return Capture(pre=pre, post=post, views=views, trajectory=trajectory, grasp=grasp, meta=meta, looks=looks)
     except ContractError as exc:
         raise CaptureFormatError(f"{where}: {exc}") from exc
 
@@ -320,7 +333,7 @@ class _LabelPaths:
         if i is None:
             rel = self.doc.get(key)
         else:
-            listed = self.doc.get("views") if isinstance(self.doc.get("views"), list) else []
+            listed = self.doc.get(key) if isinstance(self.doc.get(key), list) else []
             rel = listed[i] if i < len(listed) else None
         if not isinstance(rel, str):
             self.problems.append(f"gt/joints.json labels: no label image for {key}{'' if i is None else f'[{i}]'}")
@@ -344,27 +357,31 @@ def _camera_fields(doc: dict, problems: list[str], where: str) -> tuple[CameraIn
 
 
 def _read_frames(folder: Path, doc: dict, problems: list[str], labels: _LabelPaths | None
-                 ) -> tuple[RGBDFrame | None, RGBDFrame | None, list[RGBDFrame]]:
-    """The pre, post and view frames of ``capture.json`` (None where one is unreadable)."""
+                 ) -> tuple[RGBDFrame | None, RGBDFrame | None, list[RGBDFrame], list[RGBDFrame]]:
+    """The pre, post, view and look frames of ``capture.json`` (None where one is unreadable;
+    ``frames.looks`` is optional: captures written before it have none)."""
     K, depth_scale = _camera_fields(doc, problems, "capture")
     frames = _field(doc, "frames", problems, "capture", dict) or {}
-    view_entries = frames.get("views", [])
-    if not isinstance(view_entries, list):
-        problems.append(f"frames.views: expected a list, got {type(view_entries).__name__}")
-        view_entries = []
+    listed = {}
+    for key in ("views", "looks"):
+        listed[key] = frames.get(key, [])
+        if not isinstance(listed[key], list):
+            problems.append(f"frames.{key}: expected a list, got {type(listed[key]).__name__}")
+            listed[key] = []
     for key in ("pre", "post"):
         if key not in frames:
             problems.append(f"frames.{key}: entry is missing")
     if K is None or not depth_scale:
-        return None, None, []
+        return None, None, [], []
 
     def read(entry, where: str, label: Path | None) -> RGBDFrame | None:
         return _read_frame(folder, entry, K, depth_scale, where, problems, label)
 
     pre = read(frames["pre"], "frames.pre", labels and labels.path("pre")) if "pre" in frames else None
     post = read(frames["post"], "frames.post", labels and labels.path("post")) if "post" in frames else None
-    views = [read(entry, f"frames.views[{i}]", labels and labels.path("views", i)) for i, entry in enumerate(view_entries)]
-    return pre, post, [v for v in views if v is not None]
+    out = {key: [read(entry, f"frames.{key}[{i}]", labels and labels.path(key, i)) for i, entry in enumerate(entries)]
+           for key, entries in listed.items()}
+    return pre, post, *([f for f in out[key] if f is not None] for key in ("views", "looks"))
 
 
 def _read_meta(doc: dict, grasp: GraspProposal | None, problems: list[str]) -> CaptureMeta | None:
@@ -474,24 +491,25 @@ def read_ground_truth(folder: Path, load_meshes: bool = True) -> GroundTruth:
             raise CaptureFormatError(format_problems(str(path), problems))
         return GroundTruth(parts=parts, joints=joints, moved_part=doc.get("moved_part"),
                            T_world_object=np.asarray(doc["T_world_object"], float), meshes=meshes,
-                           view_states=_view_states(doc, parts, path))
+                           view_states=_view_states(doc, parts, path),
+                           look_states=_view_states(doc, parts, path, "look_states"))
     except KeyError as exc:
         raise CaptureFormatError(f"{path}: field {exc.args[0]!r} is missing") from exc
     except (ContractError, ValueError, TypeError) as exc:
         raise CaptureFormatError(f"{path}: {exc}") from exc
 
 
-def _view_states(doc: dict, parts: list[GTPart], path: Path) -> list[dict[int, float]] | None:
-    """``view_states`` (part name -> joint state, per view) as part id -> state; None where absent."""
-    views = doc.get("view_states")
+def _view_states(doc: dict, parts: list[GTPart], path: Path, key: str = "view_states") -> list[dict[int, float]] | None:
+    """``key`` (part name -> joint state, per view or look) as part id -> state; None where absent."""
+    views = doc.get(key)
     if views is None:
         return None
     ids = {p.name: p.id for p in parts}
     if not isinstance(views, list) or not all(isinstance(v, dict) for v in views):
-        raise CaptureFormatError(f"{path}: view_states: expected a list of {{part name: state}}, got {views!r:.80}")
+        raise CaptureFormatError(f"{path}: {key}: expected a list of {{part name: state}}, got {views!r:.80}")
     unknown = sorted({name for v in views for name in v} - set(ids))
     if unknown:
-        raise CaptureFormatError(f"{path}: view_states: unknown part names {unknown}; expected some of {sorted(ids)}")
+        raise CaptureFormatError(f"{path}: {key}: unknown part names {unknown}; expected some of {sorted(ids)}")
     return [{ids[name]: float(state) for name, state in v.items()} for v in views]
 
 

@@ -229,7 +229,8 @@ def _ground_truth(scene: Scene, result, T_world_object: np.ndarray) -> GroundTru
     mujoco.mj_kinematics(scene.model, scene.data)
     gt = GroundTruth(parts=scene.parts, joints=scene.gt_joints(result.states_before, result.states_after),
                      moved_part=result.grasped_part if result.moved else None, T_world_object=T_world_object,
-                     meshes=scene.part_meshes(), view_states=result.view_states)
+                     meshes=scene.part_meshes(), view_states=result.view_states,
+                     look_states=result.look_states)
     scene.data.qpos[:] = final_qpos
     mujoco.mj_forward(scene.model, scene.data)
     return gt
@@ -291,7 +292,7 @@ def simulate(cfg: SimulateConfig) -> SimulateResult:
                            moved=result.moved, moved_reason=result.reason, seed=cfg.seed, depth_noise=cfg.depth_noise,
                            sim=True, attempts=tuple(result.attempts), placements=tuple(result.placements))
         capture = Capture(pre=result.pre, post=result.post, views=result.views, trajectory=result.trajectory,
-                          grasp=grasp, meta=meta)
+                          grasp=grasp, meta=meta, looks=result.looks)
 
         def object_files(dst: Path) -> None:
             if obj.asset is not None:

@@ -252,9 +252,16 @@ class Capture:
     trajectory: EETrajectory | None  # None: the robot logged no end-effector trajectory
     grasp: GraspProposal
     meta: CaptureMeta
+    looks: list[RGBDFrame] = field(default_factory=list)
+    """Frames of the untouched object from other camera poses, taken before the pre frame with
+    nothing touched in between (a mobile robot looking round it before it acts); their ``t`` is
+    negative (seconds before the pre frame). Empty where the robot took none."""
 
     def __post_init__(self) -> None:
         c = _Checker("Capture")
+        for i, look in enumerate(self.looks):
+            c.require(look.K == self.pre.K, f"looks[{i}].K: expected the intrinsics of pre, got {look.K}")
+            c.require(look.t <= self.pre.t, f"looks[{i}].t: expected at most pre's {self.pre.t}, got {look.t}")
         c.require(self.pre.K == self.post.K, f"post.K: expected the intrinsics of pre {self.pre.K}, got {self.post.K}")
         moved = np.linalg.norm(self.pre.T_world_cam[:3, 3] - self.post.T_world_cam[:3, 3])
         c.require(moved < SAME_CAMERA_M, f"post.T_world_cam: expected the pre camera pose (within "
@@ -428,6 +435,8 @@ class GroundTruth:
     view_states: list[dict[int, float]] | None = None
     """Per view of the capture, each jointed part's state (part id -> rad or m); None where the
     capture does not record them (captures written before they were)."""
+    look_states: list[dict[int, float]] | None = None
+    """The same per look (``Capture.looks``); None where the capture records none."""
 
     def __post_init__(self) -> None:
         c = _Checker("GroundTruth")
@@ -441,16 +450,17 @@ class GroundTruth:
         )
         c.pose("T_world_object", self.T_world_object)
         jointed = {j.part for j in self.joints}
-        for i, states in enumerate(self.view_states or []):
-            c.require(set(states) == jointed, f"view_states[{i}]: expected the parts {sorted(jointed)}, got {sorted(states)}")
+        for key in ("view_states", "look_states"):
+            for i, states in enumerate(getattr(self, key) or []):
+                c.require(set(states) == jointed, f"{key}[{i}]: expected the parts {sorted(jointed)}, got {sorted(states)}")
         c.done()
 
     def states_of(self, frame: str, i: int | None = None) -> dict[int, float] | None:
-        """Every jointed part's state in the ``pre`` or ``post`` frame or in view ``i`` (None
-        where the capture does not record it)."""
+        """Every jointed part's state in the ``pre`` or ``post`` frame, in view ``i`` or in look
+        ``i`` (``frame`` "look") (None where the capture does not record it)."""
         if frame in ("pre", "post"):
             return {j.part: j.state_before if frame == "pre" else j.state_after for j in self.joints}
-        views = self.view_states or []
+        views = (self.look_states if frame == "look" else self.view_states) or []
         return views[i] if i is not None and i < len(views) else None
 
     def joint_of(self, part: int) -> GTJoint:

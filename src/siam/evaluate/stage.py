@@ -36,7 +36,8 @@ def run(perception: Perception, kinematics: KinematicModel, reconstruction: Reco
     if reconstruction is not None:
         links = part_links(reconstruction)
         meshes = {name: reconstruction.parts[k] for name, k in links.items()}
-        frames = None if capture is None else frames_with_states(gt, capture.pre, capture.post, capture.views)
+        frames = None if capture is None else frames_with_states(gt, capture.pre, capture.post, capture.views,
+                                                                capture.looks)
         shape = evaluate_shape(meshes, reconstruction.whole, links, labels, kinematics.part_labels, gt, frames=frames)
     looks = None if renders is None or capture is None else appearance(renders, capture.pre, capture.post)
     metrics = replace(evaluation.metrics, shape=shape, consistency=ConsistencyScore(not failed_checks, failed_checks),

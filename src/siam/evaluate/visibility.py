@@ -49,17 +49,19 @@ def sample_surface(meshes: dict[int, object], n: int, seed: int) -> SurfaceSampl
     return SurfaceSamples(points, whole.face_normals[faces], owner, np.array([wound[int(i)] for i in owner], bool))
 
 
-def frames_with_states(gt: GroundTruth, pre: RGBDFrame, post: RGBDFrame, views: list[RGBDFrame]
-                       ) -> tuple[list[tuple[RGBDFrame, dict[int, float]]], int]:
-    """The frames whose joint states are known, with them; and how many views were left out."""
+def frames_with_states(gt: GroundTruth, pre: RGBDFrame, post: RGBDFrame, views: list[RGBDFrame],
+                       looks: list[RGBDFrame] = ()) -> tuple[list[tuple[RGBDFrame, dict[int, float]]], int]:
+    """The frames whose joint states are known, with them (the looks round the untouched object
+    included: they are frames of the capture); and how many views and looks were left out."""
     known = [(pre, gt.states_of("pre")), (post, gt.states_of("post"))]
     left = 0
-    for i, frame in enumerate(views):
-        states = gt.states_of("view", i)
-        if states is None:
-            left += 1
-        else:
-            known.append((frame, states))
+    for kind, listed in (("view", views), ("look", looks)):
+        for i, frame in enumerate(listed):
+            states = gt.states_of(kind, i)
+            if states is None:
+                left += 1
+            else:
+                known.append((frame, states))
     return [(f, s) for f, s in known if f.labels is not None], left
 
 

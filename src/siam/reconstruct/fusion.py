@@ -25,7 +25,7 @@ from scipy import ndimage
 from scipy.spatial import ConvexHull, cKDTree
 
 from siam.artifacts import Reconstruction
-from siam.camera import backproject, floor_heights, observed_depth
+from siam.camera import backproject, floor_heights, observed_depth, project_pixels
 from siam.config_check import check_config
 from siam.errors import EstimationError
 from siam.geometry import apply, joint_transform, median_spacing
@@ -77,6 +77,14 @@ class ReconstructConfig:
     before the part moved (rays that later pass through its old place do not prove it empty)."""
     use_views: bool = True
     """Fuse the views taken along the interaction (off: pre and post only)."""
+    looks: int = 4
+    """Fuse at most this many of the capture's looks round the untouched object (``Capture.looks``)
+    as frames of the pre configuration, those looking most unlike the pre frame and each other
+    first (0: none). A look's points count as the object where they lie behind what the pre frame
+    saw of it, inside its silhouette (``look_silhouette_px`` wider) and at most the object's
+    seen height or width behind it."""
+    look_silhouette_px: int = 4
+    """The pre frame's object silhouette is widened by this many pixels to cut the looks."""
     height_map: bool = True
     """Unseen space is occupied only below an observed surface of its column (the top of a
     cabinet, a pot's lid): the space behind a door frame or beside a round pot stays empty."""
@@ -157,9 +165,11 @@ class _Box:
         return (self.lo + c * (self.hi - self.lo)) @ self.R.T
 
 
-def _upright_box(points: np.ndarray, floor_z: float, toward: np.ndarray, margin: float) -> _Box:
+def _upright_box(points: np.ndarray, floor_z: float, toward: np.ndarray, margin: float,
+                 more: np.ndarray | None = None) -> _Box:
     """Smallest-footprint upright box around ``points`` resting on the floor, its x axis the side
-    facing ``toward`` (the camera)."""
+    facing ``toward`` (the camera), grown to take ``more`` points in (which do not turn it: two
+    faces of a cabinet seen from the side, an L, fit a box along its diagonal as tightly)."""
     xy = points[:, :2]
     hull = xy[ConvexHull(xy).vertices]
     edges = np.roll(hull, -1, axis=0) - hull
@@ -179,7 +189,7 @@ def _upright_box(points: np.ndarray, floor_z: float, toward: np.ndarray, margin:
     R = np.eye(3)
     R[:2, 0] = x
     R[:2, 1] = [-x[1], x[0]]
-    q = points @ R
+    q = points @ R if more is None else np.vstack([points, more]) @ R
     lo, hi = q.min(axis=0) - margin, q.max(axis=0) + margin
     lo[2] = floor_z
     return _Box(R, lo, hi)
@@ -525,7 +535,8 @@ def _with_depths(capture: Capture, depths: dict[str, np.ndarray]) -> Capture:
         return replace(fr, depth=depths[name]) if name in depths else fr
 
     views = [frame(_view_name(i), v) for i, v in enumerate(capture.views)]
-    return replace(capture, pre=frame("pre", capture.pre), post=frame("post", capture.post), views=views)
+    looks = [frame(f"{LOOK} {i:03d}", v) for i, v in enumerate(capture.looks)]
+    return replace(capture, pre=frame("pre", capture.pre), post=frame("post", capture.post), views=views, looks=looks)
 
 
 def _colours(parts: dict, frames: list[_Frame], voxel: float, cfg: ReconstructConfig, notes: list[str]
@@ -558,6 +569,8 @@ def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.nda
         ratios = [0.0, 1.0] + _motion_ratios(capture, moving[grasped], [fr.t for _, fr in named[2:]], notes)
     else:
         ratios = [0.0] * len(named)
+    named += [(f"{LOOK} {i:03d}", capture.looks[i]) for i in _chosen_looks(capture, cfg.looks)]
+    ratios += [0.0] * (len(named) - len(ratios))
     frames = []
     for (name, fr), r in zip(named, ratios):
         if r is None:
@@ -565,6 +578,23 @@ def _frames_in_motion(capture: Capture, points: np.ndarray, point_labels: np.nda
         motions = {k: joint_transform(j.type, j.axis, j.origin, j.delta * r) for k, j in moving.items()}
         frames.append(_Frame(name, fr, motions, moved=bool(moving) and r > 0))
     return frames
+
+
+LOOK = "look"  # the fused frames' name of a look round the untouched object
+
+
+def _chosen_looks(capture: Capture, n: int) -> list[int]:
+    """Up to ``n`` of the capture's looks, in order of choice: each the one whose optical axis is
+    farthest from those of the pre frame and the looks chosen before it."""
+    axes = [capture.pre.T_world_cam[:3, 2]]
+    left, chosen = list(range(len(capture.looks))), []
+    while left and len(chosen) < n:
+        best = max(left, key=lambda i: min(np.arccos(np.clip(capture.looks[i].T_world_cam[:3, 2] @ a, -1, 1))
+                                           for a in axes))
+        chosen.append(best)
+        axes.append(capture.looks[best].T_world_cam[:3, 2])
+        left.remove(best)
+    return chosen
 
 
 def _revealed_walls(post_points: np.ndarray | None, pre: RGBDFrame, post: RGBDFrame, pre_box: _Box,
@@ -629,23 +659,59 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
     labelled like its nearest sampled point (returned)."""
     pre = capture.pre
     loose = _upright_box(extent, cut.floor_z, pre.T_world_cam[:3, 3], cfg.frame_margin)
+    looks = [f for f in frames if f.name.startswith(LOOK)]
     for f in frames:
         gripper = None
         if capture.trajectory is not None and f.name.startswith("view"):
             gripper = position_at(capture.trajectory, f.frame.t)
-        f.points, f.pix = _object_points(f, loose, cfg.frame_margin, cut, gripper, cfg.gripper_radius)
+        if f not in looks:
+            f.points, f.pix = _object_points(f, loose, cfg.frame_margin, cut, gripper, cfg.gripper_radius)
+    for f in looks:
+        f.points, f.pix = _look_points(f, frames[0], loose, cut, cfg)
     sampled = cKDTree(points)
     for f in frames:
-        if not f.moved:  # every part where it was: each point like its nearest sampled point
+        if not f.moved and f not in looks:  # every part where it was: each point like its nearest sampled point
             labels = point_labels[sampled.query(f.points, workers=-1)[1]]
             f.labels = np.where(np.isin(labels, list(f.motions)), labels, STATIC)
     pre_pts, pre_labels = frames[0].points, frames[0].labels
+    if looks:  # a part where the pre frame saw it; what it did not see (a side, the back) is static
+        dense = cKDTree(pre_pts)
+        for f in looks:
+            dist, idx = dense.query(f.points, distance_upper_bound=cfg.near, workers=-1)
+            f.labels = np.where(np.isfinite(dist), pre_labels[np.minimum(idx, len(pre_labels) - 1)], STATIC)
     refs = {lab: cKDTree(pre_pts[pre_labels == lab]) for lab in np.unique(pre_labels)}
     reach = CARRIED_SPACINGS * median_spacing(points, sampled) if len(points) > 1 else 0.0
     for f in frames:
         if f.moved:
             f.labels = _segment(f, refs, pre, cfg, turned, reach)
     return pre_pts, pre_labels
+
+
+def _look_points(f: _Frame, pre: _Frame, loose: _Box, cut: DepthCut, cfg: ReconstructConfig
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """A look's object points: those within the margin of ``loose`` (the box round the object
+    clouds), and those behind what the pre frame saw of the object, inside its silhouette
+    (``cfg.look_silhouette_px`` wider), at most the larger of the box's height and width behind
+    (a refrigerator seen from the front shows its depth only from the side). A point in front of
+    the pre frame's reading is space that frame saw empty."""
+    world, pix = backproject(f.frame, cut.flying_rel)
+    keep = cut.keep(f.frame.depth.ravel()[pix], floor_heights(world, cut.floor_z))
+    world, pix = world[keep], pix[keep]
+    near = loose.contains(world, cfg.frame_margin)
+    shape = pre.frame.depth.shape
+    mask = np.zeros(pre.frame.depth.size, bool)
+    mask[pre.pix] = True
+    mask = ndimage.binary_dilation(mask.reshape(shape), iterations=max(cfg.look_silhouette_px, 1))
+    u, v, inside, z = project_pixels(pre.frame, world)
+    inside[inside] = mask[v[inside], u[inside]]
+    seen = np.zeros(len(world))
+    seen[inside] = pre.frame.depth[v[inside], u[inside]]
+    inside &= seen > 0  # no reading there: nothing to lie behind
+    depth = float(max(loose.hi[1] - loose.lo[1], loose.hi[2] - loose.lo[2]))
+    behind = np.zeros(len(world), bool)
+    behind[inside] = (z[inside] >= seen[inside] - _carve_margin(seen[inside], cfg)) & (z[inside] <= seen[inside] + depth)
+    keep = near | (inside & behind)
+    return world[keep], pix[keep]
 
 
 @dataclass(frozen=True)
@@ -669,12 +735,12 @@ def _extent_grid(frames: list[_Frame], moving: dict[int, JointEstimate], pre: RG
     post = frames[1]
     back = [frames[0].points, post.points[post.labels == STATIC], behind]
     back += [apply(np.linalg.inv(post.motions[k]), post.points[post.labels == k]) for k in moving]
-    back = np.vstack(back)
-    # Stray points (depth edges, a mislabelled sliver) must not stretch the extent: keep points
-    # with a surface around them.
-    spacing = cKDTree(back).query(back, k=cfg.outlier_neighbours + 1, workers=-1)[0][:, -1]
-    back = back[spacing <= cfg.outlier_factor * np.median(spacing)]
-    box = _upright_box(back, cut.floor_z, pre.T_world_cam[:3, 3], cfg.extent_margin)
+    own = _surface_points(np.vstack(back), cfg)
+    # Each look on its own: seen from farther or at a slant, its points lie sparser than the pre frame's.
+    looks = [_surface_points(f.points, cfg) for f in frames if f.name.startswith(LOOK) and len(f.points)]
+    looks = np.vstack(looks) if looks else None
+    back = own if looks is None else np.vstack([own, looks])
+    box = _upright_box(own, cut.floor_z, pre.T_world_cam[:3, 3], cfg.extent_margin, looks)
     corners = box.corners()
     volume = float(np.prod(box.hi - box.lo))
     # The grid is the world-axis box round the yawed extent (up to 2x its volume): 1.35^3 ~ 2.5.
@@ -689,6 +755,16 @@ def _extent_grid(frames: list[_Frame], moving: dict[int, JointEstimate], pre: RG
     if cfg.height_map:
         inside &= _below_observed(back, grid, lo_idx, shape, voxel)
     return _Grid(box, voxel, lo_idx, shape, origin, grid, inside)
+
+
+def _surface_points(points: np.ndarray, cfg: ReconstructConfig) -> np.ndarray:
+    """``points`` without the strays (depth edges, a mislabelled sliver), which must not stretch
+    the extent: those with a surface around them, their ``cfg.outlier_neighbours``-th neighbour
+    within ``cfg.outlier_factor`` times the median such distance."""
+    if len(points) <= cfg.outlier_neighbours:
+        return points
+    spacing = cKDTree(points).query(points, k=cfg.outlier_neighbours + 1, workers=-1)[0][:, -1]
+    return points[spacing <= cfg.outlier_factor * np.median(spacing)]
 
 
 def _fuse_tsdf(frames: list[_Frame], g: _Grid, pre: RGBDFrame, cut: DepthCut, cfg: ReconstructConfig,

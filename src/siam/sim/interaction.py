@@ -131,6 +131,8 @@ class InteractionResult:
     attempts: list[dict] = field(default_factory=list)  # every attempt, as capture.json records it
     placements: list[dict] = field(default_factory=list)  # every base pose, as capture.json records it
     view_states: list[dict[int, float]] = field(default_factory=list)  # part id -> joint state, per view
+    looks: list[RGBDFrame] = field(default_factory=list)  # the untouched object from other poses (Capture.looks)
+    look_states: list[dict[int, float]] = field(default_factory=list)  # part id -> joint state, per look
 
 
 def look_at_camera(eye: np.ndarray, target: np.ndarray, portrait: bool = False) -> np.ndarray:
@@ -173,6 +175,8 @@ class _Runner:
         self.active_eq: int | None = None
         self.log: dict[str, list] = {k: [] for k in ("t", "pos", "quat", "gripper", "force")}
         self.snapshots: list[tuple[float, np.ndarray]] = []
+        self.looks: list[tuple[float, int, RGBDFrame, dict[int, float]]] = []  # (time, attempts before, frame, states)
+        self.attempts_started = 0
 
     # --- state ----------------------------------------------------------------------------
     def tcp_pose(self) -> np.ndarray:
@@ -440,9 +444,34 @@ def _interact(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, cfg
     reason = _outcome(scene, part, tried.reason + ("; it held the static base" if tried.touched == 0 else ""),
                       view.states_before, states_after, len(attempts))
     traj = _trajectory(run.log, view.t_start)
+    looks, look_states = _looks_before(run, view)
     result = InteractionResult(view.pre, post, views, traj, part, tried.moved, reason, view.states_before,
-                               states_after, view.qpos_pre, attempts, placements, view_states)
+                               states_after, view.qpos_pre, attempts, placements, view_states, looks, look_states)
     return result, tried.grasp
+
+
+SAME_LOOK_M, SAME_LOOK_DEG = 0.05, 5.0  # a look this close to the pre camera or an earlier look adds nothing
+
+
+def _looks_before(run: _Runner, view: _View) -> tuple[list[RGBDFrame], list[dict[int, float]]]:
+    """The frames the robot took looking round before the pre frame with no attempt in between (so
+    of the untouched object), their times made relative to the pre frame (negative), one per
+    camera pose (``SAME_LOOK_M``, ``SAME_LOOK_DEG``: the pre camera's own left out), with the
+    joint states then."""
+    kept: list[RGBDFrame] = []
+    states: list[dict[int, float]] = []
+    poses = [view.pre.T_world_cam]
+    for time, before, frame, at in run.looks:
+        if before != view.attempts_before or time >= view.t_start - 1e-9:
+            continue
+        T = frame.T_world_cam
+        if any(np.linalg.norm(T[:3, 3] - P[:3, 3]) < SAME_LOOK_M
+               and np.degrees(np.arccos(np.clip(T[:3, 2] @ P[:3, 2], -1.0, 1.0))) < SAME_LOOK_DEG for P in poses):
+            continue
+        poses.append(T)
+        kept.append(replace(frame, t=time - view.t_start))
+        states.append(at)
+    return kept, states
 
 
 @dataclass
@@ -460,6 +489,7 @@ class _View:
     states_before: dict[int, float]
     qpos_pre: np.ndarray
     t_start: float
+    attempts_before: int = 0  # attempts the robot had started when it took the pre frame
     sides: list[tuple] = field(default_factory=list)  # (score, azimuth, unit side) of the sides to look from later
     unlikely: list[tuple] = field(default_factory=list)  # (likeliest point's probability, unit side) of the sides
     # looked from after a failed grasp that showed nothing likely movable
@@ -479,7 +509,7 @@ def _first_view(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, i
         pre = renderer.render(0.0, rng, rec.noise, rec.pose)
         grasp = grasp_fn(scene, pre)
     return _View(T_cam, q, pre, grasp, run.base_cmd.copy(), footprint, box, _states(scene), scene.data.qpos.copy(),
-                 scene.data.time, sides)
+                 scene.data.time, run.attempts_started, sides)
 
 
 def _states(scene: Scene) -> dict[int, float]:
@@ -503,6 +533,7 @@ def _attempts(run: _Runner, renderer: FrameRenderer, scene: Scene, grasp_fn, ik_
                                         tuple(rigid), attempts)
             if grasp is None:
                 break
+        run.attempts_started += 1
         try:
             if scene.arm.mobile:
                 _place_for_grasp(run, grasp, cfg, view.footprint)
@@ -658,6 +689,7 @@ def _take_view(run: _Runner, scene: Scene, view: _View, seen) -> None:
     view.T_cam, view.q, view.pre, view.grasp = seen
     view.base, view.states_before = run.base_cmd.copy(), _states(scene)
     view.qpos_pre, view.t_start = scene.data.qpos.copy(), scene.data.time
+    view.attempts_before = run.attempts_started
 
 
 def _less_likely_grasp(scene: Scene, grasp_fn, view: _View, rigid: tuple[np.ndarray, ...], attempts: list[dict],
@@ -836,6 +868,7 @@ def _look_from(run: _Runner, renderer: FrameRenderer, scene: Scene, box, side: n
         run.log[key].clear()
     run.snapshots.clear()
     pre = renderer.render(0.0, rng, rec.noise, rec.pose)
+    run.looks.append((scene.data.time, run.attempts_started, pre, _states(scene)))
     try:
         return T_cam, q, pre, grasp_fn(scene, pre)
     except NothingLikelyMovableError as exc:
