@@ -168,8 +168,9 @@ class _Box:
 def _upright_box(points: np.ndarray, floor_z: float, toward: np.ndarray, margin: float,
                  more: np.ndarray | None = None) -> _Box:
     """Smallest-footprint upright box around ``points`` resting on the floor, its x axis the side
-    facing ``toward`` (the camera), grown to take ``more`` points in (which do not turn it: two
-    faces of a cabinet seen from the side, an L, fit a box along its diagonal as tightly)."""
+    facing ``toward`` (the camera), grown to take ``more`` points in without turning for them (a
+    cabinet's front and one side, seen together, form an L, which a box along its diagonal fits
+    as tightly as one along its legs)."""
     xy = points[:, :2]
     hull = xy[ConvexHull(xy).vertices]
     edges = np.roll(hull, -1, axis=0) - hull
@@ -655,8 +656,9 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
                     cut: DepthCut, cfg: ReconstructConfig, extent: np.ndarray,
                     turned: frozenset[int] = frozenset()) -> tuple[np.ndarray, np.ndarray]:
     """Cut each frame's object points (within a margin of the box round ``extent``, the object
-    clouds) and label them by part, against reference surfaces: the dense pre cloud, each point
-    labelled like its nearest sampled point (returned)."""
+    clouds; a look's also behind the pre frame's object, ``_look_points``) and label them by part,
+    against reference surfaces: the dense pre cloud, each point labelled like its nearest sampled
+    point (returned); a look's point like the dense pre point within ``cfg.near`` of it, else static."""
     pre = capture.pre
     loose = _upright_box(extent, cut.floor_z, pre.T_world_cam[:3, 3], cfg.frame_margin)
     looks = [f for f in frames if f.name.startswith(LOOK)]
@@ -664,13 +666,13 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
         gripper = None
         if capture.trajectory is not None and f.name.startswith("view"):
             gripper = position_at(capture.trajectory, f.frame.t)
-        if f not in looks:
+        if not f.name.startswith(LOOK):
             f.points, f.pix = _object_points(f, loose, cfg.frame_margin, cut, gripper, cfg.gripper_radius)
     for f in looks:
         f.points, f.pix = _look_points(f, frames[0], loose, cut, cfg)
     sampled = cKDTree(points)
     for f in frames:
-        if not f.moved and f not in looks:  # every part where it was: each point like its nearest sampled point
+        if not f.moved and not f.name.startswith(LOOK):  # every part where it was: each like its nearest sampled point
             labels = point_labels[sampled.query(f.points, workers=-1)[1]]
             f.labels = np.where(np.isin(labels, list(f.motions)), labels, STATIC)
     pre_pts, pre_labels = frames[0].points, frames[0].labels
