@@ -33,9 +33,10 @@ def test_model_writes_folder_and_metrics(small_capture, small_model):
     assert 10 < looks["psnr_db"] < 40 and 0.4 < looks["ssim"] <= 1.0  # 160 x 120: the silhouette's misses weigh
     assert (out / "object_mujoco.xml").is_file() and (out / "meshes" / "base.png").is_file()
     split = metrics["chamfer_visible_hidden"]
-    # pre, post and the two views (their joint states are in gt/joints.json); a cabinet seen from
-    # one side: its front and top seen, its back, bottom and insides not.
-    assert split["frames_used"] == 4 and split["views_left_out"] == 0
+    # pre, post, the two views and the looks round it (their joint states are in gt/joints.json); a
+    # cabinet seen from one side: its front and top seen, its back, bottom and insides not.
+    n_looks = len(json.loads((small_capture.capture_dir / "capture.json").read_text())["frames"]["looks"])
+    assert split["frames_used"] == 4 + n_looks and split["views_left_out"] == 0
     assert 0.05 < split["visible_share"] < 0.6  # a cabinet's insides, back and bottom are most of its area
     assert 0 < split["chamfer_mm_visible_whole"] < metrics["chamfer_mm"]["whole"] < split["chamfer_mm_hidden_whole"]
     assert set(split["chamfer_mm_visible_parts"]) == {"base", "part_1"}
