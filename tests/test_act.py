@@ -453,18 +453,26 @@ def test_the_robot_decides_on_the_depth_its_capture_holds(tmp_path):
     np.testing.assert_allclose(best.point, first["grasp_point"], atol=1e-9)
 
 
+def _prior_views_with_a_share(tmp_path, first_object: int, per_object: int, share: str):
+    """Two real-size prior views from ``first_object`` on, without and with ``share`` at 1: (the
+    plain config, its views, the shared dataset's folder, its views)."""
+    from siam.generate import GenerateConfig, generate_pairs
+
+    plain = GenerateConfig(out=tmp_path / "plain", split="prior", n=2, pairs_per_object=per_object, width=320,
+                           height=240, size="real", first_object=first_object, workers=0)
+    a = np.load(generate_pairs(plain) / "views.npz")
+    folder = generate_pairs(replace(plain, out=tmp_path / share, **{share: 1.0}))
+    return plain, a, folder, np.load(folder / "views.npz")
+
+
 def test_prior_views_of_tall_storage(tmp_path):
     """--tall-share 1: the real-size cabinet (object 4) is a tall unit, which the view's cloud
     shows (over 1.5 m tall); the recipe names the flag; the other categories are the objects
-    they were (a dishwasher's views unchanged); pairs refuse it."""
-    from siam.generate import GenerateConfig, generate_pairs
+    they were (the laptop's view unchanged); pairs refuse it."""
+    from siam.generate import generate_pairs
     from siam.outputs import generate_flags
 
-    plain = GenerateConfig(out=tmp_path / "plain", split="prior", n=2, pairs_per_object=1, width=320, height=240,
-                           size="real", first_object=3, workers=0)
-    a = np.load(generate_pairs(plain) / "views.npz")
-    tall = generate_pairs(replace(plain, out=tmp_path / "tall", tall_share=1.0))
-    b = np.load(tall / "views.npz")
+    plain, a, tall, b = _prior_views_with_a_share(tmp_path, 3, 1, "tall_share")
     assert list(a["category"]) == list(b["category"]) == ["laptop", "storage"]
     np.testing.assert_array_equal(a["points"][0], b["points"][0])
     heights = [float(np.ptp(p[:, 2])) for p in (a["points"][1], b["points"][1])]
@@ -477,14 +485,10 @@ def test_prior_views_of_tall_storage(tmp_path):
 def test_prior_views_of_objects_built_into_a_wall(tmp_path):
     """--built-in-share 1: the real-size dishwasher (object 2) stands in a plain wall, which widens
     the view's cloud; the recipe names the flag; pairs refuse it."""
-    from siam.generate import GenerateConfig, generate_pairs
+    from siam.generate import generate_pairs
     from siam.outputs import generate_flags
 
-    plain = GenerateConfig(out=tmp_path / "plain", split="prior", n=2, pairs_per_object=2, width=320, height=240,
-                           size="real", first_object=2, workers=0)
-    a = np.load(generate_pairs(plain) / "views.npz")
-    built = generate_pairs(replace(plain, out=tmp_path / "built", built_in_share=1.0))
-    b = np.load(built / "views.npz")
+    plain, a, built, b = _prior_views_with_a_share(tmp_path, 2, 2, "built_in_share")
     assert list(a["category"]) == list(b["category"]) == ["dishwasher", "dishwasher"]
     width = [max(float(np.ptp(p[:, 0])), float(np.ptp(p[:, 1]))) for p in (a["points"][0], b["points"][0])]
     assert width[1] > width[0] + 0.1  # the wall beside it (10-60 cm each side)

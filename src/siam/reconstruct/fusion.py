@@ -241,12 +241,17 @@ class _Frame:
     labels: np.ndarray | None = None
 
 
+def _cut_points(frame: RGBDFrame, cut: DepthCut) -> tuple[np.ndarray, np.ndarray]:
+    """A frame's points (world) and their pixels that the depth cut keeps (range, floor, flying pixels)."""
+    world, pix = backproject(frame, cut.flying_rel)
+    keep = cut.keep(frame.depth.ravel()[pix], floor_heights(world, cut.floor_z))
+    return world[keep], pix[keep]
+
+
 def _object_points(f: _Frame, box: _Box, pad: float, cut: DepthCut, gripper: np.ndarray | None,
                    radius: float) -> tuple[np.ndarray, np.ndarray]:
-    world, pix = backproject(f.frame, cut.flying_rel)
-    depth = f.frame.depth.ravel()[pix]
-    keep = cut.keep(depth, floor_heights(world, cut.floor_z))
-    keep &= box.contains(world, pad)
+    world, pix = _cut_points(f.frame, cut)
+    keep = box.contains(world, pad)
     if gripper is not None:
         keep &= np.linalg.norm(world - gripper, axis=1) > radius
     return world[keep], pix[keep]
@@ -668,8 +673,10 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
             gripper = position_at(capture.trajectory, f.frame.t)
         if not f.name.startswith(LOOK):
             f.points, f.pix = _object_points(f, loose, cfg.frame_margin, cut, gripper, cfg.gripper_radius)
-    for f in looks:
-        f.points, f.pix = _look_points(f, frames[0], loose, cut, cfg)
+    if looks:
+        silhouette = _silhouette(frames[0], cfg.look_silhouette_px)
+        for f in looks:
+            f.points, f.pix = _look_points(f, frames[0], silhouette, loose, cut, cfg)
     sampled = cKDTree(points)
     for f in frames:
         if not f.moved and not f.name.startswith(LOOK):  # every part where it was: each like its nearest sampled point
@@ -689,23 +696,24 @@ def _segment_frames(frames: list[_Frame], capture: Capture, points: np.ndarray, 
     return pre_pts, pre_labels
 
 
-def _look_points(f: _Frame, pre: _Frame, loose: _Box, cut: DepthCut, cfg: ReconstructConfig
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """A look's object points: those within the margin of ``loose`` (the box round the object
-    clouds), and those behind what the pre frame saw of the object, inside its silhouette
-    (``cfg.look_silhouette_px`` wider), at most the larger of the box's height and width behind
-    (a refrigerator seen from the front shows its depth only from the side). A point in front of
-    the pre frame's reading is space that frame saw empty."""
-    world, pix = backproject(f.frame, cut.flying_rel)
-    keep = cut.keep(f.frame.depth.ravel()[pix], floor_heights(world, cut.floor_z))
-    world, pix = world[keep], pix[keep]
-    near = loose.contains(world, cfg.frame_margin)
-    shape = pre.frame.depth.shape
+def _silhouette(pre: _Frame, widen_px: int) -> np.ndarray:
+    """The pre frame's object pixels (H x W bool), ``widen_px`` pixels wider."""
     mask = np.zeros(pre.frame.depth.size, bool)
     mask[pre.pix] = True
-    mask = ndimage.binary_dilation(mask.reshape(shape), iterations=max(cfg.look_silhouette_px, 1))
+    return ndimage.binary_dilation(mask.reshape(pre.frame.depth.shape), iterations=max(widen_px, 1))
+
+
+def _look_points(f: _Frame, pre: _Frame, silhouette: np.ndarray, loose: _Box, cut: DepthCut,
+                 cfg: ReconstructConfig) -> tuple[np.ndarray, np.ndarray]:
+    """A look's object points: those within the margin of ``loose`` (the box round the object
+    clouds), and those behind what the pre frame saw of the object, inside its ``silhouette``
+    (``_silhouette``), at most the larger of the box's height and width behind (a refrigerator
+    seen from the front shows its depth only from the side). A point in front of the pre frame's
+    reading is space that frame saw empty."""
+    world, pix = _cut_points(f.frame, cut)
+    near = loose.contains(world, cfg.frame_margin)
     u, v, inside, z = project_pixels(pre.frame, world)
-    inside[inside] = mask[v[inside], u[inside]]
+    inside[inside] = silhouette[v[inside], u[inside]]
     seen = np.zeros(len(world))
     seen[inside] = pre.frame.depth[v[inside], u[inside]]
     inside &= seen > 0  # no reading there: nothing to lie behind
